@@ -1,0 +1,1 @@
+"""Benchmarks and the ``ocrl`` command line (``benchmarks.cli``)."""

@@ -1,0 +1,1 @@
+"""Learning: gymnasium environments, Stable-Baselines3 baselines and RL compensators (to come)."""

@@ -1,0 +1,1 @@
+"""Optimal control: OCP descriptions, multiple-shooting transcription, solvers, NMPC (to come)."""

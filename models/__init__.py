@@ -1,0 +1,73 @@
+"""Robot models of ocrl: Pinocchio models with CasADi twins and numeric plants.
+
+>>> import models
+>>> s = models.get_system("cart_pendulum", mu=0.1)
+>>> s.ode          # casadi.Function (x, u, p) -> xdot
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable
+
+from .cart_pendulum import CartPendulumParams, build_cart_pendulum
+from .inverted_pendulum import InvertedPendulumParams, build_inverted_pendulum
+from .leo_squat import LeoSquatParams, build_leo_squat
+from .plant import PlantOptions
+from .rbd import SymbolicRigidBody, UnsupportedJointError
+from .system import System
+
+__all__ = [
+    "System",
+    "PlantOptions",
+    "SymbolicRigidBody",
+    "UnsupportedJointError",
+    "get_system",
+    "list_systems",
+    "CartPendulumParams",
+    "InvertedPendulumParams",
+    "LeoSquatParams",
+]
+
+_REGISTRY: dict[str, tuple[Callable[..., System], type]] = {
+    "cart_pendulum": (build_cart_pendulum, CartPendulumParams),
+    "inverted_pendulum": (build_inverted_pendulum, InvertedPendulumParams),
+    "leo_squat": (build_leo_squat, LeoSquatParams),
+}
+
+
+def list_systems() -> list[str]:
+    """Names accepted by :func:`get_system`."""
+    return sorted(_REGISTRY)
+
+
+def get_system(name: str, **params) -> System:
+    """Build a system by name.
+
+    Parameters
+    ----------
+    name : {"cart_pendulum", "inverted_pendulum", "leo_squat"}
+        The system.
+    **params
+        Overrides of the system's parameter dataclass, e.g. ``mu=0.1`` for the cart-pendulum
+        (see :class:`CartPendulumParams`, :class:`InvertedPendulumParams`, :class:`LeoSquatParams`).
+
+    Returns
+    -------
+    System
+
+    Raises
+    ------
+    ValueError
+        For an unknown system name or parameter.
+    """
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(str(name), _REGISTRY, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ValueError(f"unknown system {name!r}{hint} Known systems: {list_systems()}")
+    builder, ptype = _REGISTRY[name]
+    fields = set(ptype.__dataclass_fields__)
+    unknown = sorted(set(params) - fields)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for system {name!r}; known: {sorted(fields)}")
+    return builder(**params)

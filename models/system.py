@@ -1,0 +1,332 @@
+"""``System``: a robot model as data plus its symbolic (CasADi) and numeric (Pinocchio) dynamics."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from .plant import PlantOptions
+from .rbd import SymbolicRigidBody
+
+__all__ = ["System", "Actuation"]
+
+#: ``actuation(q, v, u, p, cat) -> tau``: generalized forces of the actuators and of the
+#: modelled (parametric) friction. Written with plain arithmetic so the same code serves
+#: CasADi symbols and NumPy arrays; ``cat(list) -> vector`` stacks the entries.
+Actuation = Callable[..., object]
+
+
+def _ca_cat(items):
+    return ca.vertcat(*items)
+
+
+def _check_vector(name: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0 and n == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf: {arr}")
+    return arr
+
+
+@dataclass(eq=False)
+class System:
+    """A controlled mechanical system ``x = [q, v]``.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (see :func:`models.get_system`).
+    pin_model : pinocchio.Model
+        The nominal rigid-body model.
+    actuation : Actuation
+        Generalized forces from controls and the parametric friction model.
+    state_names, control_names, param_names : tuple of str
+        Names of the entries of ``x``, ``u`` and ``p``.
+    p0 : numpy.ndarray
+        Nominal parameter vector.
+    u_min, u_max : numpy.ndarray
+        Control bounds.
+    x_min, x_max : numpy.ndarray
+        State bounds of the task (``+-inf`` where unconstrained).
+    params : object
+        The physical parameter dataclass the system was built from.
+    substep : float
+        Largest RK4 step used by :meth:`simulate` when the plant does not say otherwise.
+    extras : dict
+        System-specific symbolic functions (e.g. Leo's root height), built lazily by the model module.
+    """
+
+    name: str
+    pin_model: pin.Model
+    actuation: Actuation
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
+    param_names: tuple[str, ...]
+    p0: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    params: object = None
+    substep: float = 0.005
+    extras: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.p0 = np.asarray(self.p0, dtype=float).reshape(-1)
+        for attr, n in (("u_min", self.nu), ("u_max", self.nu), ("x_min", self.nx), ("x_max", self.nx)):
+            setattr(self, attr, np.asarray(getattr(self, attr), dtype=float).reshape(n))
+        if len(self.state_names) != self.nx:
+            raise ValueError(f"{self.name}: {len(self.state_names)} state names for nx={self.nx}")
+        if len(self.param_names) != self.p0.size:
+            raise ValueError(f"{self.name}: {len(self.param_names)} parameter names for p0 of size {self.p0.size}")
+        self._data = self.pin_model.createData()
+        self._plant_models: dict = {}
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def nq(self) -> int:
+        return self.pin_model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.pin_model.nv
+
+    @property
+    def nx(self) -> int:
+        return self.nq + self.nv
+
+    @property
+    def nu(self) -> int:
+        return len(self.control_names)
+
+    @property
+    def np(self) -> int:
+        return int(self.p0.size)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.pin_model.names)[1:]
+
+    # ------------------------------------------------------------------ symbolic side
+    @cached_property
+    def rbd(self) -> SymbolicRigidBody:
+        """The CasADi twin of :attr:`pin_model`."""
+        return SymbolicRigidBody(self.pin_model)
+
+    @cached_property
+    def symbols(self) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The ``SX`` symbols ``(x, u, p)`` that :attr:`ode` is built on."""
+        return ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu), ca.SX.sym("p", self.np)
+
+    @cached_property
+    def ode(self) -> ca.Function:
+        """``casadi.Function`` ``ode(x, u, p) -> xdot`` of the nominal model (built once)."""
+        x, u, p = self.symbols
+        q, v = x[: self.nq], x[self.nq :]
+        tau = self.actuation(q, v, u, p, _ca_cat)
+        a = self.rbd.aba(q, v, tau)
+        return ca.Function("ode", [x, u, p], [ca.vertcat(v, a)], ["x", "u", "p"], ["xdot"])
+
+    def ode_jit(self, compiler: str = "shell") -> ca.Function:
+        """The :attr:`ode` compiled to C with CasADi's JIT (needs a C compiler on the PATH)."""
+        key = ("jit", compiler)
+        if key not in self.extras:
+            x, u, p = self.symbols
+            opts = {"jit": True, "compiler": compiler, "jit_options": {"flags": ["-O2"], "verbose": False}}
+            self.extras[key] = ca.Function("ode_jit", [x, u, p], [self.ode(x, u, p)], ["x", "u", "p"], ["xdot"], opts)
+        return self.extras[key]
+
+    def rk4(self, dt: float, substeps: int = 1) -> ca.Function:
+        """Discrete dynamics ``F(x, u, p) -> x_next``: ``substeps`` RK4 steps of ``ode``."""
+        if dt <= 0 or substeps < 1:
+            raise ValueError(f"need dt > 0 and substeps >= 1, got dt={dt}, substeps={substeps}")
+        x, u, p = self.symbols
+        h = dt / substeps
+        xk = x
+        for _ in range(substeps):
+            k1 = self.ode(xk, u, p)
+            k2 = self.ode(xk + h / 2 * k1, u, p)
+            k3 = self.ode(xk + h / 2 * k2, u, p)
+            k4 = self.ode(xk + h * k3, u, p)
+            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+
+    def frame_position(self, frame: str) -> ca.Function:
+        """``casadi.Function`` ``q -> p`` (3,) of a Pinocchio frame's origin in the world (cached)."""
+        if not self.pin_model.existFrame(frame):
+            names = [f.name for f in self.pin_model.frames]
+            raise ValueError(f"{self.name}: unknown frame {frame!r}; frames are {names}")
+        key = ("frame", frame)
+        if key not in self.extras:
+            q = ca.SX.sym("q", self.nq)
+            self.extras[key] = ca.Function(f"pos_{frame}", [q], [self.rbd.frame_position(q, frame)], ["q"], ["p"])
+        return self.extras[key]
+
+    @cached_property
+    def center_of_mass(self) -> ca.Function:
+        """``casadi.Function`` ``q -> com`` (3,) in the world frame."""
+        q = ca.SX.sym("q", self.nq)
+        return ca.Function("com", [q], [self.rbd.center_of_mass(q)], ["q"], ["com"])
+
+    # ------------------------------------------------------------------ numeric plant
+    def check_state(self, x) -> np.ndarray:
+        """Validate a state vector (shape and finiteness)."""
+        return _check_vector(f"{self.name} state x", x, self.nx)
+
+    def check_control(self, u) -> np.ndarray:
+        """Validate a control vector (shape and finiteness)."""
+        return _check_vector(f"{self.name} control u", u, self.nu)
+
+    def check_params(self, p) -> np.ndarray:
+        """Validate a parameter vector; ``None`` gives :attr:`p0`."""
+        if p is None:
+            return self.p0
+        return _check_vector(f"{self.name} parameters p {self.param_names}", p, self.np)
+
+    def _plant_model(self, options: PlantOptions) -> tuple[pin.Model, pin.Data]:
+        if not options.added_mass:
+            return self.pin_model, self._data
+        key = options.added_mass
+        if key not in self._plant_models:
+            model = self.pin_model.copy()
+            for item in options.added_mass:
+                name, dm = item[0], float(item[1])
+                if not model.existJointName(name):
+                    raise ValueError(f"added_mass: unknown body/joint {name!r}; joints are {self.joint_names}")
+                jid = model.getJointId(name)
+                inertia = model.inertias[jid]
+                pos = np.asarray(item[2], float) if len(item) > 2 else np.array(inertia.lever)
+                model.inertias[jid] = inertia + pin.Inertia(dm, pos, np.zeros((3, 3)))
+            self._plant_models[key] = (model, model.createData())
+        return self._plant_models[key]
+
+    def _plant_force(self, options: PlantOptions, q, v) -> np.ndarray:
+        names = self.joint_names
+        tau = np.zeros(self.nv)
+        if options.viscous:
+            tau -= options.joint_vector(options.viscous, names, "viscous") * v
+        if options.coulomb:
+            tau -= options.joint_vector(options.coulomb, names, "coulomb") * np.tanh(options.coulomb_k * v)
+        for name, k, q0 in options.spring:
+            if name not in names:
+                raise ValueError(f"spring: unknown joint {name!r}; joints are {names}")
+            i = names.index(name)
+            tau[i] -= k * (q[i] - q0)
+        return tau
+
+    def plant_rhs(
+        self, options: PlantOptions | None = None
+    ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """Numeric right-hand side ``f(x, u, p)`` of the plant, on ``pinocchio.aba``."""
+        options = options or PlantOptions()
+        model, data = self._plant_model(options)
+        nq = self.nq
+        act = self.actuation
+        structural = bool(options.viscous or options.coulomb or options.spring)
+
+        def rhs(x, u, p):
+            q, v = x[:nq], x[nq:]
+            tau = np.asarray(act(q, v, u, p, np.array), dtype=float).reshape(-1)
+            if structural:
+                tau = tau + self._plant_force(options, q, v)
+            return np.concatenate([v, pin.aba(model, data, q, v, tau)])
+
+        return rhs
+
+    def simulate(
+        self,
+        x,
+        u,
+        dt: float,
+        p=None,
+        options: PlantOptions | None = None,
+        u_prev=None,
+    ) -> np.ndarray:
+        """Advance the plant by ``dt`` seconds under the zero-order-hold control ``u``.
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,)
+            Current state ``[q, v]``.
+        u : array_like, shape (nu,)
+            Control held over the step (clipped by nobody: bounds are the controller's job).
+        dt : float
+            Step length in seconds.
+        p : array_like, shape (np,), optional
+            Plant parameters (true values); defaults to :attr:`p0`.
+        options : PlantOptions, optional
+            Structural differences of the plant (friction, masses, springs, delay, integrator).
+        u_prev : array_like, shape (nu,), optional
+            Control of the previous step, needed when ``options.delay > 0``.
+
+        Returns
+        -------
+        numpy.ndarray, shape (nx,)
+            The state after ``dt``.
+        """
+        x = self.check_state(x)
+        u = self.check_control(u)
+        p = self.check_params(p)
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be a positive number, got {dt!r}")
+        options = options or PlantOptions()
+        rhs = self.plant_rhs(options)
+        segments = [(dt, u)]
+        if options.delay > 0:
+            if u_prev is None:
+                raise ValueError("options.delay > 0 needs u_prev, the control applied in the previous step")
+            u_prev = self.check_control(u_prev)
+            d = min(options.delay, dt)
+            segments = [(d, u_prev), (dt - d, u)] if dt > d else [(dt, u_prev)]
+        for h_total, uk in segments:
+            x = self._integrate(rhs, x, uk, p, h_total, options)
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"{self.name}: plant state became non-finite: {x}")
+        return x
+
+    def _integrate(self, rhs, x, u, p, T: float, options: PlantOptions) -> np.ndarray:
+        if T <= 0:
+            return x
+        if options.method == "rk4":
+            n = options.substeps or max(1, int(np.ceil(T / self.substep - 1e-9)))
+            h = T / n
+            for _ in range(n):
+                k1 = rhs(x, u, p)
+                k2 = rhs(x + h / 2 * k1, u, p)
+                k3 = rhs(x + h / 2 * k2, u, p)
+                k4 = rhs(x + h * k3, u, p)
+                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return x
+        from scipy.integrate import solve_ivp
+
+        sol = solve_ivp(
+            lambda t, y: rhs(y, u, p), (0.0, T), x, method=options.method, rtol=options.rtol, atol=options.atol
+        )
+        if not sol.success:
+            raise RuntimeError(f"{self.name}: plant integration failed: {sol.message}")
+        return sol.y[:, -1]
+
+    # ------------------------------------------------------------------ helpers
+    def energy(self, x) -> float:
+        """Total mechanical energy (kinetic + potential) of the nominal model at ``x``."""
+        x = self.check_state(x)
+        q, v = x[: self.nq], x[self.nq :]
+        return float(
+            pin.computeKineticEnergy(self.pin_model, self._data, q, v)
+            + pin.computePotentialEnergy(self.pin_model, self._data, q)
+        )
+
+    def __repr__(self) -> str:
+        params = dict(zip(self.param_names, self.p0.tolist(), strict=True))
+        return (
+            f"System({self.name!r}, nx={self.nx}, nu={self.nu}, states={list(self.state_names)}, "
+            f"controls={list(self.control_names)}, params={params})"
+        )

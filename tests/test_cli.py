@@ -1,0 +1,25 @@
+"""The ``ocrl`` command line (a contract for outside scripts)."""
+
+import json
+import subprocess
+import sys
+
+from benchmarks.cli import main
+
+
+def test_help_lists_subcommands():
+    out = subprocess.run([sys.executable, "-m", "benchmarks.cli", "--help"], capture_output=True, text=True, check=True)
+    assert "models" in out.stdout
+
+
+def test_models_check_reports_json(capsys):
+    assert main(["models", "check", "--systems", "cart_pendulum", "--robots", "double_pendulum", "--samples", "3"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["ok"] is True
+    assert set(report["systems"]) == {"cart_pendulum", "example-robot-data:double_pendulum"}
+    assert report["systems"]["cart_pendulum"]["aba"] < 1e-9
+
+
+def test_unknown_system_is_a_clean_error(capsys):
+    assert main(["models", "check", "--systems", "nope", "--robots"]) == 2
+    assert "unknown system 'nope'" in capsys.readouterr().err

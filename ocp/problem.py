@@ -1,0 +1,182 @@
+"""Optimal control problems as data."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from .cost import QuadraticCost
+
+__all__ = ["OCP"]
+
+_INTEGRATORS = ("rk4", "cvodes")
+
+
+def _vec(name: str, value, n: int, fill: float) -> np.ndarray:
+    if value is None:
+        return np.full(n, fill)
+    arr = np.asarray(value, float).reshape(-1)
+    if arr.size == 1 and n > 1:
+        arr = np.full(n, arr.item())
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} entries, got shape {np.shape(value)}")
+    if np.any(np.isnan(arr)):
+        raise ValueError(f"{name} contains NaN: {arr}")
+    return arr
+
+
+@dataclass
+class OCP:
+    """A discrete-time optimal control problem over ``N = horizon / dt`` intervals.
+
+    ``minimise  sum_{k<N} gamma^k L(x_k, u_k) dt + gamma^N V_f(x_N)``
+    ``subject to x_{k+1} = F(x_k, u_k, p)`` (the ODE integrated over ``dt`` with a held control),
+    ``x_0 = x0``, state and control bounds, and path constraints ``g(x_k, u_k) >= 0``.
+
+    Parameters
+    ----------
+    ode : casadi.Function
+        ``(x, u, p) -> xdot``; e.g. ``System.ode``.
+    horizon, dt : float
+        Horizon ``T`` and sampling time ``T_s`` (``T / T_s`` must be an integer).
+    x0 : array_like
+        Initial state.
+    cost : QuadraticCost, optional
+        Quadratic stage cost ``L``; also gives the Gauss-Newton residual.
+    stage_cost : callable, optional
+        General stage cost ``(x, u) -> scalar`` on CasADi symbols, used when ``cost`` is None.
+    terminal_cost : callable or None or "stage"
+        ``V_f(x)``. The default ``"stage"`` is ``dt * L(x_N, u_ref)``, which makes the objective the
+        thesis's trajectory cost (3.6). ``None`` means no terminal cost.
+    gamma : float
+        Discount per interval, in (0, 1].
+    p : array_like
+        Model parameters handed to ``ode``.
+    x_min, x_max, u_min, u_max : array_like, optional
+        Bounds (``+-inf`` where absent).
+    path_constraints : callable, optional
+        ``(x, u) -> g`` with ``g >= 0`` required at every interval.
+    integrator : {"rk4", "cvodes"}
+        Fixed-step RK4 with ``substeps`` steps per interval, or CVODES with ``tol``.
+    substeps : int
+    tol : float
+        CVODES absolute and relative tolerance (SPEC: 1e-6).
+    state_names, control_names : tuple of str
+    """
+
+    ode: ca.Function
+    horizon: float
+    dt: float
+    x0: np.ndarray
+    cost: QuadraticCost | None = None
+    stage_cost: Callable | None = None
+    terminal_cost: Callable | str | None = "stage"
+    gamma: float = 1.0
+    p: np.ndarray | None = None
+    x_min: np.ndarray | None = None
+    x_max: np.ndarray | None = None
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    path_constraints: Callable | None = None
+    integrator: str = "rk4"
+    substeps: int = 5
+    tol: float = 1e-6
+    state_names: tuple[str, ...] = field(default_factory=tuple)
+    control_names: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.ode, ca.Function) or self.ode.n_in() != 3:
+            raise ValueError("ode must be a casadi.Function (x, u, p) -> xdot")
+        nx, nu, npar = (self.ode.size1_in(i) for i in range(3))
+        if self.ode.size1_out(0) != nx:
+            raise ValueError(f"ode returns {self.ode.size1_out(0)} entries for a state of {nx}")
+        for name in ("horizon", "dt"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        n = self.horizon / self.dt
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+            raise ValueError(f"horizon {self.horizon} must be a whole number of samples dt={self.dt}")
+        if not (0 < self.gamma <= 1):
+            raise ValueError(f"discount gamma must be in (0, 1], got {self.gamma}")
+        if self.integrator not in _INTEGRATORS:
+            raise ValueError(f"integrator must be one of {_INTEGRATORS}, got {self.integrator!r}")
+        if int(self.substeps) < 1:
+            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        x0 = np.asarray(self.x0, float).reshape(-1)
+        if x0.shape != (nx,):
+            raise ValueError(f"x0 must have {nx} entries, got shape {np.shape(self.x0)}")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 contains NaN or inf: {x0}")
+        self.x0 = x0
+        self.p = _vec("p", np.zeros(npar) if self.p is None else self.p, npar, 0.0)
+        if not np.all(np.isfinite(self.p)):
+            raise ValueError(f"p must be finite: {self.p}")
+        self.x_min = _vec("x_min", self.x_min, nx, -np.inf)
+        self.x_max = _vec("x_max", self.x_max, nx, np.inf)
+        self.u_min = _vec("u_min", self.u_min, nu, -np.inf)
+        self.u_max = _vec("u_max", self.u_max, nu, np.inf)
+        for lo, hi, what in ((self.x_min, self.x_max, "state"), (self.u_min, self.u_max, "control")):
+            bad = np.nonzero(lo > hi)[0]
+            if bad.size:
+                raise ValueError(f"infeasible {what} bounds: lower > upper at index {bad.tolist()}")
+        out = np.nonzero((x0 < self.x_min) | (x0 > self.x_max))[0]
+        if out.size:
+            names = [self.state_names[i] if self.state_names else str(i) for i in out]
+            raise ValueError(
+                f"infeasible problem: x0 violates the state bounds at {names} "
+                f"(x0={x0[out].tolist()}, bounds [{self.x_min[out].tolist()}, {self.x_max[out].tolist()}])"
+            )
+        if self.cost is None and self.stage_cost is None:
+            raise ValueError("give a stage cost: cost=QuadraticCost(...) or stage_cost=callable")
+        if self.cost is not None and (self.cost.nx != nx or self.cost.nu != nu):
+            raise ValueError(f"cost weights are for nx={self.cost.nx}, nu={self.cost.nu}; the ode has {nx}, {nu}")
+        if self.terminal_cost == "stage" and self.cost is None:
+            raise ValueError('terminal_cost="stage" needs a QuadraticCost; pass terminal_cost explicitly')
+
+    # ---------------------------------------------------------------- sizes
+    @property
+    def nx(self) -> int:
+        return self.ode.size1_in(0)
+
+    @property
+    def nu(self) -> int:
+        return self.ode.size1_in(1)
+
+    @property
+    def np(self) -> int:
+        return self.ode.size1_in(2)
+
+    @property
+    def N(self) -> int:
+        return int(round(self.horizon / self.dt))
+
+    # ---------------------------------------------------------------- helpers
+    @classmethod
+    def from_system(cls, system, horizon: float, dt: float, x0, **kwargs) -> OCP:
+        """An OCP on a :class:`models.System` (its ode, bounds, names and nominal parameters)."""
+        kwargs.setdefault("p", system.p0)
+        for name in ("x_min", "x_max", "u_min", "u_max"):
+            kwargs.setdefault(name, getattr(system, name))
+        kwargs.setdefault("state_names", system.state_names)
+        kwargs.setdefault("control_names", system.control_names)
+        return cls(ode=system.ode, horizon=horizon, dt=dt, x0=x0, **kwargs)
+
+    def replace(self, **changes) -> OCP:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def stage(self, x, u):
+        """Stage cost ``L(x, u)`` on symbols."""
+        return self.cost(x, u) if self.cost is not None else self.stage_cost(x, u)
+
+    def terminal(self, x):
+        """Terminal cost ``V_f(x)`` on symbols (0 if none)."""
+        if self.terminal_cost is None:
+            return 0
+        if self.terminal_cost == "stage":
+            return self.dt * self.cost(x, ca.DM(self.cost.u_ref))
+        return self.terminal_cost(x)

@@ -1,0 +1,158 @@
+"""Direct multiple shooting (Bock & Plitt 1984) of an :class:`~ocp.problem.OCP`.
+
+Variables are interleaved, ``w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N]``, so the
+KKT matrices are banded. Controls are piecewise constant; the interval map ``F(x, u, p)``
+is RK4 with ``substeps`` steps (an ``SX`` function, evaluated over all intervals with one
+``map``) or CVODES. The symbolic NLP is built once per transcription and reused for every
+initial state and parameter value (both are inputs, not constants).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .problem import OCP
+
+__all__ = ["MultipleShooting"]
+
+
+class MultipleShooting:
+    """Multiple-shooting transcription of an OCP.
+
+    Parameters
+    ----------
+    ocp : OCP
+
+    Attributes
+    ----------
+    nlp : dict
+        ``{"x": w, "p": p, "f": J, "g": g}`` in CasADi ``MX``.
+    F : casadi.Function
+        The interval map ``(x, u, p) -> x_next``.
+    lbg, ubg : numpy.ndarray
+        Constraint bounds (dynamics: 0; path constraints: ``[0, inf)``).
+    """
+
+    def __init__(self, ocp: OCP) -> None:
+        self.ocp = ocp
+        nx, nu, N = ocp.nx, ocp.nu, ocp.N
+        self.nx, self.nu, self.N = nx, nu, N
+        self.nw = N * (nx + nu) + nx
+        self.F = self._interval_map()
+        xs, us = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+        self.L = ca.Function("L", [xs, us], [ocp.stage(xs, us)])
+        self.Vf = ca.Function("Vf", [xs], [ca.SX(ocp.terminal(xs))])
+        self.ng_path = 0
+        if ocp.path_constraints is not None:
+            gp = ca.vertcat(ocp.path_constraints(xs, us))
+            self.ng_path = gp.numel()
+            self.G = ca.Function("G", [xs, us], [gp])
+
+        w = ca.MX.sym("w", self.nw)
+        p = ca.MX.sym("p", ocp.np)
+        XU = ca.reshape(w[: N * (nx + nu)], nx + nu, N)
+        X, U = XU[:nx, :], XU[nx:, :]
+        xN = w[N * (nx + nu) :]
+        Xnext = ca.horzcat(X[:, 1:], xN)
+        defect = self.F.map(N)(X, U, ca.repmat(p, 1, N)) - Xnext
+        rows = [defect]
+        if self.ng_path:
+            rows.append(self.G.map(N)(X, U))
+        g = ca.vec(ca.vertcat(*rows))
+        disc = ca.DM(ocp.gamma ** np.arange(N) * ocp.dt).T
+        J = ca.sum2(disc * self.L.map(N)(X, U)) + ocp.gamma**N * self.Vf(xN)
+        self.nlp = {"x": w, "p": p, "f": J, "g": g}
+        self.ng = g.numel()
+        per = np.concatenate([np.zeros(nx), np.zeros(self.ng_path)])
+        per_hi = np.concatenate([np.zeros(nx), np.full(self.ng_path, np.inf)])
+        self.lbg = np.tile(per, N)
+        self.ubg = np.tile(per_hi, N)
+        lo = np.concatenate([ocp.x_min, ocp.u_min])
+        hi = np.concatenate([ocp.x_max, ocp.u_max])
+        self._lbw = np.concatenate([np.tile(lo, N), ocp.x_min])
+        self._ubw = np.concatenate([np.tile(hi, N), ocp.x_max])
+
+    # ------------------------------------------------------------------ dynamics
+    def _interval_map(self) -> ca.Function:
+        ocp = self.ocp
+        x, u, p = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu), ca.SX.sym("p", ocp.np)
+        if ocp.integrator == "rk4":
+            h = ocp.dt / ocp.substeps
+            xk = x
+            for _ in range(ocp.substeps):
+                k1 = ocp.ode(xk, u, p)
+                k2 = ocp.ode(xk + h / 2 * k1, u, p)
+                k3 = ocp.ode(xk + h / 2 * k2, u, p)
+                k4 = ocp.ode(xk + h * k3, u, p)
+                xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+        # CVODES for reference solutions (accurate, slower, not expandable to SX)
+        up = ca.vertcat(u, p)
+        dae = {"x": x, "p": up, "ode": ocp.ode(x, u, p)}
+        integ = ca.integrator("cvodes_F", "cvodes", dae, 0.0, ocp.dt, {"abstol": ocp.tol, "reltol": ocp.tol})
+        xm, um, pm = ca.MX.sym("x", ocp.nx), ca.MX.sym("u", ocp.nu), ca.MX.sym("p", ocp.np)
+        return ca.Function("F", [xm, um, pm], [integ(x0=xm, p=ca.vertcat(um, pm))["xf"]], ["x", "u", "p"], ["x_next"])
+
+    @property
+    def expandable(self) -> bool:
+        """Whether the NLP can be expanded to SX (RK4: yes; CVODES: no)."""
+        return self.ocp.integrator == "rk4"
+
+    # ------------------------------------------------------------------ layout
+    def bounds(self, x0=None) -> tuple[np.ndarray, np.ndarray]:
+        """Variable bounds with ``x_0`` fixed to ``x0`` (default: the OCP's)."""
+        x0 = self.check_x0(x0)
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        lbw[: self.nx] = x0
+        ubw[: self.nx] = x0
+        return lbw, ubw
+
+    def check_x0(self, x0) -> np.ndarray:
+        x0 = self.ocp.x0 if x0 is None else np.asarray(x0, float).reshape(-1)
+        if x0.shape != (self.nx,):
+            raise ValueError(f"x0 must have {self.nx} entries, got shape {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 contains NaN or inf: {x0}")
+        return x0
+
+    def check_p(self, p) -> np.ndarray:
+        p = self.ocp.p if p is None else np.asarray(p, float).reshape(-1)
+        if p.shape != (self.ocp.np,):
+            raise ValueError(f"p must have {self.ocp.np} entries, got shape {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"p contains NaN or inf: {p}")
+        return p
+
+    def pack(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Trajectories ``x`` (N+1, nx) and ``u`` (N, nu) to the variable vector ``w``."""
+        x = np.asarray(x, float).reshape(self.N + 1, self.nx)
+        u = np.asarray(u, float).reshape(self.N, self.nu)
+        return np.concatenate([np.hstack([x[:-1], u]).ravel(), x[-1]])
+
+    def unpack(self, w) -> tuple[np.ndarray, np.ndarray]:
+        """The variable vector ``w`` to ``(x, u)``."""
+        w = np.asarray(w, float).ravel()
+        nx, nu, N = self.nx, self.nu, self.N
+        XU = w[: N * (nx + nu)].reshape(N, nx + nu)
+        return np.vstack([XU[:, :nx], w[N * (nx + nu) :]]), XU[:, nx:]
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(self.N + 1) * self.ocp.dt
+
+    def shift(self, w) -> np.ndarray:
+        """Shift a solution by one interval (for receding horizons): drop the first interval,
+        repeat the last control and append ``F(x_N, u_{N-1})`` as the new final state."""
+        x, u = self.unpack(w)
+        x_new = np.vstack([x[1:], np.array(self.F(x[-1], u[-1], self.ocp.p)).ravel()])
+        u_new = np.vstack([u[1:], u[-1:]])
+        return self.pack(x_new, u_new)
+
+    def rollout(self, x0, u, p=None) -> np.ndarray:
+        """States from ``x0`` under the controls ``u`` through the interval map (single shooting)."""
+        p = self.check_p(p)
+        xs = [self.check_x0(x0)]
+        for uk in np.asarray(u, float).reshape(self.N, self.nu):
+            xs.append(np.array(self.F(xs[-1], uk, p)).ravel())
+        return np.array(xs)

@@ -25,7 +25,7 @@ import casadi as ca
 __all__ = ["cache_dir", "compiler_available", "codegen_enabled", "compile_functions", "compile_nlpsol"]
 
 log = logging.getLogger(__name__)
-FLAGS = ("-O1", "-fPIC", "-shared")
+FLAGS = ("-O2", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:

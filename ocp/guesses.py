@@ -9,7 +9,9 @@ and the best converged one wins:
   ``x_ref``, reached after the fraction ``F`` of the horizon and held there; rates are the
   finite differences of the positions, controls zero.
 
-For the cart-pendulum this is "the pendulum turns from pi to 0 in T/4, T/2 or T". Every
+For the cart-pendulum this is "the pendulum turns from pi to 0 in T/2 or T". A scan over
+mu in {0, 0.05, ..., 0.2} and T in {3, 5} s (fractions 1/4, 1/2, 3/4, 1) found the best optimum
+every time within {rest, 1/2, 1}; 1/4 never won alone and cost up to 400 iterations. Every
 candidate is solved to the full tolerance (screening with a loose tolerance saved only a few
 per cent of the iterations, since interior-point iterations converge fast at the end).
 """
@@ -23,7 +25,7 @@ from .transcription import MultipleShooting
 
 __all__ = ["rest_guess", "interpolation_guess", "structured_guesses", "solve_multistart"]
 
-DEFAULT_FRACTIONS = (0.25, 0.5, 1.0)
+DEFAULT_FRACTIONS = (0.5, 1.0)
 
 
 def rest_guess(ms: MultipleShooting, x0=None) -> tuple[np.ndarray, np.ndarray]:

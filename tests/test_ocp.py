@@ -79,7 +79,7 @@ def test_default_swingup_reaches_upright_rest_and_reports_the_winning_guess(swin
     assert np.max(np.abs(sol.x[-1])) < 0.02
     assert np.all(np.abs(sol.x[:, 0]) <= 2.4 + 1e-9) and np.all(np.abs(sol.u) <= 150 + 1e-9)
     ms = sol.info["multistart"]
-    assert set(ms) == {"rest", "interp_0.25", "interp_0.5", "interp_1"}
+    assert set(ms) == {"rest", "interp_0.5", "interp_1"}
     assert ms["rest"]["cost"] > 30  # the "barely move" local optimum ...
     assert sol.cost < 20 and sol.info["guess"] != "rest"  # ... is not what the default call returns
 
@@ -149,7 +149,7 @@ def test_shift_and_guesses():
     xs, us = ms.unpack(ms.shift(w))
     np.testing.assert_allclose(xs[:-1], x[1:])
     np.testing.assert_allclose(xs[-1], np.array(ms.F(x[-1], u[-1], ocp.p)).ravel())
-    assert set(structured_guesses(ms)) == {"rest", "interp_0.25", "interp_0.5", "interp_1"}
+    assert set(structured_guesses(ms)) == {"rest", "interp_0.5", "interp_1"}
     assert hanging_cost(ocp) > 31
 
 

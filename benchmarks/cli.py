@@ -110,6 +110,49 @@ def _cmd_ocp_swingup(args: argparse.Namespace) -> int:
     return 0 if sol.success else 1
 
 
+def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
+    from ocp.swingup import run_nmpc_swingup
+
+    if args.mu < 0 or args.model_mu < 0:
+        raise ValueError("--mu and --model-mu must be >= 0")
+    if args.duration <= 0:
+        raise ValueError(f"--duration must be positive, got {args.duration}")
+    if args.noise < 0:
+        raise ValueError(f"--noise must be >= 0, got {args.noise}")
+    out = run_nmpc_swingup(args.controller, args.mu, args.model_mu, args.qp, args.duration, args.noise, args.seed)
+    if args.plot:
+        import numpy as np
+
+        from ocp.plotting import plot_trajectory
+        from ocp.swingup import solve_swingup
+
+        oc = solve_swingup(args.mu)
+        plot_trajectory(
+            np.asarray(out["t"]),
+            np.asarray(out["x"]),
+            np.asarray(out["u"]),
+            args.plot,
+            title=f"{args.controller} closed loop, mu = {args.mu:g} (model {args.model_mu:g}), "
+            f"regret {out['regret']:.3f}",
+            state_names=("s [m]", "phi [rad]", "sd [m/s]", "phid [rad/s]"),
+            control_names=("F [N]",),
+            reference=(oc.t, oc.x, oc.u),
+            labels=(args.controller, "OC"),
+        )
+    if args.json:
+        print(json.dumps(out))
+    else:
+        t = out["timing"]
+        print(
+            f"{args.controller}: cost {out['cost']:.4f}, OC {out['oc_cost']:.4f}, regret {out['regret']:.4f}; "
+            f"failures {out['failures']}, violations {out['violations']['total']}"
+        )
+        print("R2 vs OC: " + ", ".join(f"{k} {100 * v:.2f}%" for k, v in out["r2"].items()))
+        for phase, st in t.items():
+            print(f"{phase}: median {st['median']:.3f}, p95 {st['p95']:.3f}, max {st['max']:.3f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ocrl`` (one sub-command per job)."""
     parser = argparse.ArgumentParser(
@@ -145,6 +188,26 @@ def build_parser() -> argparse.ArgumentParser:
     p_sw.add_argument("--json", action="store_true", help="print one JSON object")
     p_sw.add_argument("--plot", metavar="FILE", help="write a figure of states and force")
     p_sw.set_defaults(func=_cmd_ocp_swingup)
+
+    p_nmpc = sub.add_parser("nmpc", help="run NMPC closed loops on the plant")
+    nsub = p_nmpc.add_subparsers(dest="action", metavar="PROBLEM")
+    nsub.required = True
+    p_ns = nsub.add_parser("swingup", help="cart-pendulum swing-up closed loop (iNMPC or RTI)")
+    p_ns.add_argument("--controller", choices=["inmpc", "rti"], default="rti")
+    p_ns.add_argument("--mu", type=_finite_float, default=0.0, help="the plant's (true) friction")
+    p_ns.add_argument("--model-mu", type=_finite_float, default=0.0, help="the controller's model friction")
+    p_ns.add_argument(
+        "--qp",
+        choices=["auto", "proxsuite", "osqp", "hpipm", "proxsuite-sparse", "osqp-sparse"],
+        default="auto",
+        help="QP backend of the RTI",
+    )
+    p_ns.add_argument("--duration", type=_finite_float, default=5.0)
+    p_ns.add_argument("--noise", type=_finite_float, default=0.0, help="measurement noise std (all states)")
+    p_ns.add_argument("--seed", type=int, default=0)
+    p_ns.add_argument("--json", action="store_true")
+    p_ns.add_argument("--plot", metavar="FILE")
+    p_ns.set_defaults(func=_cmd_nmpc_swingup)
     return parser
 
 

@@ -87,3 +87,83 @@ def solve_swingup(
     sol.info["trajectory_cost"] = trajectory_cost(sol.x, sol.u, ocp.cost, ocp.gamma, ocp.dt)
     sol.info["mu"] = mu
     return sol
+
+
+def nmpc_controller(kind: str, model_mu: float = 0.0, qp: str = "auto", horizon: float | None = None):
+    """The thesis's NMPC controllers on the swing-up: ``"inmpc"`` (IPOPT to convergence every
+    sample, horizon 5 s) or ``"rti"`` (real-time iteration, horizon 3 s = 60 intervals)."""
+    if kind == "inmpc":
+        from .nmpc import IdealNMPC
+
+        return IdealNMPC(swingup_ocp(model_mu, horizon=horizon or SWINGUP.horizon))
+    if kind == "rti":
+        from .rti import RealTimeIteration
+
+        return RealTimeIteration(swingup_ocp(model_mu, horizon=horizon or 3.0), qp=qp)
+    raise ValueError(f"unknown controller {kind!r}; choose 'inmpc' or 'rti'")
+
+
+def run_nmpc_swingup(
+    controller: str = "rti",
+    mu: float = 0.0,
+    model_mu: float = 0.0,
+    qp: str = "auto",
+    duration: float = 5.0,
+    noise: float = 0.0,
+    seed: int = 0,
+    horizon: float | None = None,
+) -> dict:
+    """Closed loop of an NMPC controller on the cart-pendulum plant with friction ``mu``.
+
+    The controller's model has friction ``model_mu`` (default 0: the frozen ideal model of the
+    thesis). Returns the closed-loop record (``ClosedLoopResult.to_dict()``) plus ``regret``
+    against OC re-solved with the true ``mu``, ``r2`` (per component, vs the OC trajectory, over
+    the common horizon) and the OC cost.
+    """
+    from .closed_loop import r_squared, simulate_closed_loop
+
+    if not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be a positive number, got {duration!r}")
+    if not np.isfinite(mu) or mu < 0 or not np.isfinite(model_mu) or model_mu < 0:
+        raise ValueError(f"friction values must be finite and >= 0, got mu={mu!r}, model_mu={model_mu!r}")
+    task = SWINGUP
+    system = models.get_system("cart_pendulum")
+    ctrl = nmpc_controller(controller, model_mu, qp, horizon)
+    res = simulate_closed_loop(
+        system,
+        ctrl,
+        task.x0,
+        duration,
+        task.dt,
+        p_true=[mu],
+        cost=task.cost,
+        gamma=task.gamma,
+        noise_std=noise,
+        seed=seed,
+    )
+    out = res.to_dict()
+    oc = solve_swingup(mu, horizon=duration if abs(duration / task.dt - round(duration / task.dt)) < 1e-9 else None)
+    k = min(len(oc.u), len(res.u))
+    xr = np.asarray(res.x)[: k + 1]
+    ur = np.asarray(res.u)[:k]
+    r2x = r_squared(xr, oc.x[: k + 1])
+    r2u = r_squared(ur, oc.u[:k])
+    out.update(
+        {
+            "controller": controller,
+            "qp": qp if controller == "rti" else None,
+            "mu": mu,
+            "model_mu": model_mu,
+            "oc_cost": oc.cost,
+            "regret": out["cost"] - oc.cost,
+            "r2": dict(
+                zip(
+                    ["s", "phi", "sd", "phid", "F"],
+                    [*np.atleast_1d(r2x).tolist(), *np.atleast_1d(r2u).tolist()],
+                    strict=True,
+                )
+            ),
+            "init_time_s": getattr(ctrl, "init_time_s", None),
+        }
+    )
+    return out

@@ -1,0 +1,530 @@
+"""Real-time iteration NMPC (Diehl, Bock & Schloeder 2005).
+
+One Gauss-Newton SQP iteration per sample, split in two phases:
+
+* **preparation** (after a control is sent, before the next state is known): shift the
+  trajectory, linearise the interval map at it, evaluate the cost's Hessian blocks and
+  gradients, and *condense* the QP: the state deviations are eliminated through
+  ``dx_{k+1} = A_k dx_k + B_k du_k + c_k`` so that only the controls remain, with the linear
+  term affine in the still unknown initial deviation ``dx_0``;
+* **feedback** (as soon as ``x0`` arrives): finish the linear term and bounds with ``dx_0`` (a
+  few matrix-vector products) and solve the small dense QP in the ``N * nu`` controls.
+
+QP backends: ProxSuite's dense ProxQP (default) or OSQP on the condensed QP; or the sparse,
+uncondensed QP with HPIPM (CasADi's interface: a Riccati-based interior point that is
+insensitive to the conditioning of unstable dynamics) or OSQP/ProxSuite
+(``"hpipm"``, ``"osqp-sparse"``, ``"proxsuite-sparse"``). The default ``"auto"`` solves the
+condensed QP with ProxSuite (fastest when the model fits) and, when that fails or hits its
+iteration cap (typical under model-plant mismatch, where the condensed QP is badly
+conditioned), the sparse QP with HPIPM in the same feedback phase. The dense solvers alone
+(``"proxsuite"``, ``"osqp"``) are fast on the nominal model but fragile under mismatch: after
+one failure their cold starts often exceed the real-time iteration cap.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from .codegen import codegen_enabled, compile_functions
+from .controller import ControllerBase
+from .problem import OCP
+from .qp import make_qp
+from .transcription import MultipleShooting
+
+__all__ = ["RealTimeIteration", "RTI_QP_BACKENDS"]
+
+RTI_QP_BACKENDS = ("auto", "proxsuite", "osqp", "hpipm", "proxsuite-sparse", "osqp-sparse")
+
+
+class _DenseProxQP:
+    """ProxSuite dense QP with warm starts: ``min 1/2 z'Hz + g'z, l <= C z <= u``."""
+
+    name = "proxsuite"
+
+    def __init__(self, n: int, m: int, eps_abs: float = 1e-7, max_iter: int = 300) -> None:
+        import proxsuite
+
+        self._qp = proxsuite.proxqp.dense.QP(n, 0, m)
+        self._qp.settings.eps_abs = eps_abs
+        self._qp.settings.eps_rel = 0.0
+        self._qp.settings.verbose = False
+        self._qp.settings.max_iter = max_iter  # real time: a QP that needs more is a failure
+        self._init = False
+        self._warm = proxsuite.proxqp.InitialGuess.WARM_START
+        self._none = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+
+    def solve(self, H, g, C, l, u, z0=None, y0=None):
+        if not self._init:
+            self._qp.init(H, g, None, None, C, l, u)
+            self._init = True
+        else:
+            self._qp.update(H, g, None, None, C, l, u)
+        if z0 is not None:
+            self._qp.settings.initial_guess = self._warm
+            self._qp.solve(z0, None, y0)
+        else:
+            self._qp.settings.initial_guess = self._none
+            self._qp.solve()
+        r = self._qp.results
+        status = str(r.info.status).split(".")[-1]
+        return np.array(r.x), np.array(r.z), status == "PROXQP_SOLVED", status, int(r.info.iter)
+
+    def reset(self) -> None:
+        self._init = False
+
+
+class _DenseOSQP:
+    """OSQP on the condensed (dense) QP."""
+
+    name = "osqp"
+
+    def __init__(self, n: int, m: int, eps: float = 1e-7, max_iter: int = 4000) -> None:
+        self.n, self.m, self.eps, self.max_iter = n, m, eps, max_iter
+        self._s = None
+
+    def solve(self, H, g, C, l, u, z0=None, y0=None):
+        import osqp
+
+        P = sp.csc_matrix(np.triu(H))
+        A = sp.csc_matrix(C)
+        l, u = np.clip(l, -1e30, 1e30), np.clip(u, -1e30, 1e30)
+        if self._s is None:
+            self._s = osqp.OSQP()
+            self._s.setup(
+                P=P,
+                q=g,
+                A=A,
+                l=l,
+                u=u,
+                eps_abs=self.eps,
+                eps_rel=self.eps,
+                verbose=False,
+                polishing=False,
+                max_iter=self.max_iter,
+            )
+            self._nnz = (P.nnz, A.nnz)
+        elif (P.nnz, A.nnz) == self._nnz:
+            self._s.update(q=g, l=l, u=u, Px=P.data, Ax=A.data)
+        else:
+            self._s = None
+            return self.solve(H, g, C, l, u, z0, y0)
+        if z0 is not None:
+            self._s.warm_start(x=z0, y=y0)
+        r = self._s.solve(raise_error=False)
+        status = str(r.info.status)
+        return np.asarray(r.x), np.asarray(r.y), status == "solved", status, int(r.info.iter)
+
+    def reset(self) -> None:
+        self._s = None
+
+
+class RealTimeIteration(ControllerBase):
+    """RTI NMPC controller for a multiple-shooting OCP (Gauss-Newton, one iteration per sample).
+
+    Parameters
+    ----------
+    ocp : OCP
+        The controller's problem: its horizon and sampling time (the thesis: 3 s, 60 intervals),
+        model parameters ``p`` and bounds. ``ocp.x0`` is only a default for :meth:`reset`.
+    qp : str
+        One of :data:`RTI_QP_BACKENDS`.
+    codegen : bool or "auto"
+        Compile the linearisation function (cached on disk).
+    init_solver : object, optional
+        Solver used by :meth:`reset` to initialise the trajectory (default: IPOPT with the
+        structured multistart of :mod:`ocp.guesses`).
+    soft_state_bounds : {"fallback", "always", "never"}
+        Condensed QPs only. With slacks, the state bounds get an exact l1 penalty plus a small
+        quadratic one (``slack_weights``), so that a plant off the model (linearised bounds
+        infeasible) still gets the best admissible control. ``"fallback"`` (default) solves
+        the fast hard-bounded QP and retries with slacks only when it fails; such steps are
+        reported (``stats["soft"]``, ``stats["slack_max"]``) and the closed loop counts the
+        actual violations.
+
+    Notes
+    -----
+    ``stats`` per call: ``feedback_ms`` (QP solve and update), ``preparation_ms`` (shift,
+    linearisation and condensing for the next sample; reported with the call that did it),
+    ``qp_iterations``, ``status``, ``success``. A QP failure falls back to the shifted previous
+    plan's control and is reported (``success=False``), never hidden.
+    """
+
+    def __init__(
+        self,
+        ocp: OCP,
+        qp: str = "auto",
+        codegen: bool | str = "auto",
+        init_solver=None,
+        soft_state_bounds: str = "fallback",
+        slack_weights: tuple[float, float] = (1e3, 1e1),
+    ) -> None:
+        if qp not in RTI_QP_BACKENDS:
+            raise ValueError(f"unknown RTI QP backend {qp!r}; choose one of {RTI_QP_BACKENDS}")
+        super().__init__(ocp.nu, ocp.nx, ocp.u_min, ocp.u_max)
+        self.ocp = ocp
+        self.ms = MultipleShooting(ocp)
+        self.qp_name = qp
+        self.p = ocp.p.copy()
+        self._init_solver = init_solver
+        self._build_functions(codegen)
+        N = ocp.N
+        self._bounded = np.nonzero(np.isfinite(ocp.x_min) | np.isfinite(ocp.x_max))[0]
+        if soft_state_bounds not in ("fallback", "always", "never"):
+            raise ValueError(f"soft_state_bounds must be 'fallback', 'always' or 'never', got {soft_state_bounds!r}")
+        self.soft_mode = soft_state_bounds if len(self._bounded) > 0 else "never"
+        self.slack_weights = slack_weights
+        n_s = N * len(self._bounded)
+        n_u = N * ocp.nu
+        dense = {"proxsuite": _DenseProxQP, "osqp": _DenseOSQP, "auto": _DenseProxQP}.get(qp)
+        self._fallback_hpipm = qp == "auto"
+        if qp == "auto":
+            self.soft_mode = "never"  # the fallback is HPIPM on the sparse QP
+            self._hpipm = None
+        if dense is not None:
+            self._qp = dense(n_u, n_s + n_u, max_iter=100) if qp == "auto" else dense(n_u, n_s + n_u)
+            self._qp_soft = dense(n_u + n_s, 3 * n_s + n_u) if self.soft_mode != "never" else None
+        elif qp == "hpipm":
+            self._sparse = "hpipm"
+            self._hpipm = None
+        else:
+            self._sparse = make_qp(qp.split("-")[0])
+        self.w = None
+        self._z = None
+        self._y = None
+        self.failures = 0
+        self.reinits = 0
+        self.init_time_s = 0.0
+        #: largest accepted state change of one QP step; larger steps count as failures
+        self.max_step = 1e3
+
+    # ------------------------------------------------------------------ set-up
+    def _build_functions(self, codegen) -> None:
+        ocp, ms = self.ocp, self.ms
+        nx, nu, N = ocp.nx, ocp.nu, ocp.N
+        x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", ocp.np)
+        xn = ms.F(x, u, p)
+        lin = ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        z = ca.vertcat(x, u)
+        Lz = ms.L(x, u)
+        Hl, gl = ca.hessian(Lz, z)
+        cost = ca.Function("rti_cost", [x, u], [Hl, gl])
+        Vf = ms.Vf(x)
+        Hv, gv = ca.hessian(Vf, x)
+        term = ca.Function("rti_term", [x], [ca.densify(Hv), ca.densify(gv)])
+        lin_m, cost_m = lin.map(N), cost.map(N)
+        X, U, P = ca.SX.sym("X", nx, N), ca.SX.sym("U", nu, N), ca.SX.sym("P", ocp.np)
+        xN = ca.SX.sym("xN", nx)
+        Fk, Ak, Bk = lin_m(X, U, ca.repmat(P, 1, N))
+        Hk, gk = cost_m(X, U)
+        HN, gN = term(xN)
+        # one flat output: a single call and a single conversion per preparation
+        parts = [Fk, Ak, Bk, ca.densify(Hk), ca.densify(gk), HN, gN]
+        self._sizes = [int(a.numel()) for a in parts]
+        fn = ca.Function("rti_eval", [X, U, P, xN], [ca.vertcat(*[ca.vec(a) for a in parts])])
+        self.codegen = codegen_enabled(codegen) and ocp.integrator == "rk4"
+        if self.codegen:
+            (fn,) = compile_functions([fn], tag="rti")
+        self._eval = fn
+        self._disc = ocp.gamma ** np.arange(N) * ocp.dt
+
+    def set_parameters(self, p) -> None:
+        """Model parameters for the next preparation (e.g. an estimate from MHE)."""
+        self.p = self.ms.check_p(p)
+
+    # ------------------------------------------------------------------ protocol hooks
+    def _reset(self, x0) -> None:
+        x0 = self.ocp.x0 if x0 is None else x0
+        t0 = time.perf_counter()
+        self.failures = 0
+        self.reinits = 0
+        self._reinit(x0)
+        self.init_time_s = time.perf_counter() - t0
+
+    def _reinit(self, x0) -> None:
+        from .guesses import solve_multistart
+        from .ipopt import IpoptSolver
+
+        if self._init_solver is None:
+            self._init_solver = IpoptSolver(self.ocp)
+        sol = solve_multistart(self._init_solver, x0=x0, p=self.p)
+        self.init_solution = sol
+        self.w = sol.w.copy()
+        self._z = None
+        self._y = None
+        self._prepare_qp()
+
+    def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
+        ms = self.ms
+        nx, nu = ms.nx, ms.nu
+        if not np.all(np.isfinite(self.w)) or np.max(np.abs(self.w - np.clip(self.w, -1e6, 1e6))) > 0:
+            # the linearisation point is lost: re-initialise from the measured state (counted)
+            self.reinits += 1
+            self._reinit(x)
+        dx0 = x - self.w[:nx]
+        ok, status, iters = self._feedback(dx0)
+        if ok:
+            u = self.clip(self.w[nx : nx + nu])
+            self.set_status(
+                "solved",
+                True,
+                iters,
+                qp_status=status,
+                qp_iterations=iters,
+                soft=getattr(self, "_soft_used", False),
+                slack_max=getattr(self, "_slack_max", 0.0),
+                fallback_qp=getattr(self, "_used_fallback", False),
+            )
+        else:
+            # Fallback: the plan of the previous sample (already shifted), reported as a failure.
+            self.failures += 1
+            u = self.clip(self.w[nx : nx + nu])
+            self.set_status(
+                f"qp_failed:{status}", False, iters, qp_status=status, qp_iterations=iters, reinits=self.reinits
+            )
+        return u
+
+    def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
+        self.w = self.ms.shift(self.w)
+        if self._z is not None:
+            nu = self.ms.nu
+            self._z = np.concatenate([self._z[nu:], self._z[-nu:]])
+            self._y = None
+        self._prepare_qp()
+
+    # ------------------------------------------------------------------ the two phases
+    def _prepare_qp(self) -> None:
+        ms, ocp = self.ms, self.ocp
+        nx, nu, N = ms.nx, ms.nu, ms.N
+        xs, us = ms.unpack(self.w)
+        flat = np.asarray(self._eval(xs[:-1].T, us.T, self.p, xs[-1])).ravel()
+        Fk, Ak, Bk, Hk, gk, HN, gN = np.split(flat, np.cumsum(self._sizes)[:-1])
+        nz = nx + nu
+        # CasADi is column-major: a (r, c) block comes back as its transpose when reshaped row-major
+        A = Ak.reshape(N, nx, nx).transpose(0, 2, 1)  # (N, nx, nx)
+        B = Bk.reshape(N, nu, nx).transpose(0, 2, 1)  # (N, nx, nu)
+        c = Fk.reshape(N, nx) - xs[1:]  # defects (N, nx)
+        H = Hk.reshape(N, nz, nz).transpose(0, 2, 1) * self._disc[:, None, None]
+        g = gk.reshape(N, nz) * self._disc[:, None]
+        HN = HN.reshape(nx, nx).T * ocp.gamma**N
+        gN = gN * ocp.gamma**N
+        if hasattr(self, "_sparse") or self._fallback_hpipm:
+            if not hasattr(self, "_Jorder"):
+                self._build_sparse_pattern()
+            J = self._Jtemplate.copy()
+            J.data = np.concatenate([-np.concatenate([A, B], axis=2).reshape(-1), np.ones(N * nx)])[self._Jorder]
+            if not hasattr(self, "_Htemplate"):
+                # full dense blocks (explicit zeros kept): CSC data = each block's columns in order
+                self._Htemplate = sp.block_diag([np.ones((nz, nz))] * N + [np.ones((nx, nx))], format="csc")
+                self._Htemplate.sort_indices()
+                assert self._Htemplate.nnz == N * nz * nz + nx * nx
+            Hs = self._Htemplate.copy()
+            Hs.data = np.concatenate([H.transpose(0, 2, 1).reshape(-1), HN.T.reshape(-1)])
+            self._sp = (Hs, np.concatenate([*g, gN]), J, c.ravel())
+            if not self._fallback_hpipm:
+                return
+        # Condensing: dx_k = Phi_k dx0 + Gam_k dU + sig_k for k = 0..N
+        nU = N * nu
+        Phi = np.empty((N + 1, nx, nx))
+        Gam = np.zeros((N + 1, nx, nU))
+        sig = np.zeros((N + 1, nx))
+        Phi[0] = np.eye(nx)
+        for k in range(N):
+            Phi[k + 1] = A[k] @ Phi[k]
+            Gam[k + 1, :, : k * nu] = A[k] @ Gam[k, :, : k * nu]
+            Gam[k + 1, :, k * nu : (k + 1) * nu] = B[k]
+            sig[k + 1] = A[k] @ sig[k] + c[k]
+        Hxx = np.concatenate([H[:, :nx, :nx], HN[None]], axis=0)  # (N+1, nx, nx)
+        Hxu = H[:, :nx, nx:]  # (N, nx, nu)
+        gx = np.concatenate([g[:, :nx], gN[None]], axis=0)
+        G2 = Gam.reshape((N + 1) * nx, nU)
+        QG = np.matmul(Hxx, Gam).reshape((N + 1) * nx, nU)
+        QPhi = np.matmul(Hxx, Phi).reshape((N + 1) * nx, nx)
+        Qsig = np.matmul(Hxx, sig[:, :, None])[:, :, 0] + gx
+        Hc = G2.T @ QG
+        # cross terms u_k x_k of the stage costs (zero for the usual separate weights)
+        HuxT = Hxu.transpose(0, 2, 1)  # (N, nu, nx)
+        cross = np.matmul(HuxT, Gam[:N]).reshape(nU, nU)
+        cross_x0 = np.matmul(HuxT, Phi[:N]).reshape(nU, nx)
+        cross_s = np.matmul(HuxT, sig[:N, :, None]).reshape(nU)
+        Hc += cross + cross.T
+        idx = np.arange(N)[:, None, None] * nu
+        r = (idx + np.arange(nu)[None, :, None]).repeat(nu, axis=2)
+        Hc[r, r.transpose(0, 2, 1)] += H[:, nx:, nx:]
+        Hc = 0.5 * (Hc + Hc.T)
+        Hc[np.diag_indices(nU)] += 1e-10
+        self._Hc = Hc
+        self._gc0 = G2.T @ Qsig.reshape(-1) + g[:, nx:].reshape(-1) + cross_s
+        self._Gx0 = G2.T @ QPhi + cross_x0
+        # inequality rows: bounded states at nodes 1..N, then the controls
+        xs_b = xs[1:, self._bounded]  # (N, nb)
+        Cx = Gam[1:, self._bounded, :].reshape(-1, nU)
+        self._Cx_phi = Phi[1:, self._bounded, :].reshape(-1, nx)
+        self._Cx_sig = sig[1:, self._bounded].reshape(-1)
+        self._lx = (ocp.x_min[self._bounded] - xs_b).reshape(-1)
+        self._ux = (ocp.x_max[self._bounded] - xs_b).reshape(-1)
+        self._C = np.vstack([Cx, np.eye(nU)])
+        self._Cx = Cx
+        self._soft_C = None
+        self._lu = (ocp.u_min - us).reshape(-1)
+        self._uu = (ocp.u_max - us).reshape(-1)
+        self._Gam, self._Phi, self._sig = Gam, Phi, sig
+
+    def _feedback(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        if hasattr(self, "_sparse"):
+            return self._feedback_sparse(dx0)
+        g = self._gc0 + self._Gx0 @ dx0
+        off = self._Cx_phi @ dx0 + self._Cx_sig
+        soft = self.soft_mode == "always"
+        if not soft:
+            lo = np.concatenate([self._lx - off, self._lu])
+            hi = np.concatenate([self._ux - off, self._uu])
+            z, y, ok, status, it = self._qp.solve(self._Hc, g, self._C, lo, hi, self._z, self._y)
+            if not ok or not np.all(np.isfinite(z)):
+                self._qp.reset()
+                if self._fallback_hpipm:
+                    self._z = self._y = None
+                    ok2, status2, it2 = self._feedback_hpipm(dx0)
+                    self._soft_used, self._slack_max = False, 0.0
+                    self._used_fallback = ok2
+                    return ok2, f"{status}->hpipm:{status2}", it + it2
+                soft = self.soft_mode == "fallback"
+                if not soft:
+                    self._z = self._y = None
+                    return False, status, it
+        if soft:
+            z, y, ok, status, it = self._solve_soft(g, off)
+            if not ok or not np.all(np.isfinite(z)):
+                self._qp_soft.reset()
+                self._z = self._y = None
+                return False, status, it
+            self._soft_used = True
+            nU = self.ms.N * self.ms.nu
+            self._slack_max = float(np.max(z[nU:], initial=0.0))
+            z = z[:nU]
+            y = None
+        else:
+            self._soft_used = False
+            self._slack_max = 0.0
+        self._used_fallback = False
+        ms = self.ms
+        dX = self._Phi @ dx0 + self._Gam @ z + self._sig  # (N+1, nx)
+        if not np.all(np.isfinite(dX)) or np.max(np.abs(dX)) > self.max_step:
+            # a "solved" QP whose step leaves any sensible region: do not take it
+            self._qp.reset()
+            self._z = self._y = None
+            return False, "step_rejected", it
+        self._z, self._y = z, y
+        xs, us = ms.unpack(self.w)
+        self.w = ms.pack(xs + dX, us + z.reshape(ms.N, ms.nu))
+        return True, status, it
+
+    def _solve_soft(self, g, off):
+        """The condensed QP with slacks s >= 0 on the state bounds: l - s <= Cx dU + off <= u + s."""
+        nU = self.ms.N * self.ms.nu
+        Cx = self._Cx
+        ns = Cx.shape[0]
+        if self._soft_C is None:
+            I = np.eye(ns)
+            self._soft_C = np.block([[Cx, I], [Cx, -I], [np.eye(nU), np.zeros((nU, ns))], [np.zeros((ns, nU)), I]])
+            r2 = self.slack_weights[1]
+            Hs = np.zeros((nU + ns, nU + ns))
+            Hs[:nU, :nU] = self._Hc
+            Hs[nU:, nU:] = r2 * np.eye(ns)
+            self._soft_H = Hs
+        inf = np.full(ns, np.inf)
+        gs = np.concatenate([g, self.slack_weights[0] * np.ones(ns)])
+        lo = np.concatenate([self._lx - off, -inf, self._lu, np.zeros(ns)])
+        hi = np.concatenate([inf, self._ux - off, self._uu, inf])
+        z0 = None if self._z is None else np.concatenate([self._z[:nU], np.zeros(ns)])
+        return self._qp_soft.solve(self._soft_H, gs, self._soft_C, lo, hi, z0, None)
+
+    def _feedback_hpipm(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        ms = self.ms
+        Hs, gs, J, c = self._sp
+        lbw, ubw = ms.bounds(self.w[: ms.nx] + dx0)
+        x, ok, status, it = self._solve_hpipm(Hs, gs, J, c, lbw - self.w, ubw - self.w)
+        if not ok or not np.all(np.isfinite(x)) or np.max(np.abs(x)) > self.max_step:
+            return False, status if not ok else "step_rejected", it
+        self.w = self.w + x
+        return True, status, it
+
+    def _feedback_sparse(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        ms = self.ms
+        Hs, gs, J, c = self._sp
+        xs0 = self.w[: ms.nx] + dx0
+        lbw, ubw = ms.bounds(xs0)
+        if self._sparse == "hpipm":
+            x, ok, status, it = self._solve_hpipm(Hs, gs, J, c, lbw - self.w, ubw - self.w)
+        else:
+            Afull = sp.vstack([J, sp.eye(ms.nw, format="csc")], format="csc")
+            res = self._sparse.solve(
+                Hs, gs, Afull, np.concatenate([c, lbw - self.w]), np.concatenate([c, ubw - self.w])
+            )
+            x, ok, status, it = res.x, res.success, res.status, res.iterations
+            if not ok:
+                self._sparse.reset()
+        if not ok or not np.all(np.isfinite(x)) or np.max(np.abs(x)) > self.max_step:
+            return False, status if not ok else "step_rejected", it
+        self.w = self.w + x
+        return True, status, it
+
+    def _solve_hpipm(self, H, g, J, c, lbx, ubx):
+        ms = self.ms
+        nx, nu, N = ms.nx, ms.nu, ms.N
+        if self._hpipm is None:
+
+            def spars(M):
+                return ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
+
+            self._hp_sp = (spars(H), spars(J))
+            opts = {
+                "N": N,
+                "nx": [nx] * (N + 1),
+                "nu": [nu] * N + [0],
+                "ng": [0] * (N + 1),
+                "hpipm": {"iter_max": 100},
+                "error_on_fail": False,
+            }
+            self._hpipm = ca.conic("rti_hpipm", "hpipm", {"h": self._hp_sp[0], "a": self._hp_sp[1]}, opts)
+        big = 1e10  # HPIPM wants finite box bounds
+        r = self._hpipm(
+            h=ca.DM(self._hp_sp[0], H.data),
+            g=g,
+            a=ca.DM(self._hp_sp[1], J.data),
+            lba=c,
+            uba=c,
+            lbx=np.clip(lbx, -big, big),
+            ubx=np.clip(ubx, -big, big),
+        )
+        st = self._hpipm.stats()
+        return (
+            np.array(r["x"]).ravel(),
+            bool(st.get("success", False)),
+            str(st.get("return_status")),
+            int(st.get("iter_count", -1)),
+        )
+
+    def _build_sparse_pattern(self) -> None:
+        ms = self.ms
+        nx, nu, N = ms.nx, ms.nu, ms.N
+        rows, cols = [], []
+        for k in range(N):
+            base = k * (nx + nu)
+            for i in range(nx):
+                for j in range(nx + nu):
+                    rows.append(k * nx + i)
+                    cols.append(base + j)
+        for k in range(N):
+            nxt = (k + 1) * (nx + nu)
+            for i in range(nx):
+                rows.append(k * nx + i)
+                cols.append(nxt + i)
+        rows, cols = np.array(rows), np.array(cols)
+        # entry i of the value list lands at position p of the CSC data: remember the map
+        J = sp.csc_matrix((np.arange(len(rows), dtype=float) + 1, (rows, cols)), shape=(N * nx, ms.nw))
+        self._Jorder = (J.data - 1).astype(int)
+        self._Jtemplate = J

@@ -23,11 +23,14 @@ test: venv
 lint: venv
 	$(PY) -m ruff check .
 
-# The main job. Until the regret suite lands (issue: break-even study) it checks every model's
-# CasADi twin against Pinocchio and prints the result as JSON.
+# The main job. Until the regret suite lands (issue: break-even study) it runs the pieces that
+# exist: the models' twin check, the swing-up OC solution, and the RTI NMPC closed loop at a
+# friction the controller's model does not know; figures go to results/.
 run: venv
-	$(VENV)/bin/ocrl --help
 	$(VENV)/bin/ocrl models check
+	$(VENV)/bin/ocrl ocp swingup --plot results/swingup_oc.png
+	$(VENV)/bin/ocrl nmpc swingup --controller rti --plot results/swingup_rti_mu0.png
+	$(VENV)/bin/ocrl nmpc swingup --controller rti --mu 0.1 --plot results/swingup_rti_mu0.1_frozen.png
 
 bench: venv
 	$(PY) -m benchmarks.perf_models

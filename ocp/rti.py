@@ -216,8 +216,10 @@ class RealTimeIteration(ControllerBase):
         Hv, gv = ca.hessian(Vf, x)
         term = ca.Function("rti_term", [x], [ca.densify(Hv), ca.densify(gv)])
         lin_m, cost_m = lin.map(N), cost.map(N)
-        X, U, P = ca.SX.sym("X", nx, N), ca.SX.sym("U", nu, N), ca.SX.sym("P", ocp.np)
-        xN = ca.SX.sym("xN", nx)
+        # MX keeps the maps as loops (small generated code that compiles in seconds); SX would
+        # unroll all N intervals into one huge function.
+        X, U, P = ca.MX.sym("X", nx, N), ca.MX.sym("U", nu, N), ca.MX.sym("P", ocp.np)
+        xN = ca.MX.sym("xN", nx)
         Fk, Ak, Bk = lin_m(X, U, ca.repmat(P, 1, N))
         Hk, gk = cost_m(X, U)
         HN, gN = term(xN)

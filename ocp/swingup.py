@@ -20,15 +20,32 @@ def swingup_ocp(
     integrator: str = "rk4",
     substeps: int = 5,
     task: SwingUpTask = SWINGUP,
+    terminal: str = "stage",
 ) -> OCP:
     """The SPEC swing-up: x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5), V = 0.0005, gamma = 0.99,
     T = 5 s, T_s = 0.05 s, |s| <= 2.4 m, |F| <= 150 N, with the friction ``mu`` as parameter ``p``.
 
-    The objective is the trajectory cost (3.6) of the discrete trajectory.
+    ``terminal="stage"`` (default) makes the objective the trajectory cost (3.6) of the discrete
+    trajectory; ``terminal="lqr"`` uses the LQR cost-to-go ``x' P x`` of the upright equilibrium
+    (python-control, weights ``W dt`` and ``V dt``) instead, for shorter NMPC horizons.
     """
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"friction mu must be a finite number >= 0, got {mu!r}")
+    if terminal not in ("stage", "lqr"):
+        raise ValueError(f"terminal must be 'stage' or 'lqr', got {terminal!r}")
     system = models.get_system("cart_pendulum", s_max=task.s_max, f_max=task.f_max)
+    terminal_cost = "stage"
+    if terminal == "lqr":
+        import casadi as ca
+
+        from .lqr import LQRController
+
+        dt_ = task.dt if dt is None else dt
+        P = ca.DM(LQRController(system, task.W * dt_, task.V * dt_, dt_, p=[mu]).P)
+
+        def terminal_cost(x):
+            return ca.bilin(P, x, x)
+
     return OCP.from_system(
         system,
         horizon=task.horizon if horizon is None else horizon,
@@ -39,6 +56,7 @@ def swingup_ocp(
         p=[mu],
         integrator=integrator,
         substeps=substeps,
+        terminal_cost=terminal_cost,
     )
 
 
@@ -142,6 +160,8 @@ def run_nmpc_swingup(
         seed=seed,
     )
     out = res.to_dict()
+    # the contract lists both phases; ideal NMPC has no preparation phase (all work is feedback)
+    out["timing"].setdefault("preparation_ms", {"median": 0.0, "p95": 0.0, "max": 0.0})
     oc = solve_swingup(mu, horizon=duration if abs(duration / task.dt - round(duration / task.dt)) < 1e-9 else None)
     k = min(len(oc.u), len(res.u))
     xr = np.asarray(res.x)[: k + 1]

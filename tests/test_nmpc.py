@@ -129,3 +129,20 @@ def test_cli_nmpc_json_contract(capsys):
 def test_cli_nmpc_bad_input(capsys):
     assert main(["nmpc", "swingup", "--mu", "-1"]) == 2
     assert "--mu and --model-mu must be >= 0" in capsys.readouterr().err
+
+
+def test_lqr_terminal_cost_is_the_riccati_cost_to_go():
+    import casadi as ca
+    import control
+
+    from ocp.lqr import discretize, linearize
+
+    ocp = swingup_ocp(0.0, horizon=1.0, terminal="lqr")
+    cart = models.get_system("cart_pendulum")
+    Ad, Bd = discretize(*linearize(cart, np.zeros(4), np.zeros(1)), 0.05)
+    _, P, _ = control.dlqr(Ad, Bd, SWINGUP.W * 0.05, SWINGUP.V * 0.05)
+    x = np.array([0.1, -0.2, 0.3, 0.05])
+    assert float(ocp.terminal(ca.DM(x))) == pytest.approx(float(x @ P @ x), rel=1e-9)
+    # and a short-horizon RTI with it still balances from a tilt
+    out = simulate_closed_loop(cart, RealTimeIteration(ocp), np.array([0.0, 0.3, 0.0, 0.0]), 3.0, 0.05)
+    assert np.max(np.abs(out.x[-1])) < 0.05 and out.failures == 0

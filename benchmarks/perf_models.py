@@ -15,7 +15,6 @@ Usage: ``python -m benchmarks.perf_models [--systems ...] [--seconds S] [--out F
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import time
@@ -23,7 +22,7 @@ import time
 import numpy as np
 
 import models
-from benchmarks.provenance import provenance
+from benchmarks.provenance import emit_json, provenance
 
 
 def _rate(fn, n_items: int, seconds: float) -> float:
@@ -91,11 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     for name in args.systems:
         result["systems"][name] = bench_system(name, args.seconds, args.batch, args.seed, jit)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as fh:
-            fh.write(text + "\n")
+    emit_json(result, args.out)
     return 0
 
 

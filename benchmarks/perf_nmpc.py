@@ -36,7 +36,6 @@ Usage: ``python -m benchmarks.perf_nmpc [--repeats R] [--no-dompc] [--out FILE]`
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -48,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 import models
-from benchmarks.provenance import provenance
+from benchmarks.provenance import emit_json, provenance
 from ocp.closed_loop import r_squared, simulate_closed_loop
 from ocp.cost import trajectory_cost
 from ocp.rti import RTI_QP_BACKENDS
@@ -380,11 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     result["targets_met"] = met
     result["runtime_s"] = time.perf_counter() - t_start
 
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as fh:
-            fh.write(text + "\n")
+    emit_json(result, args.out)
     return 0
 
 

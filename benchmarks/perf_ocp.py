@@ -13,7 +13,6 @@ Usage: ``python -m benchmarks.perf_ocp [--repeats R] [--out FILE]``
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -22,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 import models
-from benchmarks.provenance import provenance
+from benchmarks.provenance import emit_json, provenance
 from ocp.guesses import interpolation_guess, solve_multistart
 from ocp.ipopt import IpoptSolver
 from ocp.sqp import SQPSolver
@@ -157,11 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             and abs(variants["default (ipopt codegen, multistart)"]["cost_minus_plain"]) < 1e-6
         ),
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as fh:
-            fh.write(text + "\n")
+    emit_json(result, args.out)
     return 0
 
 

@@ -9,7 +9,7 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
-__all__ = ["package_versions", "provenance"]
+__all__ = ["package_versions", "provenance", "emit_json"]
 
 _PACKAGES = (
     "ocrl",
@@ -62,3 +62,14 @@ def provenance(config: dict | None = None) -> dict:
         "git_commit": _git_commit(),
         "time_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
+
+
+def emit_json(result: dict, out: str | None = None) -> None:
+    """Print a benchmark's result as one JSON object and, if ``out`` is given, write it there too."""
+    import json
+
+    text = json.dumps(result, indent=2)
+    print(text)
+    if out:
+        with open(out, "w") as fh:
+            fh.write(text + "\n")

@@ -13,7 +13,7 @@ import pinocchio as pin
 from .plant import PlantOptions
 from .rbd import SymbolicRigidBody
 
-__all__ = ["System", "Actuation"]
+__all__ = ["System", "Actuation", "rk4_steps"]
 
 #: ``actuation(q, v, u, p, cat) -> tau``: generalized forces of the actuators and of the
 #: modelled (parametric) friction. Written with plain arithmetic so the same code serves
@@ -23,6 +23,17 @@ Actuation = Callable[..., object]
 
 def _ca_cat(items):
     return ca.vertcat(*items)
+
+
+def rk4_steps(ode: ca.Function, x, u, p, h: float, steps: int):
+    """``steps`` classical Runge-Kutta steps of length ``h`` of ``ode`` on CasADi symbols (control held)."""
+    for _ in range(steps):
+        k1 = ode(x, u, p)
+        k2 = ode(x + h / 2 * k1, u, p)
+        k3 = ode(x + h / 2 * k2, u, p)
+        k4 = ode(x + h * k3, u, p)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
 
 
 def _check_vector(name: str, value, n: int) -> np.ndarray:
@@ -149,14 +160,7 @@ class System:
         if dt <= 0 or substeps < 1:
             raise ValueError(f"need dt > 0 and substeps >= 1, got dt={dt}, substeps={substeps}")
         x, u, p = self.symbols
-        h = dt / substeps
-        xk = x
-        for _ in range(substeps):
-            k1 = self.ode(xk, u, p)
-            k2 = self.ode(xk + h / 2 * k1, u, p)
-            k3 = self.ode(xk + h / 2 * k2, u, p)
-            k4 = self.ode(xk + h * k3, u, p)
-            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = rk4_steps(self.ode, x, u, p, dt / substeps, substeps)
         return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
 
     def frame_position(self, frame: str) -> ca.Function:

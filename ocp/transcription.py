@@ -12,6 +12,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from models.system import rk4_steps
+
 from .problem import OCP
 
 __all__ = ["MultipleShooting"]
@@ -78,14 +80,7 @@ class MultipleShooting:
         ocp = self.ocp
         x, u, p = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu), ca.SX.sym("p", ocp.np)
         if ocp.integrator == "rk4":
-            h = ocp.dt / ocp.substeps
-            xk = x
-            for _ in range(ocp.substeps):
-                k1 = ocp.ode(xk, u, p)
-                k2 = ocp.ode(xk + h / 2 * k1, u, p)
-                k3 = ocp.ode(xk + h / 2 * k2, u, p)
-                k4 = ocp.ode(xk + h * k3, u, p)
-                xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            xk = rk4_steps(ocp.ode, x, u, p, ocp.dt / ocp.substeps, ocp.substeps)
             return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
         # CVODES for reference solutions (accurate, slower, not expandable to SX)
         up = ca.vertcat(u, p)

@@ -1,1 +1,5 @@
-"""State and parameter estimation: moving horizon estimation and Kalman-filter baselines (to come)."""
+"""State and parameter estimation: moving horizon estimation (Kalman-filter baselines to come)."""
+
+from .mhe import MHEResult, MovingHorizonEstimator
+
+__all__ = ["MovingHorizonEstimator", "MHEResult"]

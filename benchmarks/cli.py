@@ -119,7 +119,9 @@ def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be positive, got {args.duration}")
     if args.noise < 0:
         raise ValueError(f"--noise must be >= 0, got {args.noise}")
-    out = run_nmpc_swingup(args.controller, args.mu, args.model_mu, args.qp, args.duration, args.noise, args.seed)
+    out = run_nmpc_swingup(
+        args.controller, args.mu, args.model_mu, args.qp, args.duration, args.noise, args.seed, estimator=args.estimator
+    )
     if args.plot:
         import numpy as np
 
@@ -148,6 +150,11 @@ def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
             f"failures {out['failures']}, violations {out['violations']['total']}"
         )
         print("R2 vs OC: " + ", ".join(f"{k} {100 * v:.2f}%" for k, v in out["r2"].items()))
+        if "mu_hat" in out:
+            print(
+                f"mu_hat: after 1.5 s {out['mu_hat'][min(30, len(out['mu_hat']) - 1)]:.4f}, "
+                f"final {out['mu_hat'][-1]:.4f} (true {args.mu:g})"
+            )
         for phase, st in t.items():
             print(f"{phase}: median {st['median']:.3f}, p95 {st['p95']:.3f}, max {st['max']:.3f}")
     return 0
@@ -205,6 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_ns.add_argument("--duration", type=_finite_float, default=5.0)
     p_ns.add_argument("--noise", type=_finite_float, default=0.0, help="measurement noise std (all states)")
     p_ns.add_argument("--seed", type=int, default=0)
+    p_ns.add_argument(
+        "--estimator",
+        choices=["mhe", "ekf"],
+        default=None,
+        help="adaptive control: estimate mu on-line and feed it to the controller",
+    )
     p_ns.add_argument("--json", action="store_true")
     p_ns.add_argument("--plot", metavar="FILE")
     p_ns.set_defaults(func=_cmd_nmpc_swingup)

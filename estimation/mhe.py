@@ -6,10 +6,14 @@ Over the last ``N`` samples, with the applied controls fixed, the estimator solv
        + sum_i ||x_{i+1} - F(x_i, u_i, p)||^2_{Q^-1}``
 
 subject to bounds on the estimated parameters (friction ``mu >= 0``). The first two terms are
-the arrival cost: a prior on the window's first state and on the parameters, moved forward
-after every solve (the prior of the next window is this window's estimate of its second node,
-and the parameter estimate). Process noise ``Q`` may be zero for exact dynamics (then the
-defects are hard constraints). Measurements are the full state or the positions only.
+the arrival cost, a Gaussian prior on ``z_0 = [x_0; p]`` with a full covariance. Once the
+window slides, the prior is moved forward with an extended-Kalman step (Rao, Rawlings & Lee
+2003): mean = this window's estimate of its second node and of ``p``; covariance = the EKF
+prediction from node 0 (process noise plus a parameter random walk ``param_walk_std``) and its
+correction with the measurement of node 1. Without that, information about ``p`` gathered
+during excitation is forgotten and the estimate drifts while the system rests. Process noise
+may be zero for exact dynamics (then the defects are hard constraints). Measurements are the
+full state or the positions only.
 """
 
 from __future__ import annotations
@@ -76,6 +80,9 @@ class MovingHorizonEstimator:
         Initial parameter guess (default: ``system.p0``).
     substeps : int
         RK4 substeps per sample of the prediction model.
+    param_walk_std : float or array_like
+        Random-walk standard deviation of the parameters per sample in the arrival-cost update
+        (how fast old information about ``p`` is forgotten).
     mode : {"ideal", "rti"}
         ``"ideal"`` solves every window to convergence. ``"rti"`` is, for now, a cheap stand-in:
         three warm-started IPOPT iterations per sample (not yet the one-Gauss-Newton-step scheme).
@@ -97,6 +104,7 @@ class MovingHorizonEstimator:
         substeps: int = 2,
         mode: str = "ideal",
         max_iter: int = 100,
+        param_walk_std=1e-3,
     ) -> None:
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number, got {dt!r}")
@@ -134,7 +142,20 @@ class MovingHorizonEstimator:
         self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
         self.mode = mode
         self.max_iter = int(max_iter) if mode == "ideal" else 3
+        self.param_walk_std = _diag(param_walk_std, len(self.idx), "param_walk_std")
         self._F = system.rk4(self.dt, substeps)
+        # augmented map z = [x; p_est] -> (z+, dz+/dz) for the arrival-cost update
+        npe = len(self.idx)
+        z, u = ca.SX.sym("z", nx + npe), ca.SX.sym("u", system.nu)
+        pf = ca.SX.sym("pf", system.np)
+        ent = [pf[i] for i in range(system.np)]
+        for j, i in enumerate(self.idx):
+            ent[i] = z[nx + j]
+        fz = ca.vertcat(self._F(z[:nx], u, ca.vertcat(*ent)), z[nx:])
+        self._fz = ca.Function("mhe_fz", [z, u, pf], [ca.jacobian(fz, z)])
+        self._H = np.eye(nx + npe)[: self.ny]
+        self._Qz = np.diag(np.concatenate([np.maximum(self.process_std, 1e-6), self.param_walk_std]) ** 2)
+        self._R = np.diag(self.meas_std**2)
         self._solvers: dict[int, ca.Function] = {}
         self.reset()
 
@@ -149,6 +170,7 @@ class MovingHorizonEstimator:
         self.p_prior = self.p_hat.copy()
         self.x_prior = None if x0 is None else self.system.check_state(x0).copy()
         self.x_hat = self.x_prior
+        self.P_arrival = np.diag(np.concatenate([self.prior_state_std, np.maximum(self.prior_param_std, 1e-12)]) ** 2)
         self._w = None
         self.failures = 0
 
@@ -171,6 +193,7 @@ class MovingHorizonEstimator:
         Y = ca.MX.sym("Y", self.ny, n + 1)
         U = ca.MX.sym("U", sys_.nu, max(n, 1))
         xbar, pbar = ca.MX.sym("xbar", nx), ca.MX.sym("pbar", npe)
+        Lz = ca.MX.sym("Lz", nx + npe, nx + npe)  # arrival cost ||Lz (z0 - zbar)||^2, Lz'Lz = P^-1
         pfix = ca.MX.sym("pfix", npf)
         entries = [pfix[i] for i in range(npf)]
         for j, i in enumerate(self.idx):
@@ -179,8 +202,7 @@ class MovingHorizonEstimator:
         h = X if self.measure == "state" else X[: sys_.nq, :]
         r_y = (Y - h) / ca.DM(self.meas_std)
         J = ca.sumsqr(r_y)
-        J += ca.sumsqr((X[:, 0] - xbar) / ca.DM(self.prior_state_std))
-        J += ca.sumsqr((pe - pbar) / ca.DM(np.maximum(self.prior_param_std, 1e-12)))
+        J += ca.sumsqr(ca.mtimes(Lz, ca.vertcat(X[:, 0], pe) - ca.vertcat(xbar, pbar)))
         g = []
         if n > 0:
             Xn = self._F.map(n)(X[:, :-1], U[:, :n], ca.repmat(p, 1, n))
@@ -192,7 +214,7 @@ class MovingHorizonEstimator:
             if hard:
                 g.append(ca.vec(defect[hard, :]))
         w = ca.vertcat(ca.vec(X), pe)
-        prm = ca.vertcat(ca.vec(Y), ca.vec(U), xbar, pbar, pfix)
+        prm = ca.vertcat(ca.vec(Y), ca.vec(U), xbar, pbar, ca.vec(Lz), pfix)
         nlp = {"x": w, "f": J, "g": ca.vertcat(*g) if g else ca.MX(0, 1), "p": prm}
         opts = {
             "ipopt.print_level": 0,
@@ -229,7 +251,9 @@ class MovingHorizonEstimator:
         nx = self.system.nx
         Y = np.array(self.ys).T
         U = np.array(self.us).T if n > 0 else np.zeros((self.system.nu, 1))
-        prm = np.concatenate([Y.T.ravel(), U.T.ravel(), self.x_prior, self.p_prior, self.p_full])
+        Pinv = np.linalg.inv(self.P_arrival)
+        Lz = np.linalg.cholesky(0.5 * (Pinv + Pinv.T)).T  # upper: Lz' Lz = P^-1
+        prm = np.concatenate([Y.T.ravel(), U.T.ravel(), self.x_prior, self.p_prior, Lz.ravel(order="F"), self.p_full])
         # initial guess: the previous window's estimate shifted, else the prior propagated
         if self._w is not None and self._w_n == n:
             Xg = self._w[: nx * (n + 1)].reshape(n + 1, nx)
@@ -252,7 +276,15 @@ class MovingHorizonEstimator:
             self.x_hat, self.p_hat = X[-1].copy(), w[nx * (n + 1) :].copy()
             self._w, self._w_n = w, n
             if len(self.ys) == self.N + 1:
-                # arrival cost moves forward: prior of the next window's first node and of p
+                # arrival cost moves forward by one EKF step from node 0 to node 1
+                pf = self.p_full.copy()
+                pf[self.idx] = self.p_hat
+                A = np.array(self._fz(np.concatenate([X[0], self.p_hat]), self.us[0], pf))
+                Pm = A @ self.P_arrival @ A.T + self._Qz
+                S = self._H @ Pm @ self._H.T + self._R
+                K = np.linalg.solve(S, self._H @ Pm).T
+                P = (np.eye(len(Pm)) - K @ self._H) @ Pm
+                self.P_arrival = 0.5 * (P + P.T) + 1e-15 * np.eye(len(P))
                 self.x_prior, self.p_prior = X[1].copy(), self.p_hat.copy()
         else:
             self.failures += 1  # keep the previous estimate, counted

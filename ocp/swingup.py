@@ -130,11 +130,15 @@ def run_nmpc_swingup(
     noise: float = 0.0,
     seed: int = 0,
     horizon: float | None = None,
+    estimator: str | None = None,
 ) -> dict:
     """Closed loop of an NMPC controller on the cart-pendulum plant with friction ``mu``.
 
     The controller's model has friction ``model_mu`` (default 0: the frozen ideal model of the
-    thesis). Returns the closed-loop record (``ClosedLoopResult.to_dict()``) plus ``regret``
+    thesis). With ``estimator="mhe"`` or ``"ekf"`` the controller is adaptive (the thesis's
+    *-adapt): the estimate of ``mu`` (starting from ``model_mu``) is handed to it every sample,
+    and the result adds ``mu_hat`` (per sample) and ``estimator_ms`` {median, p95, max}.
+    Returns the closed-loop record (``ClosedLoopResult.to_dict()``) plus ``regret``
     against OC re-solved with the true ``mu``, ``r2`` (per component, vs the OC trajectory, over
     the common horizon) and the OC cost.
     """
@@ -147,6 +151,21 @@ def run_nmpc_swingup(
     task = SWINGUP
     system = models.get_system("cart_pendulum")
     ctrl = nmpc_controller(controller, model_mu, qp, horizon)
+    if estimator is not None:
+        from estimation.adaptive import AdaptiveController
+        from estimation.kalman import ExtendedKalmanEstimator
+        from estimation.mhe import MovingHorizonEstimator
+
+        std = max(noise, 1e-3)
+        if estimator == "mhe":
+            est = MovingHorizonEstimator(
+                system, task.dt, horizon=20, meas_std=std, prior_param_std=1.0, p_init=[model_mu]
+            )
+        elif estimator == "ekf":
+            est = ExtendedKalmanEstimator(system, task.dt, meas_std=std, param_std=3e-3, p_init=[model_mu])
+        else:
+            raise ValueError(f"unknown estimator {estimator!r}; choose 'mhe' or 'ekf'")
+        ctrl = AdaptiveController(ctrl, est)
     res = simulate_closed_loop(
         system,
         ctrl,
@@ -184,6 +203,10 @@ def run_nmpc_swingup(
                 )
             ),
             "init_time_s": getattr(ctrl, "init_time_s", None),
+            "estimator": estimator,
         }
     )
+    if estimator is not None:
+        out["mu_hat"] = [st["p_hat"][0] for st in res.stats]
+        out["estimator_ms"] = out["timing"].get("estimator_ms")
     return out

@@ -1,0 +1,130 @@
+"""Kalman-filter baselines (filterpy) on the state augmented with the estimated parameters."""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from models.system import System
+
+from .mhe import MHEResult, _diag
+
+__all__ = ["ExtendedKalmanEstimator"]
+
+
+class _EKF(ExtendedKalmanFilter):
+    """filterpy's EKF with a nonlinear prediction ``x+ = f(x, u)`` (filterpy predicts linearly)."""
+
+    def __init__(self, dim_x: int, dim_z: int, f) -> None:
+        super().__init__(dim_x, dim_z)
+        self._f = f
+        self._u = None
+
+    def predict_x(self, u=0):  # noqa: D401 - filterpy's hook
+        z_next, F = self._f(self.x, self._u)
+        self.F = np.array(F)
+        self.x = np.array(z_next).reshape(-1)
+
+
+class ExtendedKalmanEstimator:
+    """EKF of ``[x; p_estimated]`` with a random-walk parameter model; same ``update`` API as MHE.
+
+    The prediction and its Jacobian come from the system's CasADi RK4 interval map (built once).
+    """
+
+    def __init__(
+        self,
+        system: System,
+        dt: float,
+        estimate=("mu",),
+        measure: str = "state",
+        meas_std=1e-3,
+        process_std=1e-4,
+        param_std=1e-3,
+        prior_state_std=0.1,
+        prior_param_std=0.1,
+        p_init=None,
+        substeps: int = 2,
+    ) -> None:
+        unknown = [n for n in estimate if n not in system.param_names]
+        if unknown:
+            raise ValueError(
+                f"{system.name} has no parameter(s) {unknown}; its parameters are {list(system.param_names)}"
+            )
+        if measure not in ("state", "positions"):
+            raise ValueError(f"measure must be 'state' or 'positions', got {measure!r}")
+        self.system, self.dt, self.measure = system, float(dt), measure
+        self.idx = [system.param_names.index(n) for n in estimate]
+        nx, npe = system.nx, len(self.idx)
+        self.ny = nx if measure == "state" else system.nq
+        self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
+        F = system.rk4(self.dt, substeps)
+        z, u = ca.SX.sym("z", nx + npe), ca.SX.sym("u", system.nu)
+        entries = [ca.SX(v) for v in self.p_full]
+        for j, i in enumerate(self.idx):
+            entries[i] = z[nx + j]
+        f = ca.vertcat(F(z[:nx], u, ca.vertcat(*entries)), z[nx:])
+        self._fz = ca.Function("ekf_f", [z, u], [f, ca.jacobian(f, z)])
+        self.H = np.eye(nx + npe)[: self.ny]
+        self.R = np.diag(_diag(meas_std, self.ny, "meas_std") ** 2)
+        self.Q = np.diag(
+            np.concatenate([_diag(process_std, nx, "process_std"), _diag(param_std, npe, "param_std")]) ** 2
+        )
+        self.P0 = np.diag(
+            np.concatenate(
+                [_diag(prior_state_std, nx, "prior_state_std"), _diag(prior_param_std, npe, "prior_param_std")]
+            )
+            ** 2
+        )
+        self.reset()
+
+    def reset(self, x0=None, p0=None) -> None:
+        """Start again from the prior (state ``x0``: the first measurement by default)."""
+        self.kf = _EKF(self.system.nx + len(self.idx), self.ny, self._fz)
+        self.kf.P = self.P0.copy()
+        self.kf.Q, self.kf.R = self.Q, self.R
+        self._x0 = None if x0 is None else self.system.check_state(x0)
+        self._started = False
+        if p0 is not None:
+            self.p_full = self.system.check_params(p0).copy()
+        self.p_hat = self.p_full[self.idx].copy()
+        self.failures = 0
+
+    def update(self, y, u_prev=None) -> MHEResult:
+        """Predict with ``u_prev`` (skipped for the first measurement), then correct with ``y``."""
+        y = np.asarray(y, float).reshape(-1)
+        if y.shape != (self.ny,) or not np.all(np.isfinite(y)):
+            raise ValueError(f"measurement y must be {self.ny} finite numbers ({self.measure}), got {y}")
+        nx = self.system.nx
+        t0 = time.perf_counter()
+        if not self._started:
+            x0 = np.zeros(nx) if self._x0 is None else self._x0.copy()
+            if self._x0 is None:
+                x0[: self.ny] = y
+            self.kf.x = np.concatenate([x0, self.p_hat])
+            self._started = True
+        else:
+            if u_prev is None:
+                raise ValueError("update() needs u_prev, the control applied since the previous measurement")
+            self.kf._u = self.system.check_control(u_prev)
+            self.kf.predict()
+        H = self.H
+        self.kf.update(y, HJacobian=lambda _x: H, Hx=lambda x: H @ x)
+        dt_ms = 1e3 * (time.perf_counter() - t0)
+        ok = bool(np.all(np.isfinite(self.kf.x)))
+        if not ok:
+            self.failures += 1
+        self.p_hat = self.kf.x[nx:].copy()
+        self.p_full[self.idx] = self.p_hat
+        return MHEResult(self.kf.x[:nx].copy(), self.p_hat.copy(), ok, "ok" if ok else "nonfinite", 1, dt_ms, 1)
+
+    @property
+    def x_hat(self) -> np.ndarray:
+        return self.kf.x[: self.system.nx].copy()
+
+    @property
+    def p(self) -> np.ndarray:
+        return self.p_full.copy()

@@ -83,6 +83,9 @@ class MovingHorizonEstimator:
     param_walk_std : float or array_like
         Random-walk standard deviation of the parameters per sample in the arrival-cost update
         (how fast old information about ``p`` is forgotten).
+    codegen : bool or "auto"
+        Compile the full-window NLP to C (cached on disk, see :mod:`ocp.codegen`); the shorter
+        windows of the first samples use CasADi's virtual machine.
     mode : {"ideal", "rti"}
         ``"ideal"`` solves every window to convergence. ``"rti"`` is, for now, a cheap stand-in:
         three warm-started IPOPT iterations per sample (not yet the one-Gauss-Newton-step scheme).
@@ -105,6 +108,7 @@ class MovingHorizonEstimator:
         mode: str = "ideal",
         max_iter: int = 100,
         param_walk_std=1e-3,
+        codegen: bool | str = "auto",
     ) -> None:
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number, got {dt!r}")
@@ -143,6 +147,9 @@ class MovingHorizonEstimator:
         self.mode = mode
         self.max_iter = int(max_iter) if mode == "ideal" else 3
         self.param_walk_std = _diag(param_walk_std, len(self.idx), "param_walk_std")
+        from ocp.codegen import codegen_enabled
+
+        self.codegen = codegen_enabled(codegen)
         self._F = system.rk4(self.dt, substeps)
         # augmented map z = [x; p_est] -> (z+, dz+/dz) for the arrival-cost update
         npe = len(self.idx)
@@ -226,7 +233,12 @@ class MovingHorizonEstimator:
         }
         if self.mode == "rti":
             opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4})
-        self._solvers[n] = ca.nlpsol(f"mhe_{n}", "ipopt", nlp, opts)
+        if n == self.N and self.codegen:
+            from ocp.codegen import compile_nlpsol
+
+            self._solvers[n] = compile_nlpsol(f"mhe_{n}", "ipopt", nlp, opts, tag="mhe")
+        else:
+            self._solvers[n] = ca.nlpsol(f"mhe_{n}", "ipopt", nlp, opts)
         return self._solvers[n]
 
     # ------------------------------------------------------------------ update

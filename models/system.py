@@ -25,8 +25,11 @@ def _ca_cat(items):
     return ca.vertcat(*items)
 
 
-def rk4_steps(ode: ca.Function, x, u, p, h: float, steps: int):
-    """``steps`` classical Runge-Kutta steps of length ``h`` of ``ode`` on CasADi symbols (control held)."""
+def rk4_steps(ode, x, u, p, h: float, steps: int):
+    """``steps`` classical Runge-Kutta steps of length ``h`` of ``ode(x, u, p)`` (control held).
+
+    Works on CasADi symbols (``ode`` a ``casadi.Function``) and on NumPy arrays (any callable).
+    """
     for _ in range(steps):
         k1 = ode(x, u, p)
         k2 = ode(x + h / 2 * k1, u, p)
@@ -301,14 +304,7 @@ class System:
             return x
         if options.method == "rk4":
             n = options.substeps or max(1, int(np.ceil(T / self.substep - 1e-9)))
-            h = T / n
-            for _ in range(n):
-                k1 = rhs(x, u, p)
-                k2 = rhs(x + h / 2 * k1, u, p)
-                k3 = rhs(x + h / 2 * k2, u, p)
-                k4 = rhs(x + h * k3, u, p)
-                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            return x
+            return rk4_steps(rhs, x, u, p, T / n, n)
         from scipy.integrate import solve_ivp
 
         sol = solve_ivp(

@@ -29,6 +29,13 @@ def test_adaptive_regret_is_nearly_flat_in_mu():
     assert max(regrets) < 0.1
 
 
+def test_adaptive_ideal_nmpc():
+    frozen = run_nmpc_swingup("inmpc", mu=0.1)
+    adapt = run_nmpc_swingup("inmpc", mu=0.1, estimator="ekf", noise=1e-3)
+    assert adapt["regret"] < 0.1 < frozen["regret"]
+    assert adapt["failures"] == 0
+
+
 def test_mhe_is_no_worse_than_the_ekf_on_the_same_noisy_data():
     cart = models.get_system("cart_pendulum")
     errs = {"mhe": [], "ekf": []}

@@ -13,19 +13,20 @@ def cart():
     return models.get_system("cart_pendulum")
 
 
-def _run(cart, mu, measure="state", steps=30, seed=0, std=1e-3):
+def _run(cart, mu, measure="state", steps=30, seed=0, std=1e-3, noise=None):
     """Drive the true plant with the OC swing-up controls (rich excitation) and estimate mu."""
     rng = np.random.default_rng(seed)
+    noise = std if noise is None else noise
     oc = solve_swingup(mu)
     est = MovingHorizonEstimator(
         cart, 0.05, horizon=20, estimate=("mu",), measure=measure, meas_std=std, p_init=[0.1], prior_param_std=1.0
     )
     ny = 4 if measure == "state" else 2
     x = oc.x[0].copy()
-    r = est.update(x[:ny] + rng.normal(0, std, ny))
+    r = est.update(x[:ny] + rng.normal(0, noise, ny))
     for k in range(steps):
         x = cart.simulate(x, oc.u[k], 0.05, p=[mu])
-        r = est.update(x[:ny] + rng.normal(0, std, ny), oc.u[k])
+        r = est.update(x[:ny] + rng.normal(0, noise, ny), oc.u[k])
     return est, r, x
 
 
@@ -38,6 +39,12 @@ def test_mhe_estimate_converges_to_the_true_friction(cart, mu, measure):
     assert r.p_hat[0] >= -1e-8  # the bound mu >= 0 holds
     assert np.max(np.abs(r.x_hat - x)) < 0.02  # and the state estimate tracks the plant
     assert r.window == 20
+
+
+@pytest.mark.parametrize("mu", [0.05, 0.15])
+def test_mhe_converges_without_measurement_noise(cart, mu):
+    _, r, _ = _run(cart, mu, noise=0.0)
+    assert abs(r.p_hat[0] - mu) <= max(0.1 * mu, 0.005)
 
 
 def test_window_grows_then_slides(cart):

@@ -5,7 +5,8 @@ plant with friction ``mu``, full-state measurements with noise ``--noise``):
 
 * ``mhe_ideal`` - the moving horizon estimator solved to convergence every sample;
 * ``mhe_rti`` - its cheap real-time stand-in (three warm-started IPOPT iterations per sample);
-* ``ekf`` - the filterpy EKF on the augmented state (the baseline the ratios refer to).
+* ``ekf`` - the filterpy EKF on the augmented state (the baseline the ratios refer to);
+* ``ukf`` - the filterpy UKF on the same augmented state.
 
 Reports per-sample time (median, p95), the friction error after 1.5 s and at the end, and the
 ratio of each variant's median time to the EKF's. Target (issue): real-time MHE <= 5 ms.
@@ -22,7 +23,7 @@ import numpy as np
 
 import models
 from benchmarks.provenance import emit_json, provenance
-from estimation.kalman import ExtendedKalmanEstimator
+from estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
 from estimation.mhe import MovingHorizonEstimator
 from ocp.swingup import solve_swingup
 
@@ -52,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             cart, 0.05, horizon=args.window, meas_std=std, prior_param_std=1.0, p_init=[0.0], mode="rti"
         ),
         "ekf": lambda: ExtendedKalmanEstimator(cart, 0.05, meas_std=std, param_std=3e-3, p_init=[0.0]),
+        "ukf": lambda: UnscentedKalmanEstimator(cart, 0.05, meas_std=std, param_std=3e-3, p_init=[0.0]),
     }
     variants = {}
     for name, factory in make.items():

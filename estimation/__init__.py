@@ -1,5 +1,13 @@
-"""State and parameter estimation: moving horizon estimation (Kalman-filter baselines to come)."""
+"""State and parameter estimation: moving horizon estimation, EKF/UKF baselines, adaptive control."""
 
+from .adaptive import AdaptiveController
+from .kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
 from .mhe import MHEResult, MovingHorizonEstimator
 
-__all__ = ["MovingHorizonEstimator", "MHEResult"]
+__all__ = [
+    "MovingHorizonEstimator",
+    "MHEResult",
+    "ExtendedKalmanEstimator",
+    "UnscentedKalmanEstimator",
+    "AdaptiveController",
+]

@@ -12,7 +12,7 @@ from models.system import System
 
 from .mhe import MHEResult, _diag
 
-__all__ = ["ExtendedKalmanEstimator"]
+__all__ = ["ExtendedKalmanEstimator", "UnscentedKalmanEstimator"]
 
 
 class _EKF(ExtendedKalmanFilter):
@@ -128,3 +128,69 @@ class ExtendedKalmanEstimator:
     @property
     def p(self) -> np.ndarray:
         return self.p_full.copy()
+
+
+class UnscentedKalmanEstimator(ExtendedKalmanEstimator):
+    """UKF (filterpy, Merwe scaled sigma points) of ``[x; p_estimated]``; same API as the EKF.
+
+    The sigma points are propagated through the same CasADi RK4 interval map; the estimated
+    parameters follow a random walk.
+    """
+
+    def __init__(self, *args, alpha: float = 1e-3, beta: float = 2.0, kappa: float = 0.0, **kwargs) -> None:
+        self._sigma = (alpha, beta, kappa)
+        super().__init__(*args, **kwargs)
+        nx = self.system.nx
+        z, u = ca.SX.sym("z", nx + len(self.idx)), ca.SX.sym("u", self.system.nu)
+        self._fz_only = ca.Function("ukf_f", [z, u], [self._fz(z, u)[0]])
+
+    def reset(self, x0=None, p0=None) -> None:
+        from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+        n = self.system.nx + len(self.idx)
+        alpha, beta, kappa = self._sigma
+        pts = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
+        H = self.H
+        self._u = np.zeros(self.system.nu)
+        self.kf = UnscentedKalmanFilter(
+            dim_x=n,
+            dim_z=self.ny,
+            dt=self.dt,
+            points=pts,
+            fx=lambda zz, dt: np.array(self._fz_only(zz, self._u)).ravel(),
+            hx=lambda zz: H @ zz,
+        )
+        self.kf.P = self.P0.copy()
+        self.kf.Q, self.kf.R = self.Q, self.R
+        self._x0 = None if x0 is None else self.system.check_state(x0)
+        self._started = False
+        if p0 is not None:
+            self.p_full = self.system.check_params(p0).copy()
+        self.p_hat = self.p_full[self.idx].copy()
+        self.failures = 0
+
+    def update(self, y, u_prev=None) -> MHEResult:
+        y = np.asarray(y, float).reshape(-1)
+        if y.shape != (self.ny,) or not np.all(np.isfinite(y)):
+            raise ValueError(f"measurement y must be {self.ny} finite numbers ({self.measure}), got {y}")
+        nx = self.system.nx
+        t0 = time.perf_counter()
+        if not self._started:
+            x0 = np.zeros(nx) if self._x0 is None else self._x0.copy()
+            if self._x0 is None:
+                x0[: self.ny] = y
+            self.kf.x = np.concatenate([x0, self.p_hat])
+            self._started = True
+        else:
+            if u_prev is None:
+                raise ValueError("update() needs u_prev, the control applied since the previous measurement")
+            self._u = self.system.check_control(u_prev)
+            self.kf.predict()
+        self.kf.update(y)
+        dt_ms = 1e3 * (time.perf_counter() - t0)
+        ok = bool(np.all(np.isfinite(self.kf.x)))
+        if not ok:
+            self.failures += 1
+        self.p_hat = self.kf.x[nx:].copy()
+        self.p_full[self.idx] = self.p_hat
+        return MHEResult(self.kf.x[:nx].copy(), self.p_hat.copy(), ok, "ok" if ok else "nonfinite", 1, dt_ms, 1)

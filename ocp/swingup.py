@@ -135,7 +135,7 @@ def run_nmpc_swingup(
     """Closed loop of an NMPC controller on the cart-pendulum plant with friction ``mu``.
 
     The controller's model has friction ``model_mu`` (default 0: the frozen ideal model of the
-    thesis). With ``estimator="mhe"`` or ``"ekf"`` the controller is adaptive (the thesis's
+    thesis). With ``estimator="mhe"``, ``"ekf"`` or ``"ukf"`` the controller is adaptive (the thesis's
     *-adapt): the estimate of ``mu`` (starting from ``model_mu``) is handed to it every sample,
     and the result adds ``mu_hat`` (per sample) and ``estimator_ms`` {median, p95, max}.
     Returns the closed-loop record (``ClosedLoopResult.to_dict()``) plus ``regret``
@@ -153,7 +153,7 @@ def run_nmpc_swingup(
     ctrl = nmpc_controller(controller, model_mu, qp, horizon)
     if estimator is not None:
         from estimation.adaptive import AdaptiveController
-        from estimation.kalman import ExtendedKalmanEstimator
+        from estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
         from estimation.mhe import MovingHorizonEstimator
 
         std = max(noise, 1e-3)
@@ -161,10 +161,11 @@ def run_nmpc_swingup(
             est = MovingHorizonEstimator(
                 system, task.dt, horizon=20, meas_std=std, prior_param_std=1.0, p_init=[model_mu]
             )
-        elif estimator == "ekf":
-            est = ExtendedKalmanEstimator(system, task.dt, meas_std=std, param_std=3e-3, p_init=[model_mu])
+        elif estimator in ("ekf", "ukf"):
+            cls = ExtendedKalmanEstimator if estimator == "ekf" else UnscentedKalmanEstimator
+            est = cls(system, task.dt, meas_std=std, param_std=3e-3, p_init=[model_mu])
         else:
-            raise ValueError(f"unknown estimator {estimator!r}; choose 'mhe' or 'ekf'")
+            raise ValueError(f"unknown estimator {estimator!r}; choose 'mhe', 'ekf' or 'ukf'")
         ctrl = AdaptiveController(ctrl, est)
     res = simulate_closed_loop(
         system,

@@ -59,6 +59,12 @@ def test_mhe_is_no_worse_than_the_ekf_on_the_same_noisy_data():
     assert max(errs["ekf"]) < 0.02  # the baseline itself works
 
 
+def test_ukf_estimates_the_friction_and_drives_an_adaptive_loop():
+    out = run_nmpc_swingup("rti", mu=0.1, qp="hpipm", estimator="ukf", noise=1e-3)
+    assert abs(out["mu_hat"][30] - 0.1) < 0.01 and abs(out["mu_hat"][-1] - 0.1) < 0.01
+    assert out["regret"] < 0.1 and out["failures"] == 0
+
+
 def test_ekf_bad_input():
     cart = models.get_system("cart_pendulum")
     with pytest.raises(ValueError, match=r"no parameter\(s\) \['m'\]"):

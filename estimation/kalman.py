@@ -81,9 +81,20 @@ class ExtendedKalmanEstimator:
         )
         self.reset()
 
+    def _make_filter(self):
+        return _EKF(self.system.nx + len(self.idx), self.ny, self._fz)
+
+    def _predict(self, u: np.ndarray) -> None:
+        self.kf._u = u
+        self.kf.predict()
+
+    def _correct(self, y: np.ndarray) -> None:
+        H = self.H
+        self.kf.update(y, HJacobian=lambda _x: H, Hx=lambda x: H @ x)
+
     def reset(self, x0=None, p0=None) -> None:
         """Start again from the prior (state ``x0``: the first measurement by default)."""
-        self.kf = _EKF(self.system.nx + len(self.idx), self.ny, self._fz)
+        self.kf = self._make_filter()
         self.kf.P = self.P0.copy()
         self.kf.Q, self.kf.R = self.Q, self.R
         self._x0 = None if x0 is None else self.system.check_state(x0)
@@ -109,10 +120,8 @@ class ExtendedKalmanEstimator:
         else:
             if u_prev is None:
                 raise ValueError("update() needs u_prev, the control applied since the previous measurement")
-            self.kf._u = self.system.check_control(u_prev)
-            self.kf.predict()
-        H = self.H
-        self.kf.update(y, HJacobian=lambda _x: H, Hx=lambda x: H @ x)
+            self._predict(self.system.check_control(u_prev))
+        self._correct(y)
         dt_ms = 1e3 * (time.perf_counter() - t0)
         ok = bool(np.all(np.isfinite(self.kf.x)))
         if not ok:
@@ -139,20 +148,21 @@ class UnscentedKalmanEstimator(ExtendedKalmanEstimator):
 
     def __init__(self, *args, alpha: float = 1e-3, beta: float = 2.0, kappa: float = 0.0, **kwargs) -> None:
         self._sigma = (alpha, beta, kappa)
+        self._fz_only = None
         super().__init__(*args, **kwargs)
-        nx = self.system.nx
-        z, u = ca.SX.sym("z", nx + len(self.idx)), ca.SX.sym("u", self.system.nu)
-        self._fz_only = ca.Function("ukf_f", [z, u], [self._fz(z, u)[0]])
 
-    def reset(self, x0=None, p0=None) -> None:
+    def _make_filter(self):
         from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
         n = self.system.nx + len(self.idx)
+        if self._fz_only is None:  # the prediction alone (no Jacobian) for the sigma points
+            z, u = ca.SX.sym("z", n), ca.SX.sym("u", self.system.nu)
+            self._fz_only = ca.Function("ukf_f", [z, u], [self._fz(z, u)[0]])
         alpha, beta, kappa = self._sigma
         pts = MerweScaledSigmaPoints(n, alpha=alpha, beta=beta, kappa=kappa)
         H = self.H
         self._u = np.zeros(self.system.nu)
-        self.kf = UnscentedKalmanFilter(
+        return UnscentedKalmanFilter(
             dim_x=n,
             dim_z=self.ny,
             dt=self.dt,
@@ -160,37 +170,10 @@ class UnscentedKalmanEstimator(ExtendedKalmanEstimator):
             fx=lambda zz, dt: np.array(self._fz_only(zz, self._u)).ravel(),
             hx=lambda zz: H @ zz,
         )
-        self.kf.P = self.P0.copy()
-        self.kf.Q, self.kf.R = self.Q, self.R
-        self._x0 = None if x0 is None else self.system.check_state(x0)
-        self._started = False
-        if p0 is not None:
-            self.p_full = self.system.check_params(p0).copy()
-        self.p_hat = self.p_full[self.idx].copy()
-        self.failures = 0
 
-    def update(self, y, u_prev=None) -> MHEResult:
-        y = np.asarray(y, float).reshape(-1)
-        if y.shape != (self.ny,) or not np.all(np.isfinite(y)):
-            raise ValueError(f"measurement y must be {self.ny} finite numbers ({self.measure}), got {y}")
-        nx = self.system.nx
-        t0 = time.perf_counter()
-        if not self._started:
-            x0 = np.zeros(nx) if self._x0 is None else self._x0.copy()
-            if self._x0 is None:
-                x0[: self.ny] = y
-            self.kf.x = np.concatenate([x0, self.p_hat])
-            self._started = True
-        else:
-            if u_prev is None:
-                raise ValueError("update() needs u_prev, the control applied since the previous measurement")
-            self._u = self.system.check_control(u_prev)
-            self.kf.predict()
+    def _predict(self, u: np.ndarray) -> None:
+        self._u = u
+        self.kf.predict()
+
+    def _correct(self, y: np.ndarray) -> None:
         self.kf.update(y)
-        dt_ms = 1e3 * (time.perf_counter() - t0)
-        ok = bool(np.all(np.isfinite(self.kf.x)))
-        if not ok:
-            self.failures += 1
-        self.p_hat = self.kf.x[nx:].copy()
-        self.p_full[self.idx] = self.p_hat
-        return MHEResult(self.kf.x[:nx].copy(), self.p_hat.copy(), ok, "ok" if ok else "nonfinite", 1, dt_ms, 1)

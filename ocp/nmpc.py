@@ -81,7 +81,7 @@ class IdealNMPC(ControllerBase):
             return self.clip(sol.u[0])
         # fall back to the shifted previous plan, reported as a failure
         self.failures += 1
-        x_prev, u_prev = self.ms.unpack(guess)
+        _, u_prev = self.ms.unpack(guess)
         self.solution.w = guess
         self.set_status(f"failed:{sol.status}", False, sol.iterations, tries=tries)
         return self.clip(u_prev[0])

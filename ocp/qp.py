@@ -56,8 +56,7 @@ class OSQPBackend(QPBackend):
             "adaptive_rho": True,
             **settings,
         }
-        self._solver = None
-        self._pattern = None
+        self.reset()
 
     def reset(self) -> None:
         self._solver = None
@@ -87,7 +86,7 @@ class OSQPBackend(QPBackend):
         r = self._solver.solve(raise_error=False)  # failures are reported in the result, not raised
         dt = time.perf_counter() - t0
         status = str(r.info.status)
-        ok = status in ("solved", "solved inaccurate") or "solved" == status.lower()
+        ok = status in ("solved", "solved inaccurate")
         return QPResult(np.asarray(r.x), np.asarray(r.y), ok, status, int(r.info.iter), dt)
 
 
@@ -99,8 +98,7 @@ class ProxSuiteBackend(QPBackend):
     def __init__(self, eps_abs: float = 1e-9, max_iter: int = 10000) -> None:
         self.eps_abs = eps_abs
         self.max_iter = max_iter
-        self._qp = None
-        self._key = None
+        self.reset()
 
     def reset(self) -> None:
         self._qp = None

@@ -195,6 +195,7 @@ class RealTimeIteration(ControllerBase):
         self.w = None
         self._z = None
         self._y = None
+        self._soft_used, self._slack_max, self._used_fallback = False, 0.0, False
         self.failures = 0
         self.reinits = 0
         self.init_time_s = 0.0
@@ -262,7 +263,7 @@ class RealTimeIteration(ControllerBase):
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
         ms = self.ms
         nx, nu = ms.nx, ms.nu
-        if not np.all(np.isfinite(self.w)) or np.max(np.abs(self.w - np.clip(self.w, -1e6, 1e6))) > 0:
+        if not np.all(np.isfinite(self.w)) or np.max(np.abs(self.w)) > 1e6:
             # the linearisation point is lost: re-initialise from the measured state (counted)
             self.reinits += 1
             self._reinit(x)
@@ -276,9 +277,9 @@ class RealTimeIteration(ControllerBase):
                 iters,
                 qp_status=status,
                 qp_iterations=iters,
-                soft=getattr(self, "_soft_used", False),
-                slack_max=getattr(self, "_slack_max", 0.0),
-                fallback_qp=getattr(self, "_used_fallback", False),
+                soft=self._soft_used,
+                slack_max=self._slack_max,
+                fallback_qp=self._used_fallback,
             )
         else:
             # Fallback: the plan of the previous sample (already shifted), reported as a failure.
@@ -445,21 +446,17 @@ class RealTimeIteration(ControllerBase):
         return self._qp_soft.solve(self._soft_H, gs, self._soft_C, lo, hi, z0, None)
 
     def _feedback_hpipm(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        """The sparse QP with HPIPM (the "auto" fallback)."""
+        return self._feedback_sparse(dx0, use_hpipm=True)
+
+    def _feedback_sparse(self, dx0: np.ndarray, use_hpipm: bool | None = None) -> tuple[bool, str, int]:
+        """The uncondensed QP: HPIPM, or the OSQP/ProxSuite backend of ``qp="*-sparse"``."""
         ms = self.ms
         Hs, gs, J, c = self._sp
         lbw, ubw = ms.bounds(self.w[: ms.nx] + dx0)
-        x, ok, status, it = self._solve_hpipm(Hs, gs, J, c, lbw - self.w, ubw - self.w)
-        if not ok or not np.all(np.isfinite(x)) or np.max(np.abs(x)) > self.max_step:
-            return False, status if not ok else "step_rejected", it
-        self.w = self.w + x
-        return True, status, it
-
-    def _feedback_sparse(self, dx0: np.ndarray) -> tuple[bool, str, int]:
-        ms = self.ms
-        Hs, gs, J, c = self._sp
-        xs0 = self.w[: ms.nx] + dx0
-        lbw, ubw = ms.bounds(xs0)
-        if self._sparse == "hpipm":
+        if use_hpipm is None:
+            use_hpipm = self._sparse == "hpipm"
+        if use_hpipm:
             x, ok, status, it = self._solve_hpipm(Hs, gs, J, c, lbw - self.w, ubw - self.w)
         else:
             Afull = sp.vstack([J, sp.eye(ms.nw, format="csc")], format="csc")

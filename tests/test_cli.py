@@ -9,7 +9,8 @@ from benchmarks.cli import main
 
 def test_help_lists_subcommands():
     out = subprocess.run([sys.executable, "-m", "benchmarks.cli", "--help"], capture_output=True, text=True, check=True)
-    assert "models" in out.stdout
+    for command in ("models", "ocp", "nmpc"):
+        assert command in out.stdout
 
 
 def test_models_check_reports_json(capsys):

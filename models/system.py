@@ -215,37 +215,61 @@ class System:
             self._plant_models[key] = (model, model.createData())
         return self._plant_models[key]
 
-    def _plant_force(self, options: PlantOptions, q, v) -> np.ndarray:
+    def _plant_force(self, options: PlantOptions) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+        """The structural joint torques ``tau(q, v)`` of ``options`` (None when there are none).
+
+        The per-joint coefficient vectors are built once here, not in every right-hand-side call.
+        """
         names = self.joint_names
-        tau = np.zeros(self.nv)
-        if options.viscous:
-            tau -= options.joint_vector(options.viscous, names, "viscous") * v
-        if options.coulomb:
-            tau -= options.joint_vector(options.coulomb, names, "coulomb") * np.tanh(options.coulomb_k * v)
+        visc = options.joint_vector(options.viscous, names, "viscous") if options.viscous else None
+        coul = options.joint_vector(options.coulomb, names, "coulomb") if options.coulomb else None
+        springs = []
         for name, k, q0 in options.spring:
             if name not in names:
                 raise ValueError(f"spring: unknown joint {name!r}; joints are {names}")
-            i = names.index(name)
-            tau[i] -= k * (q[i] - q0)
-        return tau
+            springs.append((names.index(name), float(k), float(q0)))
+        if visc is not None and not np.any(visc):
+            visc = None
+        if coul is not None and not np.any(coul):
+            coul = None
+        if visc is None and coul is None and not springs:
+            return None
+        k_c = options.coulomb_k
+
+        def force(q, v):
+            tau = np.zeros(len(v))
+            if visc is not None:
+                tau -= visc * v
+            if coul is not None:
+                tau -= coul * np.tanh(k_c * v)
+            for i, k, q0 in springs:
+                tau[i] -= k * (q[i] - q0)
+            return tau
+
+        return force
 
     def plant_rhs(
         self, options: PlantOptions | None = None
     ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
         """Numeric right-hand side ``f(x, u, p)`` of the plant, on ``pinocchio.aba``."""
         options = options or PlantOptions()
+        key = ("rhs", options)
+        cached = self.extras.get(key)
+        if cached is not None:
+            return cached
         model, data = self._plant_model(options)
         nq = self.nq
         act = self.actuation
-        structural = bool(options.viscous or options.coulomb or options.spring)
+        force = self._plant_force(options)
 
         def rhs(x, u, p):
             q, v = x[:nq], x[nq:]
             tau = np.asarray(act(q, v, u, p, np.array), dtype=float).reshape(-1)
-            if structural:
-                tau = tau + self._plant_force(options, q, v)
+            if force is not None:
+                tau = tau + force(q, v)
             return np.concatenate([v, pin.aba(model, data, q, v, tau)])
 
+        self.extras[key] = rhs
         return rhs
 
     def simulate(

@@ -1,0 +1,155 @@
+"""``ocrl rl train | adapt | eval``: the RL baselines from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+__all__ = ["add_parser"]
+
+_ENVS = ("cart_pendulum", "inverted_pendulum")
+
+
+def _nonneg(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def _env_kwargs(args) -> dict:
+    if args.env == "cart_pendulum":
+        return {"mu": args.mu} if args.mu is not None else {}
+    if args.mu is not None:
+        raise ValueError("--mu applies to the cart_pendulum only; the inverted_pendulum takes --added-mass")
+    return {"added_mass": args.added_mass} if args.added_mass else {}
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .sb3 import RLConfig, train
+
+    hyper = json.loads(args.hyper) if args.hyper else {}
+    from .swingup_rl import DEFAULT_STEPS
+
+    cfg = RLConfig(
+        env=args.env,
+        env_kwargs=_env_kwargs(args),
+        algo=args.algo,
+        steps=args.steps or DEFAULT_STEPS,
+        seed=args.seed,
+        hyperparams=hyper,
+    )
+    train(cfg, args.out, progress=not args.no_progress, overwrite=args.overwrite)
+    print(json.dumps({"out": str(args.out), "config": cfg.to_dict()}, indent=2))
+    return 0
+
+
+def _cmd_adapt(args: argparse.Namespace) -> int:
+    from .sb3 import continue_training, load_config
+
+    base = load_config(args.from_dir)
+    if base.env.endswith("CartPendulumSwingUp-v0"):
+        kw = {"mu": args.mu} if args.mu is not None else {}
+    else:
+        kw = {"added_mass": args.added_mass} if args.added_mass else {}
+    out = continue_training(
+        args.from_dir, args.out, env_kwargs=kw, fraction=args.fraction, seed=args.seed, progress=not args.no_progress
+    )
+    print(json.dumps({"out": str(out), "from": str(args.from_dir), "env_kwargs": kw, "fraction": args.fraction}))
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from .sb3 import evaluate, load, load_config
+
+    cfg = load_config(args.from_dir)
+    if cfg.env.endswith("CartPendulumSwingUp-v0"):
+        from .swingup_rl import evaluate_swingup
+
+        mu = args.mu if args.mu is not None else float(cfg.env_kwargs.get("mu", 0.0))
+        res = evaluate_swingup(args.from_dir, mu=mu, seed=args.seed)
+        if args.plot:
+            import numpy as np
+
+            from ocp.plotting import plot_trajectory
+            from ocp.swingup import solve_swingup
+
+            oc = solve_swingup(mu)
+            t = 0.05 * np.arange(len(res["x"]))
+            plot_trajectory(
+                t,
+                res["x"],
+                res["u"],
+                args.plot,
+                title=f"RL swing-up, mu = {mu} (regret {res['regret']:.3g})",
+                state_names=["s", "phi", "sd", "phid"],
+                control_names=["F"],
+                reference=(0.05 * np.arange(len(oc.x)), oc.x, oc.u),
+                labels=("RL", "OC"),
+            )
+    else:
+        mean, std = evaluate(load(args.from_dir), cfg, n_episodes=args.episodes)
+        res = {"return_mean": float(mean), "return_std": float(std), "episodes": args.episodes}
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(json.dumps({k: v for k, v in res.items() if k not in ("x", "u")}, indent=2))
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Register ``ocrl rl`` on the ``ocrl`` command's sub-parsers."""
+    from .sb3 import ALGORITHMS
+
+    p_rl = sub.add_parser("rl", help="train, adapt and assess the RL baselines (Stable-Baselines3)")
+    rsub = p_rl.add_subparsers(dest="rl_command", required=True)
+
+    p_t = rsub.add_parser("train", help="train a policy from scratch")
+    p_t.add_argument("--env", choices=_ENVS, default="cart_pendulum")
+    p_t.add_argument("--mu", type=_nonneg, default=None, help="pendulum friction of the plant (cart_pendulum)")
+    p_t.add_argument("--added-mass", type=_nonneg, default=0.0, help="mass added to the pendulum (inverted_pendulum)")
+    p_t.add_argument("--algo", choices=ALGORITHMS, default="sac")
+    p_t.add_argument(
+        "--steps", type=_positive_int, default=None, help="environment steps (default: the swing-up budget)"
+    )
+    p_t.add_argument("--seed", type=int, default=0)
+    p_t.add_argument(
+        "--hyper", default=None, help="JSON of SB3 hyper-parameter overrides, e.g. '{\"batch_size\": 128}'"
+    )
+    p_t.add_argument("--out", type=Path, required=True, help="run directory (model, replay buffer, run.json)")
+    p_t.add_argument("--overwrite", action="store_true", help="replace a different run in --out")
+    p_t.add_argument("--no-progress", action="store_true")
+    p_t.set_defaults(func=_cmd_train)
+
+    p_a = rsub.add_parser("adapt", help="continue a saved policy on a perturbed plant (RL-adapt)")
+    p_a.add_argument("--from", dest="from_dir", type=Path, required=True)
+    p_a.add_argument("--mu", type=_nonneg, default=None)
+    p_a.add_argument("--added-mass", type=_nonneg, default=0.0)
+    p_a.add_argument("--fraction", type=float, default=0.05, help="fraction of the original steps (thesis: 5 %%)")
+    p_a.add_argument("--seed", type=int, default=0)
+    p_a.add_argument("--out", type=Path, required=True)
+    p_a.add_argument("--no-progress", action="store_true")
+    p_a.set_defaults(func=_cmd_adapt)
+
+    p_e = rsub.add_parser("eval", help="assess a saved policy (swing-up: cost, regret, trajectory)")
+    p_e.add_argument("--from", dest="from_dir", type=Path, required=True)
+    p_e.add_argument("--mu", type=_nonneg, default=None, help="plant friction (default: the one trained on)")
+    p_e.add_argument("--seed", type=int, default=0)
+    p_e.add_argument("--episodes", type=_positive_int, default=5, help="episodes (non-swing-up environments)")
+    p_e.add_argument("--json", action="store_true", help="one JSON line with the trajectory")
+    p_e.add_argument("--plot", default=None, help="write the trajectory figure here")
+    p_e.set_defaults(func=_cmd_eval)

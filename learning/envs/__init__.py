@@ -1,0 +1,45 @@
+"""gymnasium environments of ocrl, registered on import as ``ocrl/<Name>-v<k>``.
+
+>>> import gymnasium as gym, learning
+>>> env = gym.make("ocrl/CartPendulumSwingUp-v0", mu=0.1)
+>>> obs, info = env.reset(seed=0)
+>>> obs.shape, info["x"].tolist()
+((5,), [0.0, 3.141592653589793, 0.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from .cart_pendulum import CartPendulumSwingUpEnv, swingup_observation, wrap_angle
+from .inverted_pendulum import InvertedPendulumEnv
+
+__all__ = [
+    "CartPendulumSwingUpEnv",
+    "InvertedPendulumEnv",
+    "register_envs",
+    "ENV_IDS",
+    "swingup_observation",
+    "wrap_angle",
+]
+
+#: Short names (as used by the CLI) -> registered ids.
+ENV_IDS = {
+    "cart_pendulum": "ocrl/CartPendulumSwingUp-v0",
+    "inverted_pendulum": "ocrl/InvertedPendulum-v0",
+}
+
+
+def register_envs() -> None:
+    """Register the environments with gymnasium (idempotent)."""
+    specs = {
+        "ocrl/CartPendulumSwingUp-v0": "learning.envs.cart_pendulum:CartPendulumSwingUpEnv",
+        "ocrl/InvertedPendulum-v0": "learning.envs.inverted_pendulum:InvertedPendulumEnv",
+    }
+    for env_id, entry in specs.items():
+        if env_id not in gym.registry:
+            # episode limits are the environments' own (truncated at time-out), no TimeLimit wrapper
+            gym.register(id=env_id, entry_point=entry)
+
+
+register_envs()

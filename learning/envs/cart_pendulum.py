@@ -1,0 +1,147 @@
+"""``ocrl/CartPendulumSwingUp-v0``: the thesis's RL formulation of the cart-pendulum swing-up.
+
+SPEC.md / Ch. 3.4: the plant is :meth:`models.System.simulate` (Pinocchio, RK4 at 5 ms) with the
+pendulum friction ``mu``; one step is ``T_s = 0.05 s`` of zero-order-hold force; an episode is 5 s
+(100 steps, then ``truncated``). Reward
+
+* ``-1000`` and ``terminated`` when the next state leaves the cart limits ``|s| <= 2.4 m``
+  (absorbing);
+* otherwise ``-L(x', u) + Psi(x, x')`` with the stage cost ``L`` of the swing-up (W, V of SPEC) and
+  the potential-based shaping ``Psi = gamma P(x') - P(x)``, ``P(x) = -psi ||W x||_1`` (psi = 20,
+  App. B.1). Shaping of this form leaves the optimal policy unchanged (Ng et al. 1999); its sign
+  rewards approaching the goal.
+
+Actions are scaled to ``[-1, 1]`` (times 150 N). Observations are ``[s, sin phi, cos phi, s_dot,
+phi_dot]``: the angle enters as its sine and cosine because the task starts exactly at the wrap
+point ``phi = pi`` - a wrapped angle would jump between ``+pi`` and ``-pi`` there, which a
+function approximator sees as two far-apart states. The raw state (``info["x"]``, angle wrapped
+into ``(-pi, pi]`` so the cost stays periodic), the un-shaped cost term ``info["cost"] = L(x', u)``
+and the constraint flag ``info["violated"]`` come with every step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+import models
+from models.plant import PlantOptions
+from ocp.tasks import SWINGUP, SwingUpTask
+
+__all__ = ["CartPendulumSwingUpEnv", "wrap_angle", "swingup_observation"]
+
+
+def wrap_angle(a):
+    """Wrap an angle (or array of angles) into ``(-pi, pi]``."""
+    return np.pi - np.mod(np.pi - np.asarray(a, float), 2 * np.pi)
+
+
+def swingup_observation(x) -> np.ndarray:
+    """``[s, sin phi, cos phi, s_dot, phi_dot]`` of the state ``x = [s, phi, s_dot, phi_dot]``."""
+    x = np.asarray(x, float)
+    return np.array([x[0], np.sin(x[1]), np.cos(x[1]), x[2], x[3]], dtype=np.float32)
+
+
+class CartPendulumSwingUpEnv(gym.Env):
+    """The cart-pendulum swing-up as a gymnasium environment (see the module docstring).
+
+    Parameters
+    ----------
+    mu : float
+        Viscous friction coefficient of the pendulum joint of the *plant* (N s m^-2), ``>= 0``.
+    shaping_weight : float
+        ``psi`` of the potential ``P(x) = -psi ||W x||_1`` (0 disables shaping).
+    seed : int, optional
+        Seed of the environment's random generator (used only with ``init_noise > 0``).
+    init_noise : float
+        Standard deviation of a Gaussian perturbation of the initial state (0: the thesis's fixed
+        start ``[0, pi, 0, 0]``).
+    task : SwingUpTask
+        Cost weights, discount, sampling time, horizon and limits (default: SPEC's numbers).
+    plant_options : PlantOptions, optional
+        Further structural plant differences (added masses, Coulomb friction...).
+    crash_reward : float
+        Reward of leaving the cart limits (thesis: -1000).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        mu: float = 0.0,
+        shaping_weight: float = 20.0,
+        seed: int | None = None,
+        init_noise: float = 0.0,
+        task: SwingUpTask = SWINGUP,
+        plant_options: PlantOptions | None = None,
+        crash_reward: float = -1000.0,
+    ) -> None:
+        super().__init__()
+        for name, v in (("mu", mu), ("shaping_weight", shaping_weight), ("init_noise", init_noise)):
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        self.system = models.get_system("cart_pendulum")
+        self.mu = float(mu)
+        self.p = np.array([self.mu])
+        self.psi = float(shaping_weight)
+        self.init_noise = float(init_noise)
+        self.task = task
+        self.cost = task.cost
+        self.plant_options = plant_options
+        self.crash_reward = float(crash_reward)
+        self.max_steps = task.n_intervals
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        high = np.array([np.inf, 1.0, 1.0, np.inf, np.inf], dtype=np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self._w_abs = np.abs(np.diag(task.W))
+        self.x = task.x0.copy()
+        self.k = 0
+        if seed is not None:
+            self.reset(seed=seed)
+
+    def potential(self, x) -> float:
+        """``P(x) = -psi ||W x||_1`` (angle wrapped)."""
+        x = np.asarray(x, float).copy()
+        x[1] = wrap_angle(x[1])
+        return -self.psi * float(self._w_abs @ np.abs(x))
+
+    def action_to_force(self, action) -> np.ndarray:
+        """The force (N) of an action in ``[-1, 1]`` (clipped into that range first)."""
+        a = np.asarray(action, float).reshape(-1)
+        if a.shape != (1,):
+            raise ValueError(f"action must have shape (1,), got {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a}")
+        return np.clip(a, -1.0, 1.0) * self.task.f_max
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        x0 = self.task.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"])
+        if self.init_noise > 0:
+            x0 = x0 + self.np_random.normal(0.0, self.init_noise, size=4) * np.array([0.1, 1.0, 0.1, 1.0])
+            x0[0] = np.clip(x0[0], -self.task.s_max + 0.1, self.task.s_max - 0.1)
+        self.x = x0
+        self.x[1] = wrap_angle(self.x[1])
+        self.k = 0
+        return swingup_observation(self.x), {"x": self.x.copy()}
+
+    def step(self, action):
+        u = self.action_to_force(action)
+        x = self.x
+        xn = self.system.simulate(x, u, self.task.dt, p=self.p, options=self.plant_options)
+        xn[1] = wrap_angle(xn[1])
+        self.k += 1
+        violated = bool(abs(xn[0]) > self.task.s_max)
+        cost = self.cost(xn, u)
+        if violated:
+            reward = self.crash_reward
+        else:
+            reward = -cost + self.task.gamma * self.potential(xn) - self.potential(x) if self.psi else -cost
+        self.x = xn
+        terminated = violated
+        truncated = (not terminated) and self.k >= self.max_steps
+        info = {"x": xn.copy(), "u": u.copy(), "cost": cost, "violated": violated}
+        return swingup_observation(xn), float(reward), terminated, truncated, info

@@ -1,0 +1,395 @@
+"""A small Stable-Baselines3 layer: algorithms from a config, training runs saved with provenance.
+
+A :class:`RLConfig` says what to learn (environment id and keyword arguments), with which
+algorithm (``"sac"``, ``"td3"``, ``"ddpg"``, ``"ppo"``) and hyper-parameters, for how many
+environment steps and with which seed. :func:`train` runs it and saves a *run directory*:
+
+* ``model.zip`` - the SB3 model (policy and value networks, optimiser states);
+* ``replay_buffer.pkl`` - the replay buffer of off-policy algorithms (for continued training);
+* ``run.json`` - the configuration, the steps done, wall time, seed and package versions.
+
+:func:`load` gives the model back; :func:`continue_training` resumes it (weights and buffer) on
+another environment for more steps - the thesis's "RL-adapt". :class:`PolicyController` turns a
+policy into a controller of the toolbox's protocol, so it drops into
+:func:`ocp.closed_loop.simulate_closed_loop` beside NMPC.
+
+>>> from learning.sb3 import RLConfig
+>>> RLConfig(algo="td3", steps=1000).algo_kwargs()["learning_rate"]
+0.001
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = [
+    "ALGORITHMS",
+    "DEFAULT_HYPERPARAMS",
+    "RLConfig",
+    "make_env",
+    "make_algorithm",
+    "train",
+    "load",
+    "load_config",
+    "continue_training",
+    "evaluate",
+    "PolicyController",
+]
+
+#: Algorithms the layer knows, by name.
+ALGORITHMS = ("sac", "td3", "ddpg", "ppo")
+
+#: Per-algorithm defaults (merged under ``RLConfig.hyperparams``). The off-policy learners update
+#: once per 4 environment steps (``train_freq=4``): on these 2-core CPUs a gradient step costs
+#: ~10 ms, and the swing-up learns about as well per sample with a quarter of the updates.
+DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "sac": {
+        "learning_rate": 3e-4,
+        "buffer_size": 300_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "learning_starts": 1000,
+        "train_freq": 4,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [256, 256]},
+    },
+    "td3": {
+        "learning_rate": 1e-3,
+        "buffer_size": 300_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "learning_starts": 1000,
+        "train_freq": 4,
+        "gradient_steps": 1,
+        "action_noise_std": 0.2,
+        "policy_kwargs": {"net_arch": [256, 256]},
+    },
+    "ddpg": {
+        "learning_rate": 1e-3,
+        "buffer_size": 300_000,
+        "batch_size": 256,
+        "gamma": 0.99,
+        "learning_starts": 1000,
+        "train_freq": 4,
+        "gradient_steps": 1,
+        "action_noise_std": 0.2,
+        "policy_kwargs": {"net_arch": [256, 256]},
+    },
+    "ppo": {
+        "learning_rate": 3e-4,
+        "n_steps": 2048,
+        "batch_size": 64,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "n_epochs": 10,
+        "policy_kwargs": {"net_arch": [64, 64]},
+    },
+}
+
+_OFF_POLICY = ("sac", "td3", "ddpg")
+
+
+@dataclass
+class RLConfig:
+    """What to learn and how.
+
+    Parameters
+    ----------
+    env : str
+        A gymnasium id (``"ocrl/CartPendulumSwingUp-v0"``) or a short name of
+        :data:`learning.envs.ENV_IDS` (``"cart_pendulum"``, ``"inverted_pendulum"``).
+    env_kwargs : dict
+        Keyword arguments of the environment (e.g. ``{"mu": 0.1}``).
+    algo : str
+        One of :data:`ALGORITHMS`.
+    steps : int
+        Environment steps to train for.
+    seed : int
+        Seed of the algorithm (networks, exploration) and of the environment.
+    hyperparams : dict
+        Overrides of :data:`DEFAULT_HYPERPARAMS` (any SB3 constructor argument;
+        ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation).
+    torch_threads : int
+        Threads torch may use (1: several runs share the machine's cores).
+    """
+
+    env: str = "cart_pendulum"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    algo: str = "sac"
+    steps: int = 100_000
+    seed: int = 0
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        from .envs import ENV_IDS
+
+        self.algo = str(self.algo).lower()
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {self.algo!r}; choose one of {list(ALGORITHMS)}")
+        self.env = ENV_IDS.get(self.env, self.env)
+        if self.env not in gym.registry:
+            raise ValueError(
+                f"unknown environment {self.env!r}; ocrl has {sorted(ENV_IDS)} ({sorted(ENV_IDS.values())})"
+            )
+        if int(self.steps) < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps!r}")
+        self.steps = int(self.steps)
+        self.seed = int(self.seed)
+        self.env_kwargs = dict(self.env_kwargs)
+        self.hyperparams = dict(self.hyperparams)
+
+    def algo_kwargs(self) -> dict[str, Any]:
+        """The algorithm's constructor arguments: defaults overridden by :attr:`hyperparams`."""
+        kw = {**DEFAULT_HYPERPARAMS[self.algo], **self.hyperparams}
+        return copy.deepcopy(kw)  # SB3 mutates policy_kwargs in place; keep the config's own dicts intact
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["algo_kwargs"] = self.algo_kwargs()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RLConfig:
+        keys = ("env", "env_kwargs", "algo", "steps", "seed", "hyperparams", "torch_threads")
+        return cls(**{k: d[k] for k in keys if k in d})
+
+
+def make_env(config: RLConfig, **overrides) -> gym.Env:
+    """The environment of ``config`` (keyword ``overrides`` replace its ``env_kwargs``), wrapped
+    in SB3's ``Monitor`` so episode returns are recorded."""
+    from stable_baselines3.common.monitor import Monitor
+
+    kwargs = {**config.env_kwargs, **overrides}
+    return Monitor(gym.make(config.env, **kwargs))
+
+
+def _algo_class(name: str):
+    from stable_baselines3 import DDPG, PPO, SAC, TD3
+
+    return {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}[name]
+
+
+def make_algorithm(config: RLConfig, env: gym.Env | None = None):
+    """A fresh SB3 model for ``config`` (on ``env``, default :func:`make_env`)."""
+    import torch
+
+    torch.set_num_threads(max(1, int(config.torch_threads)))
+    env = env if env is not None else make_env(config)
+    kw = config.algo_kwargs()
+    noise_std = kw.pop("action_noise_std", None)
+    if noise_std and config.algo in ("td3", "ddpg"):
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n = env.action_space.shape[0]
+        kw["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
+    env.reset(seed=config.seed)
+    env.action_space.seed(config.seed)
+    return _algo_class(config.algo)("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
+    tmp.replace(path)
+
+
+def _progress(progress: bool):
+    """SB3's rich progress bar when ``rich`` is installed, else a tqdm callback."""
+    if not progress:
+        return None, False
+    try:
+        import rich  # noqa: F401
+
+        return None, True
+    except ImportError:
+        from .callbacks import TqdmCallback
+
+        return TqdmCallback(), False
+
+
+def train(
+    config: RLConfig,
+    out: str | Path | None = None,
+    *,
+    progress: bool = False,
+    callback=None,
+    overwrite: bool = False,
+):
+    """Train ``config`` and (with ``out``) save the run directory; return the model.
+
+    With ``out`` holding a finished run of the same configuration, the saved model is loaded and
+    returned at once (runs are cached); a finished run of a *different* configuration raises
+    ``FileExistsError`` unless ``overwrite``.
+    """
+
+    out = Path(out) if out is not None else None
+    if out is not None and (out / "run.json").exists() and not overwrite:
+        saved = json.loads((out / "run.json").read_text())
+        if saved.get("config", {}).get("config") == config.to_dict() and saved.get("finished"):
+            return load(out)
+        raise FileExistsError(
+            f"{out} holds a different or unfinished run ({saved.get('config', {}).get('config')}); "
+            "choose another directory or pass overwrite=True"
+        )
+    model = make_algorithm(config)
+    cb, bar = _progress(progress)
+    callbacks = [c for c in (callback, cb) if c is not None]
+    t0 = time.perf_counter()
+    model.learn(config.steps, callback=callbacks or None, progress_bar=bar)
+    wall = time.perf_counter() - t0
+    if out is not None:
+        save(model, out, config, wall_s=wall)
+    return model
+
+
+def save(model, out: str | Path, config: RLConfig, wall_s: float, parent: str | None = None, extra=None) -> Path:
+    """Write ``model.zip``, the replay buffer (off-policy) and ``run.json`` into ``out``."""
+    from benchmarks.provenance import provenance
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "model.zip")
+    if config.algo in _OFF_POLICY:
+        model.save_replay_buffer(out / "replay_buffer.pkl")
+    info = {
+        "config": provenance(config.to_dict()),
+        "steps_done": int(model.num_timesteps),
+        "wall_s": wall_s,
+        "parent": parent,
+        "finished": True,
+        **(extra or {}),
+    }
+    _write_json(out / "run.json", info)
+    return out
+
+
+def load_config(run_dir: str | Path) -> RLConfig:
+    """The :class:`RLConfig` a run directory was trained with."""
+    path = Path(run_dir) / "run.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} is not a saved run (no run.json)")
+    return RLConfig.from_dict(json.loads(path.read_text())["config"]["config"])
+
+
+def load(run_dir: str | Path, env: gym.Env | None = None, with_buffer: bool = False):
+    """Load the model of a run directory (optionally on ``env`` and with its replay buffer)."""
+    run_dir = Path(run_dir)
+    config = load_config(run_dir)
+    if not (run_dir / "model.zip").exists():
+        raise FileNotFoundError(f"{run_dir} has no model.zip")
+    import torch
+
+    torch.set_num_threads(max(1, int(config.torch_threads)))
+    model = _algo_class(config.algo).load(run_dir / "model.zip", env=env, device="cpu")
+    if with_buffer and config.algo in _OFF_POLICY and (run_dir / "replay_buffer.pkl").exists():
+        model.load_replay_buffer(run_dir / "replay_buffer.pkl")
+    return model
+
+
+def continue_training(
+    run_dir: str | Path,
+    out: str | Path,
+    *,
+    env_kwargs: dict[str, Any] | None = None,
+    fraction: float = 0.05,
+    steps: int | None = None,
+    seed: int | None = None,
+    progress: bool = False,
+) -> Path:
+    """Continue a saved run on another environment ("RL-adapt") and save it to ``out``.
+
+    The weights, optimiser states and (off-policy) the replay buffer are restored; training goes
+    on for ``steps`` environment steps, default ``fraction`` of the original run's steps (thesis:
+    5 %). Cached like :func:`train`: a finished adaptation of the same parent and settings in
+    ``out`` is reused.
+    """
+    if not np.isfinite(fraction) or fraction <= 0:
+        raise ValueError(f"fraction must be a positive number, got {fraction!r}")
+    base = load_config(run_dir)
+    n = int(steps) if steps is not None else max(1, int(round(fraction * base.steps)))
+    cfg = RLConfig.from_dict(base.to_dict())
+    cfg.env_kwargs = {**base.env_kwargs, **(env_kwargs or {})}
+    cfg.steps = n
+    if seed is not None:
+        cfg.seed = int(seed)
+    out = Path(out)
+    tag = {"parent": str(Path(run_dir).resolve()), "adapt_steps": n, "env_kwargs": cfg.env_kwargs, "seed": cfg.seed}
+    if (out / "run.json").exists():
+        saved = json.loads((out / "run.json").read_text())
+        if saved.get("adapt") == tag and saved.get("finished"):
+            return out
+        raise FileExistsError(f"{out} holds a different adaptation ({saved.get('adapt')}); choose another directory")
+    env = make_env(cfg)
+    env.reset(seed=cfg.seed)
+    model = load(run_dir, env=env, with_buffer=True)
+    model.set_random_seed(cfg.seed)
+    cb, bar = _progress(progress)
+    t0 = time.perf_counter()
+    model.learn(n, callback=cb, progress_bar=bar, reset_num_timesteps=False)
+    save(model, out, cfg, wall_s=time.perf_counter() - t0, parent=str(run_dir), extra={"adapt": tag})
+    return out
+
+
+def evaluate(model, config: RLConfig, n_episodes: int = 5, **env_overrides) -> tuple[float, float]:
+    """Mean and standard deviation of the return of the deterministic policy
+    (SB3's ``evaluate_policy``) on ``config``'s environment with ``env_overrides``."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = make_env(config, **env_overrides)
+    return evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True)
+
+
+class PolicyController:
+    """A trained policy as a controller of the toolbox's protocol (``reset``, ``__call__``, ``stats``).
+
+    Parameters
+    ----------
+    model : SB3 model
+        Anything with ``predict(obs, deterministic=True)``.
+    observe : callable
+        Plant state ``x`` -> the policy's observation (e.g. :func:`learning.envs.swingup_observation`).
+    u_scale : array_like
+        Physical control per unit action (the environment's action scaling, e.g. 150 N).
+    deterministic : bool
+        Play the mean action (assessment) or sample (exploration).
+    """
+
+    def __init__(self, model, observe: Callable[[np.ndarray], np.ndarray], u_scale, deterministic: bool = True):
+        self.model = model
+        self.observe = observe
+        self.u_scale = np.atleast_1d(np.asarray(u_scale, float))
+        self.deterministic = bool(deterministic)
+        self._stats: dict[str, Any] = {"status": "not called", "success": True, "iterations": 0, "feedback_ms": 0.0}
+
+    def reset(self, x0=None) -> None:
+        self._stats = {"status": "reset", "success": True, "iterations": 0, "feedback_ms": 0.0}
+
+    def __call__(self, x, t: float = 0.0) -> np.ndarray:
+        x = np.asarray(x, float)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"state contains NaN or inf: {x}")
+        t0 = time.perf_counter()
+        a, _ = self.model.predict(self.observe(x), deterministic=self.deterministic)
+        u = np.clip(np.asarray(a, float).reshape(-1), -1.0, 1.0) * self.u_scale
+        self._stats = {
+            "status": "ok",
+            "success": True,
+            "iterations": 0,
+            "feedback_ms": 1e3 * (time.perf_counter() - t0),
+        }
+        return u
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        return self._stats

@@ -1,0 +1,179 @@
+"""The thesis's "RL" and "RL-adapt" on the cart-pendulum swing-up (Ch. 3), on Stable-Baselines3.
+
+* :func:`train_swingup` learns a policy on the plant with friction ``mu`` (thesis: ``mu = 0``,
+  the ideal system) and saves the run;
+* :func:`adapt_swingup` continues a saved policy on another friction for a fraction of its
+  experience (thesis: 5 %), weights and replay buffer restored;
+* :func:`evaluate_swingup` assesses a policy in one deterministic 5 s episode from the hanging
+  start: the trajectory cost (3.6), the regret against OC re-solved with the true ``mu``,
+  constraint violation, and the R^2 of the trajectory to OC's.
+
+The swing-up is symmetric: a policy may swing to the other side than OC does, with the same
+cost. Trajectories are therefore returned *aligned* with OC's direction (mirrored
+``s, phi, s_dot, phi_dot, F -> -s, 2 pi - phi, ...`` when that matches OC better) with the angle
+unwrapped from ``pi``; ``mirrored`` says when that happened. Costs never depend on it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .sb3 import PolicyController, RLConfig, continue_training, load, load_config, train
+
+__all__ = [
+    "SWINGUP_ENV",
+    "DEFAULT_STEPS",
+    "swingup_config",
+    "train_swingup",
+    "adapt_swingup",
+    "evaluate_swingup",
+    "rollout_swingup",
+    "align_to_reference",
+]
+
+SWINGUP_ENV = "ocrl/CartPendulumSwingUp-v0"
+#: Default training budget (environment steps) of "RL" on the swing-up.
+DEFAULT_STEPS = 100_000
+
+
+def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, algo: str = "sac", **hyper) -> RLConfig:
+    """The :class:`~learning.sb3.RLConfig` of the swing-up baseline."""
+    if not np.isfinite(mu) or mu < 0:
+        raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
+    return RLConfig(env=SWINGUP_ENV, env_kwargs={"mu": float(mu)}, algo=algo, steps=steps, seed=seed, hyperparams=hyper)
+
+
+def train_swingup(
+    out_dir: str | Path,
+    *,
+    mu: float = 0.0,
+    steps: int = DEFAULT_STEPS,
+    seed: int = 0,
+    algo: str = "sac",
+    progress: bool = False,
+    **hyper,
+) -> Path:
+    """Train "RL" on the plant with friction ``mu`` and save it to ``out_dir`` (cached: a finished
+    run of the same configuration there is reused). Returns ``out_dir``."""
+    out = Path(out_dir)
+    train(swingup_config(mu, steps, seed, algo, **hyper), out, progress=progress)
+    return out
+
+
+def adapt_swingup(
+    from_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    mu: float,
+    fraction: float = 0.05,
+    seed: int = 0,
+    progress: bool = False,
+) -> Path:
+    """ "RL-adapt": continue the policy of ``from_dir`` on the plant with friction ``mu`` for
+    ``fraction`` of its training steps; saved to ``out_dir`` (cached). Returns ``out_dir``."""
+    if not np.isfinite(mu) or mu < 0:
+        raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
+    return continue_training(
+        from_dir, out_dir, env_kwargs={"mu": float(mu)}, fraction=fraction, seed=seed, progress=progress
+    )
+
+
+def rollout_swingup(controller, mu: float, duration: float | None = None) -> dict[str, Any]:
+    """One assessment episode of a controller (toolbox protocol) on the swing-up plant.
+
+    Runs the gymnasium environment itself (same plant, same termination), so the assessment is
+    what the policy was trained on. Returns ``x`` (K+1, 4, angle unwrapped), ``u`` (K, 1),
+    ``violated`` and ``steps``. After a violation the episode ends (absorbing, as in training).
+    """
+    from .envs import CartPendulumSwingUpEnv, wrap_angle
+
+    env = CartPendulumSwingUpEnv(mu=mu)
+    if duration is not None:
+        env.max_steps = int(round(duration / env.task.dt))
+    _, info = env.reset()
+    controller.reset(info["x"])
+    xs, us = [info["x"]], []
+    violated = False
+    for k in range(env.max_steps):
+        # the controller sees the angle unwrapped (continuous from pi), as in the closed-loop
+        # simulator: a model-based controller's cost is not periodic in the angle
+        u = np.asarray(controller(xs[-1], k * env.task.dt), float).reshape(1)
+        _, _, terminated, _, info = env.step(u / env.task.f_max)
+        xn = info["x"].copy()
+        xn[1] = xs[-1][1] + wrap_angle(xn[1] - xs[-1][1])
+        xs.append(xn)
+        us.append(info["u"])
+        if terminated:
+            violated = bool(info["violated"])
+            break
+    return {"x": np.array(xs), "u": np.array(us).reshape(-1, 1), "violated": violated, "steps": len(us)}
+
+
+def align_to_reference(x, u, x_ref) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Mirror a swing-up trajectory into the direction of ``x_ref`` if that fits it better.
+
+    The mirror image of ``(s, phi, s_dot, phi_dot, F)`` (angle unwrapped from ``pi``) is
+    ``(-s, 2 pi - phi, -s_dot, -phi_dot, -F)``; it has the same cost. Returns ``(x, u, mirrored)``.
+    """
+    x, u, x_ref = np.asarray(x, float), np.asarray(u, float), np.asarray(x_ref, float)
+    k = min(len(x), len(x_ref))
+    xm = np.column_stack([-x[:, 0], 2 * np.pi - x[:, 1], -x[:, 2], -x[:, 3]])
+    if np.sum((xm[:k] - x_ref[:k]) ** 2) < np.sum((x[:k] - x_ref[:k]) ** 2):
+        return xm, -u, True
+    return x, u, False
+
+
+def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[str, Any]:
+    """Assess the policy of ``run_dir`` (or an in-memory ``model``) on the plant with friction ``mu``.
+
+    Returns ``cost`` (3.6 over the episode), ``oc_cost`` and ``regret`` (OC re-solved with the
+    true ``mu``, 5 s), ``violated``, ``x``/``u`` (aligned with OC, lists), ``mirrored``, ``r2``
+    (per component s, phi, sd, phid, F against OC) and ``steps_trained``. A violated run has
+    ``cost``/``regret`` of the truncated episode and is excluded from means by the regret suite
+    (the thesis does not draw it).
+    """
+    from ocp.closed_loop import r_squared
+    from ocp.cost import trajectory_cost
+    from ocp.swingup import solve_swingup
+    from ocp.tasks import SWINGUP
+
+    if model is None:
+        model = load(run_dir)
+        steps_trained = load_config(run_dir).steps
+    else:
+        steps_trained = int(getattr(model, "num_timesteps", 0))
+    ctrl = PolicyController(model, _observe, SWINGUP.f_max)
+    roll = rollout_swingup(ctrl, mu)
+    oc = solve_swingup(mu)
+    x, u, mirrored = align_to_reference(roll["x"], roll["u"], oc.x)
+    cost = trajectory_cost(x, u, SWINGUP.cost, SWINGUP.gamma, SWINGUP.dt)
+    k = len(u)
+    r2 = dict(
+        zip(
+            ["s", "phi", "sd", "phid", "F"],
+            [*np.atleast_1d(r_squared(x[: k + 1], oc.x[: k + 1])), float(r_squared(u[:, 0], oc.u[:k, 0]))],
+            strict=True,
+        )
+    )
+    return {
+        "cost": cost,
+        "oc_cost": float(oc.cost),
+        "regret": cost - float(oc.cost),
+        "violated": roll["violated"],
+        "x": x.tolist(),
+        "u": u.tolist(),
+        "mirrored": mirrored,
+        "r2": {k_: float(v) for k_, v in r2.items()},
+        "mu": float(mu),
+        "seed": int(seed),
+        "steps_trained": int(steps_trained),
+    }
+
+
+def _observe(x):
+    from .envs import swingup_observation
+
+    return swingup_observation(x)

@@ -1,0 +1,108 @@
+"""The gymnasium environments: SB3's checker, SPEC's reward, shaping, termination and truncation."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+import learning  # noqa: F401  (registers the environments)
+import models
+from learning.envs import CartPendulumSwingUpEnv, InvertedPendulumEnv, swingup_observation, wrap_angle
+from ocp.tasks import SWINGUP
+
+
+@pytest.mark.parametrize("env_id", ["ocrl/CartPendulumSwingUp-v0", "ocrl/InvertedPendulum-v0"])
+def test_registered_envs_pass_sb3_check_env(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, warn=True)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    assert "x" in info
+
+
+def test_cart_step_is_the_plant_and_the_reward_is_spec():
+    """One step equals System.simulate with the plant's mu, and the reward is -L(x',u) + gamma P(x') - P(x)."""
+    mu = 0.13
+    env = CartPendulumSwingUpEnv(mu=mu)
+    obs, info = env.reset()
+    x = info["x"]
+    obs, r, term, trunc, info = env.step(np.array([0.4]))
+    cart = models.get_system("cart_pendulum")
+    xn = cart.simulate(x, [60.0], 0.05, p=[mu])
+    np.testing.assert_allclose(info["x"][[0, 2, 3]], xn[[0, 2, 3]], rtol=0, atol=1e-12)
+    assert np.isclose(np.cos(info["x"][1]), np.cos(xn[1])) and np.isclose(np.sin(info["x"][1]), np.sin(xn[1]))
+    # SPEC: L = x'W x' + V u^2 with W = diag(2, 1, 0.2, 0.5), V = 0.0005; angle wrapped
+    xw = info["x"].copy()
+    L = 2 * xw[0] ** 2 + xw[1] ** 2 + 0.2 * xw[2] ** 2 + 0.5 * xw[3] ** 2 + 0.0005 * 60.0**2
+    assert np.isclose(info["cost"], L)
+    P = lambda z: -20.0 * (2 * abs(z[0]) + abs(wrap_angle(z[1])) + 0.2 * abs(z[2]) + 0.5 * abs(z[3]))  # noqa: E731
+    assert np.isclose(r, -L + 0.99 * P(info["x"]) - P(x))
+    assert not term and not trunc and not info["violated"]
+    np.testing.assert_allclose(obs, swingup_observation(info["x"]), atol=1e-7)
+
+
+def test_shaping_telescopes_over_an_episode():
+    """Potential-based shaping adds exactly gamma^K P(x_K) - P(x_0) to the discounted return."""
+    env = CartPendulumSwingUpEnv(mu=0.05)
+    _, info = env.reset()
+    x0 = info["x"]
+    rng = np.random.default_rng(0)
+    total, k = 0.0, 0
+    while True:
+        _, r, term, trunc, info = env.step(rng.uniform(-0.3, 0.3, 1))
+        total += 0.99**k * (r + info["cost"])
+        k += 1
+        if term or trunc:
+            break
+    assert trunc and not term and k == 100
+    assert np.isclose(total, 0.99**k * env.potential(info["x"]) - env.potential(x0), rtol=1e-10, atol=1e-9)
+
+
+def test_leaving_the_cart_limits_ends_the_episode_with_minus_1000():
+    env = CartPendulumSwingUpEnv()
+    env.reset()
+    steps = 0
+    for _ in range(100):
+        _, r, term, trunc, info = env.step(np.array([1.0]))
+        steps += 1
+        if term:
+            break
+    assert term and not trunc and r == -1000.0 and info["violated"] and abs(info["x"][0]) > 2.4
+    assert steps < 100
+
+
+def test_time_out_truncates_after_5_s_and_the_start_is_the_spec_state():
+    env = CartPendulumSwingUpEnv()
+    _, info = env.reset()
+    np.testing.assert_array_equal(info["x"], SWINGUP.x0)
+    flags = [env.step(np.zeros(1))[2:4] for _ in range(100)]
+    assert all(not t for t, _ in flags) and [tr for _, tr in flags] == [False] * 99 + [True]
+
+
+def test_bad_input_is_named():
+    with pytest.raises(ValueError, match="mu must be"):
+        CartPendulumSwingUpEnv(mu=-0.1)
+    env = CartPendulumSwingUpEnv()
+    env.reset()
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan]))
+    with pytest.raises(ValueError, match=r"shape \(1,\)"):
+        env.step(np.zeros(2))
+    with pytest.raises(ValueError, match="added_mass"):
+        InvertedPendulumEnv(added_mass=-1.0)
+
+
+def test_inverted_pendulum_reward_and_weak_motor():
+    """Ch. 5 reward on the next state; 3 V held cannot swing the pendulum up in one go (SPEC): with the
+    motor's back-EMF damping it stalls well below the top (it does pass the horizontal)."""
+    env = InvertedPendulumEnv()
+    _, info = env.reset()
+    phis = []
+    for _ in range(60):
+        _, r, term, trunc, info = env.step(np.array([1.0]))
+        phi, phid = wrap_angle(info["x"][0]), info["x"][1]
+        assert np.isclose(r, -5 * phi**2 - 0.1 * phid**2 - 0.01 * 9.0)
+        phis.append(abs(phi))
+    assert min(phis) > np.pi / 3  # never within 60 degrees of upright with constant full voltage
+    heavy = InvertedPendulumEnv(added_mass=0.035)
+    assert heavy.plant_options is not None and heavy.max_steps == 400

@@ -1,0 +1,144 @@
+"""The Stable-Baselines3 layer: configs, save/load, caching, RL-adapt, the controller adapter, assessment."""
+
+import json
+
+import numpy as np
+import pytest
+
+from learning.envs import swingup_observation
+from learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, make_algorithm, train
+from learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup
+
+TINY = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000, "policy_kwargs": {"net_arch": [16, 16]}}
+
+
+def _tiny(algo="sac", steps=300, **kw):
+    hyper = dict(TINY)
+    if algo == "ppo":
+        hyper = {"n_steps": 64, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16, 16]}}
+    return RLConfig(env="cart_pendulum", algo=algo, steps=steps, seed=1, hyperparams=hyper, **kw)
+
+
+def test_config_names_bad_input():
+    with pytest.raises(ValueError, match=r"unknown algorithm 'a2c'; choose one of \['sac', 'td3', 'ddpg', 'ppo'\]"):
+        RLConfig(algo="a2c")
+    with pytest.raises(ValueError, match="unknown environment 'leo'"):
+        RLConfig(env="leo")
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        RLConfig(steps=0)
+    with pytest.raises(FileNotFoundError, match="not a saved run"):
+        load_config("/nonexistent/run")
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ddpg", "ppo"])
+def test_every_algorithm_learns_a_few_steps(algo):
+    cfg = _tiny(algo, steps=128)
+    model = make_algorithm(cfg)
+    model.learn(cfg.steps)
+    assert model.num_timesteps >= 128
+    a, _ = model.predict(swingup_observation([0, np.pi, 0, 0]), deterministic=True)
+    assert a.shape == (1,) and -1 <= a[0] <= 1
+
+
+def test_save_load_roundtrip_cache_and_provenance(tmp_path):
+    cfg = _tiny()
+    model = train(cfg, tmp_path / "run")
+    saved = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert saved["finished"] and saved["steps_done"] == 300
+    assert saved["config"]["config"]["seed"] == 1 and saved["config"]["versions"]["stable-baselines3"]
+    loaded = load(tmp_path / "run")
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs = swingup_observation(rng.normal(size=4))
+        np.testing.assert_allclose(
+            loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+        )
+    # a finished run of the same config is reused, not retrained
+    mtime = (tmp_path / "run" / "model.zip").stat().st_mtime_ns
+    again = train(cfg, tmp_path / "run")
+    assert again.num_timesteps == 300 and (tmp_path / "run" / "model.zip").stat().st_mtime_ns == mtime
+    # a different config in the same place is refused, naming the directory
+    with pytest.raises(FileExistsError, match="holds a different"):
+        train(_tiny(steps=400), tmp_path / "run")
+
+
+def test_continue_training_restores_weights_and_replay_buffer(tmp_path):
+    train(_tiny(), tmp_path / "base")
+    out = continue_training(tmp_path / "base", tmp_path / "adapt", env_kwargs={"mu": 0.1}, fraction=0.5)
+    cfg = load_config(out)
+    assert cfg.env_kwargs == {"mu": 0.1} and cfg.steps == 150
+    model = load(out, with_buffer=True)
+    # counted on from the parent's 300 (SB3 collects in chunks of train_freq = 4: 150 -> 152)
+    assert 450 <= model.num_timesteps < 450 + 4
+    assert model.replay_buffer.size() == model.num_timesteps  # the parent's transitions plus the new ones
+    info = json.loads((out / "run.json").read_text())
+    assert info["parent"] == str(tmp_path / "base") and info["adapt"]["adapt_steps"] == 150
+    # cached: the same adaptation again returns the directory untouched
+    mtime = (out / "model.zip").stat().st_mtime_ns
+    continue_training(tmp_path / "base", tmp_path / "adapt", env_kwargs={"mu": 0.1}, fraction=0.5)
+    assert (out / "model.zip").stat().st_mtime_ns == mtime
+    with pytest.raises(ValueError, match="fraction must be a positive"):
+        continue_training(tmp_path / "base", tmp_path / "x", fraction=0.0)
+
+
+class _ControllerAsModel:
+    """A 'policy' that plays a toolbox controller from the observation (angle from sin/cos)."""
+
+    def __init__(self, controller):
+        self.c = controller
+        self.num_timesteps = 0
+        self.t = 0.0
+
+    def predict(self, obs, deterministic=True):
+        phi = np.arctan2(obs[1], obs[2])
+        prev = getattr(self, "phi", np.pi)
+        self.phi = prev + np.angle(np.exp(1j * (phi - prev)))  # continuous angle, as NMPC needs
+        x = np.array([obs[0], self.phi, obs[3], obs[4]], float)
+        u = self.c(x, self.t)
+        self.t += 0.05
+        return np.asarray(u, float) / 150.0, None
+
+
+@pytest.fixture(scope="module")
+def rti():
+    from ocp.swingup import nmpc_controller
+
+    return nmpc_controller("rti")
+
+
+def test_rollout_and_assessment_agree_with_the_closed_loop_simulator(rti):
+    """The env-based assessment of a controller gives the same trajectory and regret as the
+    toolbox's closed-loop simulator (two code paths: gymnasium env vs simulate_closed_loop)."""
+    from ocp.swingup import run_nmpc_swingup
+
+    ref = run_nmpc_swingup("rti", mu=0.0)
+    ctrl = _ControllerAsModel(rti)
+    rti.reset(np.array([0.0, np.pi, 0.0, 0.0]))
+    res = evaluate_swingup(None, mu=0.0, model=ctrl)
+    np.testing.assert_allclose(np.array(res["x"]), np.array(ref["x"]), atol=1e-6)
+    assert abs(res["cost"] - ref["cost"]) < 1e-6 and abs(res["regret"]) < 1e-3
+    assert not res["violated"] and not res["mirrored"]
+    assert min(res["r2"].values()) > 0.999
+
+
+def test_mirrored_swingup_is_aligned_and_costs_the_same(rti):
+    """A controller swinging to the other side (mirror image) has the same cost; the trajectory is
+    returned aligned with OC's direction."""
+
+    class Mirrored:
+        def reset(self, x0):
+            rti.reset(np.array([-x0[0], 2 * np.pi - x0[1], -x0[2], -x0[3]]))
+
+        def __call__(self, x, t):  # x arrives with the angle unwrapped from pi
+            return -rti(np.array([-x[0], 2 * np.pi - x[1], -x[2], -x[3]]), t)
+
+        stats = {}
+
+    rti.reset(np.array([0.0, np.pi, 0.0, 0.0]))
+    direct = rollout_swingup(PolicyController(_ControllerAsModel(rti), swingup_observation, 150.0), 0.0)
+    mirror = rollout_swingup(Mirrored(), 0.0)
+    assert mirror["x"][-1, 1] > np.pi  # it went the other way round
+    x, u, flipped = align_to_reference(mirror["x"], mirror["u"], direct["x"])
+    assert flipped
+    np.testing.assert_allclose(x, direct["x"], atol=1e-6)
+    np.testing.assert_allclose(u, direct["u"], atol=1e-4)

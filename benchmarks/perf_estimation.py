@@ -3,13 +3,17 @@
 Variants, all run in this process on identical data (the OC swing-up controls applied to the
 plant with friction ``mu``, full-state measurements with noise ``--noise``):
 
-* ``mhe_ideal`` - the moving horizon estimator solved to convergence every sample;
-* ``mhe_rti`` - its cheap real-time stand-in (three warm-started IPOPT iterations per sample);
+* ``mhe_ideal`` - the moving horizon estimator solved to convergence every sample (IPOPT);
+* ``mhe_rti`` - the real-time MHE (Kuehl, Diehl et al. 2011): one Gauss-Newton step per
+  sample, a compiled condensed linearisation and a small dense ProxSuite QP;
 * ``ekf`` - the filterpy EKF on the augmented state (the baseline the ratios refer to);
 * ``ukf`` - the filterpy UKF on the same augmented state.
 
-Reports per-sample time (median, p95), the friction error after 1.5 s and at the end, and the
-ratio of each variant's median time to the EKF's. Target (issue): real-time MHE <= 5 ms.
+Reports per-sample time over the full windows (median, p95, max; the time of ``update``, all
+in), the friction error after 1.5 s and at the end, and the ratio of each variant's median time
+to the EKF's; for ``mhe_rti`` also the median linearisation and QP times and the QP iterations.
+Target (issue): real-time MHE <= 5 ms. On a loaded machine single samples can take a
+scheduler time slice longer (a few ms), which shows in ``max`` and sometimes ``p95``.
 Usage: ``python -m benchmarks.perf_estimation [--mu MU] [--noise S] [--out FILE]``
 """
 
@@ -59,12 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     for name, factory in make.items():
         for _warm in range(2):  # the first pass builds the per-window-length solvers
             est = factory()
-            times, mu_hat = [], []
+            times, mu_hat, infos = [], [], []
             for k, y in enumerate(ys):
                 t0 = time.perf_counter()
                 r = est.update(y, oc.u[k - 1] if k else None)
                 times.append(1e3 * (time.perf_counter() - t0))
                 mu_hat.append(float(r.p_hat[0]))
+                infos.append(getattr(r, "info", {}) or {})
         steady = times[args.window + 1 :]  # full windows only
         variants[name] = {
             "ms_per_sample": {
@@ -76,6 +81,16 @@ def main(argv: list[str] | None = None) -> int:
             "mu_error_final": abs(mu_hat[-1] - args.mu),
             "failures": int(getattr(est, "failures", 0)),
         }
+        full = infos[args.window + 1 :]
+        if full and "qp_ms" in full[0]:
+            variants[name]["phases_median_ms"] = {
+                "linearise": float(np.median([i["linearise_ms"] for i in full])),
+                "qp": float(np.median([i["qp_ms"] for i in full])),
+            }
+            variants[name]["qp_iterations"] = {
+                "median": float(np.median([i["qp_iterations"] for i in full])),
+                "max": int(max(i["qp_iterations"] for i in full)),
+            }
     base = variants["ekf"]["ms_per_sample"]["median"]
     for v in variants.values():
         v["time_ratio_vs_ekf"] = round(v["ms_per_sample"]["median"] / base, 2)

@@ -120,7 +120,15 @@ def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
     if args.noise < 0:
         raise ValueError(f"--noise must be >= 0, got {args.noise}")
     out = run_nmpc_swingup(
-        args.controller, args.mu, args.model_mu, args.qp, args.duration, args.noise, args.seed, estimator=args.estimator
+        args.controller,
+        args.mu,
+        args.model_mu,
+        args.qp,
+        args.duration,
+        args.noise,
+        args.seed,
+        estimator=args.estimator,
+        mhe_mode=args.mhe_mode,
     )
     if args.plot:
         import numpy as np
@@ -214,13 +222,27 @@ def build_parser() -> argparse.ArgumentParser:
     p_ns.add_argument("--seed", type=int, default=0)
     p_ns.add_argument(
         "--estimator",
-        choices=["mhe", "ekf"],
+        choices=["mhe", "ekf", "ukf"],
         default=None,
         help="adaptive control: estimate mu on-line and feed it to the controller",
+    )
+    p_ns.add_argument(
+        "--mhe-mode",
+        choices=["ideal", "rti"],
+        default="ideal",
+        help="MHE solved to convergence (ideal) or one Gauss-Newton step per sample (rti)",
     )
     p_ns.add_argument("--json", action="store_true")
     p_ns.add_argument("--plot", metavar="FILE")
     p_ns.set_defaults(func=_cmd_nmpc_swingup)
+
+    from learning.cli import add_parser as add_rl_parser
+
+    add_rl_parser(sub)
+
+    from benchmarks.regret.cli import add_parser as add_regret_parser
+
+    add_regret_parser(sub)
     return parser
 
 

@@ -131,6 +131,7 @@ def run_nmpc_swingup(
     seed: int = 0,
     horizon: float | None = None,
     estimator: str | None = None,
+    mhe_mode: str = "ideal",
 ) -> dict:
     """Closed loop of an NMPC controller on the cart-pendulum plant with friction ``mu``.
 
@@ -138,6 +139,8 @@ def run_nmpc_swingup(
     thesis). With ``estimator="mhe"``, ``"ekf"`` or ``"ukf"`` the controller is adaptive (the thesis's
     *-adapt): the estimate of ``mu`` (starting from ``model_mu``) is handed to it every sample,
     and the result adds ``mu_hat`` (per sample) and ``estimator_ms`` {median, p95, max}.
+    ``mhe_mode`` is the MHE's mode: ``"ideal"`` (solved to convergence) or ``"rti"`` (one
+    Gauss-Newton step per sample, the real-time pairing for ``controller="rti"``).
     Returns the closed-loop record (``ClosedLoopResult.to_dict()``) plus ``regret``
     against OC re-solved with the true ``mu``, ``r2`` (per component, vs the OC trajectory, over
     the common horizon) and the OC cost.
@@ -159,7 +162,7 @@ def run_nmpc_swingup(
         std = max(noise, 1e-3)
         if estimator == "mhe":
             est = MovingHorizonEstimator(
-                system, task.dt, horizon=20, meas_std=std, prior_param_std=1.0, p_init=[model_mu]
+                system, task.dt, horizon=20, meas_std=std, prior_param_std=1.0, p_init=[model_mu], mode=mhe_mode
             )
         elif estimator in ("ekf", "ukf"):
             cls = ExtendedKalmanEstimator if estimator == "ekf" else UnscentedKalmanEstimator
@@ -205,6 +208,7 @@ def run_nmpc_swingup(
             ),
             "init_time_s": getattr(ctrl, "init_time_s", None),
             "estimator": estimator,
+            "mhe_mode": mhe_mode if estimator == "mhe" else None,
         }
     )
     if estimator is not None:

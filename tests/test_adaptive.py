@@ -80,3 +80,13 @@ def test_cli_estimator_adds_mu_hat(capsys):
     out = json.loads(capsys.readouterr().out)
     assert len(out["mu_hat"]) == 100 and abs(out["mu_hat"][-1] - 0.1) < 0.01
     assert "median" in out["estimator_ms"]
+
+
+def test_nmpc_adapt_with_the_real_time_mhe(capsys):
+    """NMPC-adapt proper: RTI NMPC fed by the one-Gauss-Newton-step MHE, from the CLI."""
+    assert main(["nmpc", "swingup", "--mu", "0.15", "--estimator", "mhe", "--mhe-mode", "rti", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    frozen = run_nmpc_swingup("rti", mu=0.15)
+    assert out["mhe_mode"] == "rti" and out["failures"] == 0 and out["violations"]["total"] == 0
+    assert abs(out["mu_hat"][30] - 0.15) <= 0.015  # within 10 % after 1.5 s
+    assert out["regret"] < 0.05 * frozen["regret"]

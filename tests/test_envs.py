@@ -106,3 +106,16 @@ def test_inverted_pendulum_reward_and_weak_motor():
     assert min(phis) > np.pi / 3  # never within 60 degrees of upright with constant full voltage
     heavy = InvertedPendulumEnv(added_mass=0.035)
     assert heavy.plant_options is not None and heavy.max_steps == 400
+
+
+def test_exploring_starts_cover_the_state_box_and_keep_the_fixed_start():
+    env = CartPendulumSwingUpEnv(random_start_prob=0.5, seed=0)
+    starts = np.array([env.reset()[1]["x"] for _ in range(400)])
+    fixed = np.all(starts == SWINGUP.x0, axis=1)
+    assert 0.4 < fixed.mean() < 0.6  # about half start hanging at rest
+    rand = starts[~fixed]
+    assert np.all(np.abs(rand[:, 0]) <= 1.0) and np.all(np.abs(rand[:, 3]) <= 2.0)
+    assert np.any(np.abs(rand[:, 1]) < 0.3)  # some start near upright
+    assert np.all(CartPendulumSwingUpEnv().reset()[1]["x"] == SWINGUP.x0)
+    with pytest.raises(ValueError, match="random_start_prob"):
+        CartPendulumSwingUpEnv(random_start_prob=1.5)

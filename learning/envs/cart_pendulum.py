@@ -59,6 +59,12 @@ class CartPendulumSwingUpEnv(gym.Env):
     init_noise : float
         Standard deviation of a Gaussian perturbation of the initial state (0: the thesis's fixed
         start ``[0, pi, 0, 0]``).
+    random_start_prob : float
+        Probability that an episode starts from a uniformly random state instead (``s`` in
+        [-1, 1] m, ``phi`` in (-pi, pi], ``s_dot`` in [-1, 1] m/s, ``phi_dot`` in [-2, 2] rad/s):
+        "exploring starts" for *training*, so the learner visits the upright region early instead
+        of first having to discover the swing-up from the bottom. Assessment always uses the
+        fixed start.
     task : SwingUpTask
         Cost weights, discount, sampling time, horizon and limits (default: SPEC's numbers).
     plant_options : PlantOptions, optional
@@ -75,6 +81,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         shaping_weight: float = 20.0,
         seed: int | None = None,
         init_noise: float = 0.0,
+        random_start_prob: float = 0.0,
         task: SwingUpTask = SWINGUP,
         plant_options: PlantOptions | None = None,
         crash_reward: float = -1000.0,
@@ -83,6 +90,9 @@ class CartPendulumSwingUpEnv(gym.Env):
         for name, v in (("mu", mu), ("shaping_weight", shaping_weight), ("init_noise", init_noise)):
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not 0.0 <= random_start_prob <= 1.0:
+            raise ValueError(f"random_start_prob must be in [0, 1], got {random_start_prob!r}")
+        self.random_start_prob = float(random_start_prob)
         self.system = models.get_system("cart_pendulum")
         self.mu = float(mu)
         self.p = np.array([self.mu])
@@ -120,7 +130,9 @@ class CartPendulumSwingUpEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         x0 = self.task.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"])
-        if self.init_noise > 0:
+        if self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob:
+            x0 = self.np_random.uniform([-1.0, -np.pi, -1.0, -2.0], [1.0, np.pi, 1.0, 2.0])
+        elif self.init_noise > 0:
             x0 = x0 + self.np_random.normal(0.0, self.init_noise, size=4) * np.array([0.1, 1.0, 0.1, 1.0])
             x0[0] = np.clip(x0[0], -self.task.s_max + 0.1, self.task.s_max - 0.1)
         self.x = x0

@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: venv test lint run bench clean
+.PHONY: venv test lint run demo bench clean
 
 venv: $(STAMP)
 
@@ -23,10 +23,14 @@ test: venv
 lint: venv
 	$(PY) -m ruff check .
 
-# The main job. Until the regret suite lands (issue: break-even study) it runs the pieces that
-# exist: the models' twin check, the swing-up OC solution, and the RTI NMPC closed loop at a
-# friction the controller's model does not know; figures go to results/.
+# The main job: the quick profile of the break-even regret study (Ch. 3; <= 15 min on 2 cores).
+# Writes results/regret/{cells.csv,summary.json,regret.png,trajectories.png,report.md}; running it
+# again resumes (finished cells are kept).
 run: venv
+	$(VENV)/bin/ocrl regret --profile quick --out results/regret
+
+# The single pieces: the models' twin check, the swing-up OC, RTI NMPC closed loops (results/*.png).
+demo: venv
 	$(VENV)/bin/ocrl models check
 	$(VENV)/bin/ocrl ocp swingup --plot results/swingup_oc.png
 	$(VENV)/bin/ocrl nmpc swingup --controller rti --plot results/swingup_rti_mu0.png

@@ -64,7 +64,9 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> di
 
     def assess(m):
         r = evaluate_swingup(None, mu=0.0, model=m)
-        return {"regret": None if r["violated"] else r["regret"], "violated": r["violated"]}
+        res = {"regret": None if r["violated"] else r["regret"], "violated": r["violated"]}
+        print(f"seed {seed} step {m.num_timesteps}: {res}", file=sys.stderr, flush=True)  # progress of long runs
+        return res
 
     cb = PeriodicAssessment(assess, every, stop_when=lambda r: r["regret"] is not None and r["regret"] < target)
     t0 = time.perf_counter()

@@ -48,9 +48,10 @@ __all__ = [
 #: Algorithms the layer knows, by name.
 ALGORITHMS = ("sac", "td3", "ddpg", "ppo")
 
-#: Per-algorithm defaults (merged under ``RLConfig.hyperparams``). The off-policy learners update
-#: once per 4 environment steps (``train_freq=4``): on these 2-core CPUs a gradient step costs
-#: ~10 ms, and the swing-up learns about as well per sample with a quarter of the updates.
+#: Per-algorithm defaults (merged under ``RLConfig.hyperparams``). Measured on these 2-core CPUs
+#: (``benchmarks/perf_rl.py``, SB3 2.9, torch 2.13 on one thread): a SAC gradient step costs
+#: ~6.5 ms with 64x64 networks and ~19 ms with 256x256 (batch 256), dominated by per-call
+#: overhead, so the defaults use 64x64 networks and one update per environment step.
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "sac": {
         "learning_rate": 3e-4,
@@ -59,9 +60,9 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "gamma": 0.99,
         "tau": 0.005,
         "learning_starts": 1000,
-        "train_freq": 4,
+        "train_freq": 1,
         "gradient_steps": 1,
-        "policy_kwargs": {"net_arch": [256, 256]},
+        "policy_kwargs": {"net_arch": [64, 64]},
     },
     "td3": {
         "learning_rate": 1e-3,
@@ -69,10 +70,10 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "batch_size": 256,
         "gamma": 0.99,
         "learning_starts": 1000,
-        "train_freq": 4,
+        "train_freq": 1,
         "gradient_steps": 1,
         "action_noise_std": 0.2,
-        "policy_kwargs": {"net_arch": [256, 256]},
+        "policy_kwargs": {"net_arch": [64, 64]},
     },
     "ddpg": {
         "learning_rate": 1e-3,
@@ -80,10 +81,10 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "batch_size": 256,
         "gamma": 0.99,
         "learning_starts": 1000,
-        "train_freq": 4,
+        "train_freq": 1,
         "gradient_steps": 1,
         "action_noise_std": 0.2,
-        "policy_kwargs": {"net_arch": [256, 256]},
+        "policy_kwargs": {"net_arch": [64, 64]},
     },
     "ppo": {
         "learning_rate": 3e-4,

@@ -37,13 +37,17 @@ __all__ = [
 SWINGUP_ENV = "ocrl/CartPendulumSwingUp-v0"
 #: Default training budget (environment steps) of "RL" on the swing-up.
 DEFAULT_STEPS = 100_000
+#: Exploring starts while training (see :class:`learning.envs.CartPendulumSwingUpEnv`): half of the
+#: training episodes start from a random state; assessment always starts hanging at rest.
+TRAIN_RANDOM_START_PROB = 0.5
 
 
 def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, algo: str = "sac", **hyper) -> RLConfig:
     """The :class:`~learning.sb3.RLConfig` of the swing-up baseline."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
-    return RLConfig(env=SWINGUP_ENV, env_kwargs={"mu": float(mu)}, algo=algo, steps=steps, seed=seed, hyperparams=hyper)
+    env_kwargs = {"mu": float(mu), "random_start_prob": TRAIN_RANDOM_START_PROB}
+    return RLConfig(env=SWINGUP_ENV, env_kwargs=env_kwargs, algo=algo, steps=steps, seed=seed, hyperparams=hyper)
 
 
 def train_swingup(

@@ -97,19 +97,21 @@ class Profile:
 
 
 # --- the three profiles ------------------------------------------------------------------------
-# RL budgets: smoke only checks that every piece runs. PROVISIONAL_* are placeholders the RL lead
-# sets once the learning speed of learning.swingup_rl is measured.
+# RL budgets (environment steps at mu = 0). On these 2-core machines SB3's SAC does ~110
+# training steps per second (benchmarks/perf_rl.py), so the quick profile can afford 20 000 steps
+# per seed - far below what the swing-up needs (see the report: at that budget the policy has not
+# learned to swing up). paper uses the issue's target budget of 300 000 steps.
 SMOKE_RL_STEPS = 2_000
-PROVISIONAL_QUICK_RL_STEPS = 20_000
-PROVISIONAL_PAPER_RL_STEPS = 200_000
+QUICK_RL_STEPS = 20_000
+PAPER_RL_STEPS = 300_000
 
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
     "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
     # The README's main job, <= 15 min on 2 cores: 11 friction values 0..0.2 (step 0.02), 3 RL seeds.
-    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.02), seeds=3, rl_steps=PROVISIONAL_QUICK_RL_STEPS),
+    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.02), seeds=3, rl_steps=QUICK_RL_STEPS),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
-    "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PROVISIONAL_PAPER_RL_STEPS),
+    "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
 }
 
 

@@ -417,3 +417,23 @@ def test_dask_cluster_gives_the_local_results(reference_run, tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["config"]["backend"].startswith("Dask cluster at tcp://")
     _same_rows(_csv(out / "cells.csv"), _csv(ref / "cells.csv"))
+
+
+def test_swing_up_rate_counts_runs_ending_upright():
+    """Upright is the angle wrapped near 0 (a full turn counts too); hanging and violating-free
+    runs that end down do not count; a method without cells gives None."""
+    from benchmarks.regret.summary import swing_up_rate
+
+    trajs = {
+        ("RL", 0.0, 0): [[0, np.pi, 0, 0], [0.1, 0.05, 0, 0]],  # swung up
+        ("RL", 0.0, 1): [[0, np.pi, 0, 0], [0.0, 2 * np.pi - 0.1, 0, 0]],  # swung up the other way round
+        ("RL", 0.0, 2): [[0, np.pi, 0, 0], [0.0, np.pi - 0.3, 0, 0]],  # still down
+        ("RL", 0.0, 3): [[0, np.pi, 0, 0], [0.0, 0.5, 0, 0]],  # not upright enough
+    }
+    rows = [{"method": m, "mu": mu, "seed": s} for (m, mu, s) in trajs]
+
+    def load(method, mu, seed):
+        return {"x": np.array(trajs[(method, mu, seed)]), "u": np.zeros((1, 1)), "dt": 0.05}
+
+    assert swing_up_rate(rows, "RL", 0.0, load) == 0.5
+    assert swing_up_rate(rows, "NMPC", 0.0, load) is None

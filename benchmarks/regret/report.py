@@ -168,6 +168,16 @@ def _why(summary: dict[str, Any]) -> list[str]:
         "- **The energy measure** is ad hoc in the thesis (not defined there); ours is defined below, so the "
         "percentage is comparable only in spirit.",
     ]
+    rates = summary.get("swing_up_rate", {})
+    for m in ("RL", "RL-adapt"):
+        r0 = (rates.get(m) or [None])[0]
+        if r0 is not None and r0 < 0.5:
+            lines += ["", f"**“{m}” has not learned the swing-up at this budget:** only {r0:.0%} of its runs at "
+                      f"μ = {mus[0]:g} end upright (regret there {_f(reg[m]['mean'][0])}; hanging still is 11.98 "
+                      "above OC). Any crossing with it below is where the frozen NMPC's regret grows past that "
+                      "of a policy that hardly swings up — not the thesis's break-even, which needs an RL "
+                      "policy close to OC. More RL steps (profile `paper`, or `--rl-steps`) are needed."]
+            break
     if be["mu"] is None:
         if "RL-adapt" in reg and "iNMPC" in reg:
             lines += ["", "**In this run no break-even point was found:** “RL-adapt”'s mean regret stays above "

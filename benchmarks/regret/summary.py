@@ -279,6 +279,7 @@ def build_summary(
         if be is not None and be["mu"] in oc_energy:
             e1 = oc_energy[be["mu"]]
             energy.update(mu=be["mu"], E0=e0, E_mu=e1, pct=energy_difference_pct(e1, e0))
+    swing_up = {m: [swing_up_rate(rows, m, mu, load) for mu in mus] for m in methods}
     best = []
     for i, mu in enumerate(mus):
         cand = {m: table[m]["mean"][i] for m in methods if m != "OC" and table[m]["mean"][i] is not None}
@@ -300,8 +301,34 @@ def build_summary(
         "r2": r2_at_zero(rows, methods, load),
         "energy": energy,
         "energy_difference_pct": energy["pct"],
+        "swing_up_rate": swing_up,
+        "swing_up_rule": f"fraction of a method's cells at mu whose final state is upright (|phi| < {UPRIGHT_TOL} rad, "
+        "angle wrapped)",
         "best": best,
     }
+
+
+#: Angle tolerance (rad) of "the pendulum ended upright" in :func:`swing_up_rate`.
+UPRIGHT_TOL = 0.2
+
+
+def swing_up_rate(rows, method: str, mu: float, load) -> float | None:
+    """Fraction of ``method``'s cells at ``mu`` whose trajectory ends with the pendulum upright.
+
+    A policy that never learned the swing-up can still have a moderate regret (hanging still costs
+    only 11.98 more than OC); this says whether a regret curve is one of swinging up at all.
+    """
+    n = ok = 0
+    for r in rows:
+        if r["method"] != method or r["mu"] != mu:
+            continue
+        t = load(method, r["mu"], r["seed"])
+        if t is None:
+            continue
+        phi = float(np.asarray(t["x"])[-1][1])
+        n += 1
+        ok += int(abs(np.pi - np.mod(np.pi - phi, 2 * np.pi)) < UPRIGHT_TOL)
+    return ok / n if n else None
 
 
 def _argmin(cand: dict[str, float], among: Sequence[str]) -> str | None:

@@ -31,9 +31,8 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def _env_kwargs(args) -> dict:
-    if args.env == "cart_pendulum":
-        return {"mu": args.mu} if args.mu is not None else {}
+def _pendulum_kwargs(args) -> dict:
+    """Environment keyword arguments of the inverted pendulum from the command line."""
     if args.mu is not None:
         raise ValueError("--mu applies to the cart_pendulum only; the inverted_pendulum takes --added-mass")
     return {"added_mass": args.added_mass} if args.added_mass else {}
@@ -41,18 +40,27 @@ def _env_kwargs(args) -> dict:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from .sb3 import RLConfig, train
+    from .swingup_rl import DEFAULT_STEPS, swingup_config
 
-    hyper = json.loads(args.hyper) if args.hyper else {}
-    from .swingup_rl import DEFAULT_STEPS
-
-    cfg = RLConfig(
-        env=args.env,
-        env_kwargs=_env_kwargs(args),
-        algo=args.algo,
-        steps=args.steps or DEFAULT_STEPS,
-        seed=args.seed,
-        hyperparams=hyper,
-    )
+    try:
+        hyper = json.loads(args.hyper) if args.hyper else {}
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--hyper is not valid JSON: {exc}") from None
+    if not isinstance(hyper, dict):
+        raise ValueError(f"--hyper must be a JSON object of hyper-parameters, got {args.hyper!r}")
+    steps = args.steps or DEFAULT_STEPS
+    if args.env == "cart_pendulum":
+        # the swing-up baseline's configuration (exploring starts while training), as the regret suite uses it
+        cfg = swingup_config(args.mu or 0.0, steps, args.seed, args.algo, **hyper)
+    else:
+        cfg = RLConfig(
+            env=args.env,
+            env_kwargs=_pendulum_kwargs(args),
+            algo=args.algo,
+            steps=steps,
+            seed=args.seed,
+            hyperparams=hyper,
+        )
     train(cfg, args.out, progress=not args.no_progress, overwrite=args.overwrite)
     print(json.dumps({"out": str(args.out), "config": cfg.to_dict()}, indent=2))
     return 0

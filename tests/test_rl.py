@@ -142,3 +142,43 @@ def test_mirrored_swingup_is_aligned_and_costs_the_same(rti):
     assert flipped
     np.testing.assert_allclose(x, direct["x"], atol=1e-6)
     np.testing.assert_allclose(u, direct["u"], atol=1e-4)
+
+
+def test_cli_train_adapt_eval(tmp_path, capsys):
+    """ocrl rl train | adapt | eval end to end on a tiny budget; eval's JSON has the issue's keys."""
+    from benchmarks.cli import main
+
+    hyper = json.dumps(TINY)
+    base, adapted = tmp_path / "base", tmp_path / "adapt"
+    assert (
+        main(["rl", "train", "--steps", "200", "--seed", "2", "--hyper", hyper, "--out", str(base), "--no-progress"])
+        == 0
+    )
+    cfg = load_config(base)
+    assert cfg.env_kwargs["random_start_prob"] == 0.5 and cfg.seed == 2  # the swing-up baseline's config
+    assert (
+        main(
+            [
+                "rl",
+                "adapt",
+                "--from",
+                str(base),
+                "--mu",
+                "0.1",
+                "--fraction",
+                "0.5",
+                "--out",
+                str(adapted),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert load_config(adapted).env_kwargs["mu"] == 0.1
+    capsys.readouterr()
+    assert main(["rl", "eval", "--from", str(adapted), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"cost", "regret", "violated", "x", "u"} <= set(out) and out["mu"] == 0.1
+    assert abs(out["regret"] - (out["cost"] - out["oc_cost"])) < 1e-12
+    assert main(["rl", "train", "--hyper", "[1]", "--out", str(tmp_path / "x")]) == 2  # named, not a traceback
+    assert "--hyper must be a JSON object" in capsys.readouterr().err

@@ -118,8 +118,18 @@ def method_config(method: str, ctx: CellContext) -> dict[str, Any]:
 
 
 def rl_config(ctx: CellContext) -> dict[str, Any]:
-    """The configuration of the RL training at ``mu = 0`` (shared by ``RL`` and ``RL-adapt``)."""
-    return {"rl_algo": ctx.rl_algo, "rl_steps": ctx.rl_steps, "eval_seed": int(ctx.eval_seed)}
+    """The configuration of the RL training at ``mu = 0`` (shared by ``RL`` and ``RL-adapt``).
+
+    It includes the learner's full configuration (hyper-parameters, environment options; the seed
+    aside), so a change of the RL defaults does not silently reuse cached policies or cells.
+    """
+    cfg: dict[str, Any] = {"rl_algo": ctx.rl_algo, "rl_steps": ctx.rl_steps, "eval_seed": int(ctx.eval_seed)}
+    if ctx.rl_steps is not None:
+        learner = _rl_module().swingup_config(0.0, int(ctx.rl_steps), 0, ctx.rl_algo).to_dict()
+        for own_key in ("seed", "steps"):  # keys of their own (the cell's seed, rl_steps)
+            learner.pop(own_key)
+        cfg["learner"] = learner
+    return cfg
 
 
 def config_hash(cfg: dict[str, Any]) -> str:

@@ -35,8 +35,9 @@ __all__ = [
 ]
 
 SWINGUP_ENV = "ocrl/CartPendulumSwingUp-v0"
-#: Default training budget (environment steps) of "RL" on the swing-up.
-DEFAULT_STEPS = 100_000
+#: Default training budget (environment steps) of "RL" on the swing-up: the issue's target budget
+#: (the thesis used 2e7). Not yet shown to suffice: see benchmarks/perf_rl.py.
+DEFAULT_STEPS = 300_000
 #: Exploring starts while training (see :class:`learning.envs.CartPendulumSwingUpEnv`): half of the
 #: training episodes start from a random state; assessment always starts hanging at rest.
 TRAIN_RANDOM_START_PROB = 0.5

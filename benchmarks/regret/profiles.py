@@ -98,11 +98,11 @@ class Profile:
 
 # --- the three profiles ------------------------------------------------------------------------
 # RL budgets (environment steps at mu = 0). On these 2-core machines SB3's SAC does ~110
-# training steps per second (benchmarks/perf_rl.py), so the quick profile can afford 20 000 steps
+# training steps per second (benchmarks/perf_rl.py), so the quick profile can afford 15 000 steps
 # per seed - far below what the swing-up needs (see the report: at that budget the policy has not
 # learned to swing up). paper uses the issue's target budget of 300 000 steps.
 SMOKE_RL_STEPS = 2_000
-QUICK_RL_STEPS = 20_000
+QUICK_RL_STEPS = 15_000
 PAPER_RL_STEPS = 300_000
 
 PROFILES: dict[str, Profile] = {

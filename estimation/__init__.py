@@ -2,11 +2,12 @@
 
 from .adaptive import AdaptiveController
 from .kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
-from .mhe import MHEResult, MovingHorizonEstimator
+from .mhe import MHEResult, MHETrajectory, MovingHorizonEstimator
 
 __all__ = [
     "MovingHorizonEstimator",
     "MHEResult",
+    "MHETrajectory",
     "ExtendedKalmanEstimator",
     "UnscentedKalmanEstimator",
     "AdaptiveController",

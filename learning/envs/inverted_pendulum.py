@@ -90,7 +90,7 @@ class InvertedPendulumEnv(gym.Env):
         super().reset(seed=seed)
         x0 = np.array([np.pi, 0.0])
         if options and "x0" in options:
-            x0 = self.system.check_state(options["x0"])
+            x0 = self.system.check_state(options["x0"]).copy()
         if self.init_noise > 0:
             x0 = x0 + np.array([self.np_random.normal(0.0, self.init_noise), 0.0])
         self.x = np.array([float(wrap_angle(x0[0])), x0[1]])

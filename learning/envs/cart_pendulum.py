@@ -129,7 +129,9 @@ class CartPendulumSwingUpEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        x0 = self.task.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"]).copy()
+        x0 = (
+            self.task.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"]).copy()
+        )
         if self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob:
             x0 = self.np_random.uniform([-1.0, -np.pi, -1.0, -2.0], [1.0, np.pi, 1.0, 2.0])
         elif self.init_noise > 0:

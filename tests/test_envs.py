@@ -119,3 +119,12 @@ def test_exploring_starts_cover_the_state_box_and_keep_the_fixed_start():
     assert np.all(CartPendulumSwingUpEnv().reset()[1]["x"] == SWINGUP.x0)
     with pytest.raises(ValueError, match="random_start_prob"):
         CartPendulumSwingUpEnv(random_start_prob=1.5)
+
+
+def test_random_start_box_is_respected_and_checked():
+    env = CartPendulumSwingUpEnv(random_start_prob=1.0, random_start_box=(0.2, 0.5, 0.0, 0.1), seed=1)
+    starts = np.array([env.reset()[1]["x"] for _ in range(200)])
+    assert np.all(np.abs(starts) <= np.array([0.2, 0.5, 0.0, 0.1]) + 1e-12)
+    assert starts[:, 1].max() > 0.4 and starts[:, 1].min() < -0.4  # the whole box is used
+    with pytest.raises(ValueError, match="random_start_box"):
+        CartPendulumSwingUpEnv(random_start_box=(3.0, 1.0, 1.0, 1.0))  # outside the cart limits

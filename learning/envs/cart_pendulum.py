@@ -60,8 +60,9 @@ class CartPendulumSwingUpEnv(gym.Env):
         Standard deviation of a Gaussian perturbation of the initial state (0: the thesis's fixed
         start ``[0, pi, 0, 0]``).
     random_start_prob : float
-        Probability that an episode starts from a uniformly random state instead (``s`` in
-        [-1, 1] m, ``phi`` in (-pi, pi], ``s_dot`` in [-1, 1] m/s, ``phi_dot`` in [-2, 2] rad/s):
+        Probability that an episode starts from a uniformly random state instead, drawn from
+        ``[-b, b]`` with ``b = random_start_box`` (default: ``s`` in [-1, 1] m, ``phi`` in
+        (-pi, pi], ``s_dot`` in [-1, 1] m/s, ``phi_dot`` in [-2, 2] rad/s):
         "exploring starts" for *training*, so the learner visits the upright region early instead
         of first having to discover the swing-up from the bottom. Assessment always uses the
         fixed start.
@@ -82,6 +83,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         seed: int | None = None,
         init_noise: float = 0.0,
         random_start_prob: float = 0.0,
+        random_start_box=(1.0, np.pi, 1.0, 2.0),
         task: SwingUpTask = SWINGUP,
         plant_options: PlantOptions | None = None,
         crash_reward: float = -1000.0,
@@ -93,6 +95,13 @@ class CartPendulumSwingUpEnv(gym.Env):
         if not 0.0 <= random_start_prob <= 1.0:
             raise ValueError(f"random_start_prob must be in [0, 1], got {random_start_prob!r}")
         self.random_start_prob = float(random_start_prob)
+        box = np.asarray(random_start_box, float).reshape(-1)
+        if box.shape != (4,) or not np.all(np.isfinite(box)) or np.any(box < 0) or box[0] >= task.s_max:
+            raise ValueError(
+                f"random_start_box must be 4 half-widths >= 0 for [s, phi, s_dot, phi_dot] with s < {task.s_max}, "
+                f"got {random_start_box!r}"
+            )
+        self.random_start_box = box
         self.system = models.get_system("cart_pendulum")
         self.mu = float(mu)
         self.p = np.array([self.mu])
@@ -133,7 +142,7 @@ class CartPendulumSwingUpEnv(gym.Env):
             self.task.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"]).copy()
         )
         if self.random_start_prob > 0 and self.np_random.random() < self.random_start_prob:
-            x0 = self.np_random.uniform([-1.0, -np.pi, -1.0, -2.0], [1.0, np.pi, 1.0, 2.0])
+            x0 = self.np_random.uniform(-self.random_start_box, self.random_start_box)
         elif self.init_noise > 0:
             x0 = x0 + self.np_random.normal(0.0, self.init_noise, size=4) * np.array([0.1, 1.0, 0.1, 1.0])
             x0[0] = np.clip(x0[0], -self.task.s_max + 0.1, self.task.s_max - 0.1)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from learning.envs import swingup_observation
+from learning.envs import CartPendulumSwingUpEnv, swingup_observation
 from learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, make_algorithm, train
 from learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup
 
@@ -182,3 +182,47 @@ def test_cli_train_adapt_eval(tmp_path, capsys):
     assert abs(out["regret"] - (out["cost"] - out["oc_cost"])) < 1e-12
     assert main(["rl", "train", "--hyper", "[1]", "--out", str(tmp_path / "x")]) == 2  # named, not a traceback
     assert "--hyper must be a JSON object" in capsys.readouterr().err
+
+
+def test_policy_network_imitating_lqr_balances_through_the_env_interfaces():
+    """The observation and action scaling carry what a policy needs: an SB3 policy network fitted
+    to LQR actions (supervised, no RL) balances the cart-pendulum in the environment."""
+    import torch
+
+    import models
+    from ocp.lqr import LQRController
+    from ocp.tasks import SwingUpTask
+
+    torch.manual_seed(0)
+    cart = models.get_system("cart_pendulum")
+    lqr = LQRController(cart, np.diag([2, 1, 0.2, 0.5]), [[0.0005]], 0.05, x_eq=np.zeros(4), u_eq=np.zeros(1))
+    task = SwingUpTask(x0=np.zeros(4))
+    env = CartPendulumSwingUpEnv(task=task, init_noise=0.3, seed=0)
+    rng = np.random.default_rng(0)
+    obs, act = [], []
+    for _ in range(30):
+        _, info = env.reset()
+        for _ in range(100):
+            a = np.clip(lqr(info["x"], 0.0) / 150.0, -1, 1)
+            obs.append(swingup_observation(info["x"]))
+            act.append(a)
+            _, _, term, _, info = env.step(np.clip(a + rng.normal(0, 0.05, 1), -1, 1))
+            if term:
+                break
+    model = make_algorithm(RLConfig(env="cart_pendulum", algo="ppo", steps=1, hyperparams={"n_steps": 64}))
+    O, A = torch.tensor(np.array(obs)), torch.tensor(np.array(act), dtype=torch.float32)
+    opt = torch.optim.Adam(model.policy.parameters(), 1e-3)
+    for _ in range(1500):
+        idx = torch.randint(0, len(O), (256,))
+        loss = ((model.policy.get_distribution(O[idx]).distribution.mean - A[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    ctrl = PolicyController(model, swingup_observation, 150.0)
+    x = np.array([0.0, 0.15, 0.0, 0.0])
+    test_env = CartPendulumSwingUpEnv(task=task)
+    _, info = test_env.reset(options={"x0": x})
+    for _ in range(100):
+        _, _, term, _, info = test_env.step(ctrl(info["x"]) / 150.0)
+        assert not term
+    assert abs(info["x"][1]) < 0.02 and abs(info["x"][0]) < 0.1  # upright and near the centre

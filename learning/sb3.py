@@ -75,17 +75,6 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "action_noise_std": 0.2,
         "policy_kwargs": {"net_arch": [64, 64]},
     },
-    "ddpg": {
-        "learning_rate": 1e-3,
-        "buffer_size": 300_000,
-        "batch_size": 256,
-        "gamma": 0.99,
-        "learning_starts": 1000,
-        "train_freq": 1,
-        "gradient_steps": 1,
-        "action_noise_std": 0.2,
-        "policy_kwargs": {"net_arch": [64, 64]},
-    },
     "ppo": {
         "learning_rate": 3e-4,
         "n_steps": 2048,
@@ -96,6 +85,9 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "policy_kwargs": {"net_arch": [64, 64]},
     },
 }
+
+#: DDPG uses TD3's defaults (TD3 is DDPG plus twin critics and delayed actor updates).
+DEFAULT_HYPERPARAMS["ddpg"] = dict(DEFAULT_HYPERPARAMS["td3"])
 
 _OFF_POLICY = ("sac", "td3", "ddpg")
 

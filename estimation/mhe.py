@@ -40,7 +40,7 @@ import casadi as ca
 import numpy as np
 
 from models.system import System
-from ocp.qp import QPResult
+from ocp.qp import DenseProxQP, QPResult
 
 __all__ = ["MovingHorizonEstimator", "MHEResult", "MHETrajectory"]
 
@@ -114,46 +114,19 @@ class _Buffered:
         return self.out.copy()
 
 
-class _DenseQP:
-    """ProxSuite dense ProxQP ``min 1/2 v'Hv + f'v  s.t.  l <= C v <= u`` with warm starts."""
+class _DenseQP(DenseProxQP):
+    """:class:`ocp.qp.DenseProxQP` (PrimalDualLDLT) whose ``solve`` returns a timed ``QPResult``
+    (``y``: the multipliers of the ``C`` rows); warm-started when ``x0`` is given."""
 
     name = "proxsuite-dense"
 
     def __init__(self, n: int, n_in: int, eps_abs: float = 1e-9, max_iter: int = 200) -> None:
-        import proxsuite
-
-        dense = proxsuite.proxqp.dense
-        # PrimalDualLDLT, not PrimalLDLT: that one runs OpenMP threads, which stalled on a loaded
-        # machine (measured on the uncondensed 85-variable QP: 12 ms instead of 0.3 ms)
-        self._qp = dense.QP(n, 0, n_in, False, dense.HessianType.Dense, dense.DenseBackend.PrimalDualLDLT)
-        st = self._qp.settings
-        st.eps_abs, st.eps_rel, st.max_iter, st.verbose = eps_abs, 0.0, max_iter, False
-        self._warm = proxsuite.proxqp.InitialGuess.WARM_START
-        self._cold = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-        self._init = False
-
-    def reset(self) -> None:
-        """Set up afresh at the next solve (after a failure)."""
-        self._init = False
+        super().__init__(n, n_in, eps_abs=eps_abs, max_iter=max_iter, backend="primal_dual")
 
     def solve(self, H, f, C, l, u, x0=None, z0=None) -> QPResult:
-        """Solve; ``QPResult.y`` holds the multipliers of the ``C`` rows."""
         t0 = time.perf_counter()
-        if not self._init:
-            self._qp.init(H, f, None, None, C, l, u)
-            self._init = True
-        else:
-            self._qp.update(H, f, None, None, C, l, u)
-        if x0 is not None and z0 is not None:
-            self._qp.settings.initial_guess = self._warm
-            self._qp.solve(x0, None, z0)
-        else:
-            self._qp.settings.initial_guess = self._cold
-            self._qp.solve()
-        res = self._qp.results
-        status = str(res.info.status).split(".")[-1]
-        ok = status == "PROXQP_SOLVED"
-        return QPResult(np.array(res.x), np.array(res.z), ok, status, int(res.info.iter), time.perf_counter() - t0)
+        x, z, ok, status, it = super().solve(H, f, C, l, u, x0, z0)
+        return QPResult(x, z, ok, status, it, time.perf_counter() - t0)
 
 
 class MovingHorizonEstimator:

@@ -1,4 +1,4 @@
-"""Sparse QP backends for SQP and real-time iterations: OSQP and ProxSuite.
+"""QP backends for SQP, real-time iterations and MHE: sparse OSQP and ProxSuite, dense ProxSuite.
 
 Both solve ``min 1/2 d'Hd + g'd  s.t.  l <= A d <= u`` (rows with ``l == u`` are equalities)
 and keep their factorisation set-up between calls when the sparsity pattern is unchanged.
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["QPResult", "QPBackend", "OSQPBackend", "ProxSuiteBackend", "make_qp", "QP_BACKENDS"]
+__all__ = ["QPResult", "QPBackend", "OSQPBackend", "ProxSuiteBackend", "DenseProxQP", "make_qp", "QP_BACKENDS"]
 
 _BIG = 1e30  # OSQP's infinity
 
@@ -160,3 +160,54 @@ def make_qp(name: str | QPBackend, **options) -> QPBackend:
     if name not in QP_BACKENDS:
         raise ValueError(f"unknown QP backend {name!r}; choose one of {sorted(QP_BACKENDS)}")
     return QP_BACKENDS[name](**options)
+
+
+class DenseProxQP:
+    """ProxSuite dense QP with warm starts: ``min 1/2 z'Hz + g'z, l <= C z <= u`` (condensed QPs).
+
+    ``solve`` returns ``(z, y, ok, status, iterations)``; it warm-starts from ``z0`` (and ``y0``)
+    when ``z0`` is given. ``backend="primal_dual"`` selects ProxSuite's PrimalDualLDLT, which
+    runs no OpenMP threads (PrimalLDLT's stalled on a loaded machine: 12 ms instead of 0.3 ms).
+    """
+
+    name = "proxsuite"
+
+    def __init__(
+        self, n: int, m: int, eps_abs: float = 1e-7, max_iter: int = 300, backend: str | None = None
+    ) -> None:
+        import proxsuite
+
+        dense = proxsuite.proxqp.dense
+        if backend is None:
+            self._qp = dense.QP(n, 0, m)
+        elif backend == "primal_dual":
+            self._qp = dense.QP(n, 0, m, False, dense.HessianType.Dense, dense.DenseBackend.PrimalDualLDLT)
+        else:
+            raise ValueError(f"unknown ProxSuite dense backend {backend!r}; use None or 'primal_dual'")
+        self._qp.settings.eps_abs = eps_abs
+        self._qp.settings.eps_rel = 0.0
+        self._qp.settings.verbose = False
+        self._qp.settings.max_iter = max_iter  # real time: a QP that needs more is a failure
+        self._init = False
+        self._warm = proxsuite.proxqp.InitialGuess.WARM_START
+        self._none = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+
+    def solve(self, H, g, C, l, u, z0=None, y0=None):
+        if not self._init:
+            self._qp.init(H, g, None, None, C, l, u)
+            self._init = True
+        else:
+            self._qp.update(H, g, None, None, C, l, u)
+        if z0 is not None:
+            self._qp.settings.initial_guess = self._warm
+            self._qp.solve(z0, None, y0)
+        else:
+            self._qp.settings.initial_guess = self._none
+            self._qp.solve()
+        r = self._qp.results
+        status = str(r.info.status).split(".")[-1]
+        return np.array(r.x), np.array(r.z), status == "PROXQP_SOLVED", status, int(r.info.iter)
+
+    def reset(self) -> None:
+        """Set up afresh at the next solve (after a failure)."""
+        self._init = False

@@ -32,49 +32,12 @@ import scipy.sparse as sp
 from .codegen import codegen_enabled, compile_functions
 from .controller import ControllerBase
 from .problem import OCP
-from .qp import make_qp
+from .qp import DenseProxQP, make_qp
 from .transcription import MultipleShooting
 
 __all__ = ["RealTimeIteration", "RTI_QP_BACKENDS"]
 
 RTI_QP_BACKENDS = ("auto", "proxsuite", "osqp", "hpipm", "proxsuite-sparse", "osqp-sparse")
-
-
-class _DenseProxQP:
-    """ProxSuite dense QP with warm starts: ``min 1/2 z'Hz + g'z, l <= C z <= u``."""
-
-    name = "proxsuite"
-
-    def __init__(self, n: int, m: int, eps_abs: float = 1e-7, max_iter: int = 300) -> None:
-        import proxsuite
-
-        self._qp = proxsuite.proxqp.dense.QP(n, 0, m)
-        self._qp.settings.eps_abs = eps_abs
-        self._qp.settings.eps_rel = 0.0
-        self._qp.settings.verbose = False
-        self._qp.settings.max_iter = max_iter  # real time: a QP that needs more is a failure
-        self._init = False
-        self._warm = proxsuite.proxqp.InitialGuess.WARM_START
-        self._none = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
-
-    def solve(self, H, g, C, l, u, z0=None, y0=None):
-        if not self._init:
-            self._qp.init(H, g, None, None, C, l, u)
-            self._init = True
-        else:
-            self._qp.update(H, g, None, None, C, l, u)
-        if z0 is not None:
-            self._qp.settings.initial_guess = self._warm
-            self._qp.solve(z0, None, y0)
-        else:
-            self._qp.settings.initial_guess = self._none
-            self._qp.solve()
-        r = self._qp.results
-        status = str(r.info.status).split(".")[-1]
-        return np.array(r.x), np.array(r.z), status == "PROXQP_SOLVED", status, int(r.info.iter)
-
-    def reset(self) -> None:
-        self._init = False
 
 
 class _DenseOSQP:
@@ -179,7 +142,7 @@ class RealTimeIteration(ControllerBase):
         self.slack_weights = slack_weights
         n_s = N * len(self._bounded)
         n_u = N * ocp.nu
-        dense = {"proxsuite": _DenseProxQP, "osqp": _DenseOSQP, "auto": _DenseProxQP}.get(qp)
+        dense = {"proxsuite": DenseProxQP, "osqp": _DenseOSQP, "auto": DenseProxQP}.get(qp)
         self._fallback_hpipm = qp == "auto"
         if qp == "auto":
             self.soft_mode = "never"  # the fallback is HPIPM on the sparse QP

@@ -5,13 +5,16 @@ Measures, in this process:
 * ``env_steps_per_s`` - the raw gymnasium environment (random actions, resets included);
 * ``sac_train_steps_per_s`` - environment steps per second while SB3 trains the default
   configuration (collection plus gradient updates), and its ratio to the raw environment;
-* ``steps_to_target`` - for ``--seeds`` seeds, the environment steps the default configuration
-  needs until the deterministic policy's regret against OC at ``mu = 0`` is below ``--target``
-  (assessed every ``--every`` steps; ``null`` when not reached within ``--max-steps``), and their
-  mean. Issue target: regret < 2 within 300 000 steps.
+* ``steps_to_target`` - for ``--seeds`` seeds (``--workers`` side by side), the environment
+  steps the default configuration needs until the deterministic policy's regret against OC at
+  ``mu = 0`` is below ``--target`` (assessed every ``--every`` steps; ``null`` when not reached
+  within ``--max-steps``), their mean, the regret at the end of the budget, the share of later
+  assessments still below the target, and the whole learning curve. Issue target: regret < 2
+  within 300 000 steps. Every run trains the full ``--max-steps`` (the budget sets the
+  curriculum's length, as in the default configuration).
 
-Usage: ``python -m benchmarks.perf_rl [--seeds 3] [--max-steps 300000] [--every 5000] [--out FILE]``
-(``--quick`` only measures the speeds).
+Usage: ``python -m benchmarks.perf_rl [--seeds 3] [--max-steps N] [--every 5000] [--out FILE]``
+(``--quick`` only measures the speeds; ``--max-steps`` defaults to the default budget).
 """
 
 from __future__ import annotations
@@ -55,12 +58,13 @@ def _train_speed(n: int = 3000, seed: int = 0) -> float:
 
 
 def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> dict:
+    """Train the default configuration (budget ``max_steps``, so its curriculum is the default's)
+    and assess it every ``every`` steps; the first assessment below ``target`` gives ``steps``."""
     from learning.callbacks import PeriodicAssessment, TqdmCallback
-    from learning.sb3 import make_algorithm
+    from learning.sb3 import train
     from learning.swingup_rl import evaluate_swingup, swingup_config
 
     cfg = swingup_config(steps=max_steps, seed=seed)
-    model = make_algorithm(cfg)
 
     def assess(m):
         r = evaluate_swingup(None, mu=0.0, model=m)
@@ -68,13 +72,17 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> di
         print(f"seed {seed} step {m.num_timesteps}: {res}", file=sys.stderr, flush=True)  # progress of long runs
         return res
 
-    cb = PeriodicAssessment(assess, every, stop_when=lambda r: r["regret"] is not None and r["regret"] < target)
+    cb = PeriodicAssessment(assess, every)
     t0 = time.perf_counter()
-    model.learn(max_steps, callback=[cb, TqdmCallback(f"seed {seed}")])
-    reached = [h["steps"] for h in cb.history if h["regret"] is not None and h["regret"] < target]
+    train(cfg, callback=[cb, TqdmCallback(f"seed {seed}")])
+    below = [(h["steps"], h["regret"] is not None and h["regret"] < target) for h in cb.history]
+    ok = [t for t, b in below if b]
+    final = cb.history[-1] if cb.history else {}
     return {
         "seed": seed,
-        "steps": reached[0] if reached else None,
+        "steps": ok[0] if ok else None,
+        "final_regret": final.get("regret"),
+        "share_below_target_after_first": float(np.mean([b for t, b in below if t >= ok[0]])) if ok else None,
         "wall_s": time.perf_counter() - t0,
         "curve": cb.history,
     }
@@ -84,14 +92,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--target", type=float, default=2.0)
-    ap.add_argument("--max-steps", type=int, default=300_000)
+    ap.add_argument("--max-steps", type=int, default=None, help="training budget (default: DEFAULT_STEPS)")
     ap.add_argument("--every", type=int, default=5000)
+    ap.add_argument("--workers", type=int, default=2, help="seeds trained side by side (processes)")
     ap.add_argument("--quick", action="store_true", help="only the speeds, no steps-to-target runs")
     ap.add_argument("--out")
     args = ap.parse_args(argv)
 
-    from learning.swingup_rl import swingup_config
+    from learning.swingup_rl import DEFAULT_STEPS, swingup_config
 
+    args.max_steps = args.max_steps or DEFAULT_STEPS
     env_sps = _env_speed()
     train_sps = _train_speed()
     result = {
@@ -102,13 +112,20 @@ def main(argv: list[str] | None = None) -> int:
         "default_config": swingup_config().to_dict(),
     }
     if not args.quick:
-        runs = [_steps_to_target(s, args.target, args.max_steps, args.every) for s in range(args.seeds)]
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max(1, args.workers), mp_context=mp.get_context("spawn")) as pool:
+            job = (args.target, args.max_steps, args.every)
+            futs = [pool.submit(_steps_to_target, s, *job) for s in range(args.seeds)]
+            runs = [f.result() for f in futs]
         steps = [r["steps"] for r in runs]
         result["steps_to_target"] = {
             "target_regret": args.target,
             "max_steps": args.max_steps,
             "per_seed": steps,
             "mean": float(np.mean(steps)) if all(s is not None for s in steps) else None,
+            "final_regret_per_seed": [r["final_regret"] for r in runs],
             "reached": sum(s is not None for s in steps),
             "runs": runs,
         }

@@ -1,13 +1,14 @@
-"""Stable-Baselines3 callbacks: a tqdm progress bar and periodic assessment."""
+"""Stable-Baselines3 callbacks: a tqdm progress bar, periodic assessment, a start-state curriculum."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["TqdmCallback", "PeriodicAssessment"]
+__all__ = ["TqdmCallback", "PeriodicAssessment", "StartCurriculum"]
 
 
 class TqdmCallback(BaseCallback):
@@ -63,3 +64,141 @@ class PeriodicAssessment(BaseCallback):
         res = {"steps": int(self.model.num_timesteps), **self.assess(self.model)}
         self.history.append(res)
         return not (self.stop_when is not None and self.stop_when(res))
+
+
+class StartCurriculum(BaseCallback):
+    """Widen the box of random start states linearly with the learner's experience.
+
+    At ``t`` environment steps (the model's ``num_timesteps``, so continued training goes on
+    where the schedule stood) the training environments get the half-widths
+    ``box_from + min(1, t / steps) * (box_to - box_from)`` through their ``set_start_box``
+    method: a reverse curriculum (Florensa et al. 2017) that starts near the goal, where the
+    learner first finds reward, and ends at the full set of starts.
+
+    Parameters
+    ----------
+    steps : int
+        Steps over which the box grows (>= 1); afterwards it stays at ``box_to``.
+    box_from, box_to : array_like
+        Half-widths at the start and at the end of the schedule.
+    update_every : int
+        Steps between updates of the environments' box.
+    """
+
+    def __init__(self, steps: int, box_from, box_to, update_every: int = 500) -> None:
+        super().__init__()
+        if int(steps) < 1 or int(update_every) < 1:
+            raise ValueError(f"steps and update_every must be >= 1, got {steps!r}, {update_every!r}")
+        self.steps = int(steps)
+        self.box_from = np.asarray(box_from, float)
+        self.box_to = np.asarray(box_to, float)
+        if self.box_from.shape != self.box_to.shape:
+            raise ValueError(f"box_from and box_to differ in shape: {self.box_from.shape} vs {self.box_to.shape}")
+        self.update_every = int(update_every)
+        self._last: int | None = None
+
+    def box(self, t: int) -> np.ndarray:
+        """The half-widths after ``t`` environment steps."""
+        f = min(1.0, max(0.0, t / self.steps))
+        return self.box_from + f * (self.box_to - self.box_from)
+
+    def _apply(self) -> None:
+        self._last = int(self.model.num_timesteps)
+        self.training_env.env_method("set_start_box", self.box(self._last))
+
+    def _on_training_start(self) -> None:
+        self._apply()
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps - self._last >= self.update_every:
+            self._apply()
+        return True
+
+
+class KeepBestPolicy(BaseCallback):
+    """Assess the deterministic policy every ``every`` steps on its own task and keep the best.
+
+    The assessment is the learner's own objective - the discounted return ``sum gamma^k r_k`` of
+    ``episodes`` deterministic episodes on ``eval_env`` (the training environment with its fixed
+    start: no exploring starts) - so nothing outside the learner's experience is used. At the end
+    of training the policy is assessed once more and the best of all assessed policies is loaded
+    back into the model (SAC's policy keeps moving by a few per cent of the cost from one
+    assessment to the next at a constant learning rate; SB3's ``EvalCallback`` does the same
+    selection on disk). ``history`` lists ``(steps, return)``; ``best_steps`` says which was kept.
+
+    Parameters
+    ----------
+    eval_env : gymnasium.Env
+        Environment of the assessment episodes (true, unscaled rewards).
+    every : int
+        Environment steps between assessments (>= 1).
+    gamma : float
+        Discount of the return.
+    episodes : int
+        Deterministic episodes per assessment.
+    """
+
+    def __init__(self, eval_env, every: int, gamma: float, episodes: int = 1) -> None:
+        super().__init__()
+        if int(every) < 1 or int(episodes) < 1:
+            raise ValueError(f"every and episodes must be >= 1, got {every!r}, {episodes!r}")
+        self.eval_env = eval_env
+        self.every = int(every)
+        self.gamma = float(gamma)
+        self.episodes = int(episodes)
+        self.history: list[tuple[int, float]] = []
+        self.best: float = -np.inf
+        self.best_steps: int | None = None
+        self.eval_steps = 0
+        self._best_state = None
+        self._next = 0
+
+    def assess(self) -> float:
+        """Mean discounted return of the deterministic policy over ``episodes`` episodes."""
+        total = 0.0
+        for i in range(self.episodes):
+            obs, _ = self.eval_env.reset(seed=i)
+            ret, disc, done = 0.0, 1.0, False
+            while not done:
+                action, _ = self.model.predict(obs, deterministic=True)
+                obs, r, term, trunc, _ = self.eval_env.step(action)
+                ret += disc * float(r)
+                disc *= self.gamma
+                self.eval_steps += 1
+                done = term or trunc
+            total += ret
+        return total / self.episodes
+
+    def _check(self) -> None:
+        import copy
+
+        score = self.assess()
+        t = int(self.model.num_timesteps)
+        self.history.append((t, score))
+        if score > self.best:
+            self.best, self.best_steps = score, t
+            self._best_state = copy.deepcopy(self.model.policy.state_dict())
+
+    def _on_training_start(self) -> None:
+        self._next = int(self.model.num_timesteps) + self.every
+
+    def _on_step(self) -> bool:
+        if self.model.num_timesteps >= self._next:
+            self._next += self.every
+            self._check()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.history or self.history[-1][0] != self.model.num_timesteps:
+            self._check()
+        if self._best_state is not None:
+            self.model.policy.load_state_dict(self._best_state)
+
+    def summary(self) -> dict:
+        """What the selection did (for the run's record)."""
+        return {
+            "best_steps": self.best_steps,
+            "best_return": self.best,
+            "history": [[t, r] for t, r in self.history],
+            "assessment_env_steps": self.eval_steps,
+        }

@@ -114,6 +114,20 @@ class RLConfig:
         ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation).
     torch_threads : int
         Threads torch may use (1: several runs share the machine's cores).
+    reward_scale : float
+        Factor on the rewards the *learner* sees (the environment and its ``Monitor`` keep the
+        true rewards). Returns of order one suit SB3's defaults (network initialisation,
+        learning rates, the entropy coefficient's start value): on the swing-up, whose returns
+        are ~ -1000, SAC learns balancing in ~10 000 steps with 0.01 and not in 190 000 without.
+    start_curriculum : dict, optional
+        ``{"steps": N, "from": [half-widths]}``: random starts grow from the box ``from`` to the
+        environment's ``random_start_box`` over the first ``N`` steps
+        (:class:`learning.callbacks.StartCurriculum`).
+    keep_best : dict, optional
+        ``{"every": N, "env_kwargs": {...}}``: assess the deterministic policy every ``N`` steps
+        by its discounted return on the environment with these overrides (e.g. without exploring
+        starts) and keep the best policy (:class:`learning.callbacks.KeepBestPolicy`); a
+        continued run assesses three times within its steps (at most every ``N``).
     """
 
     env: str = "cart_pendulum"
@@ -123,6 +137,9 @@ class RLConfig:
     seed: int = 0
     hyperparams: dict[str, Any] = field(default_factory=dict)
     torch_threads: int = 1
+    reward_scale: float = 1.0
+    start_curriculum: dict[str, Any] | None = None
+    keep_best: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         from .envs import ENV_IDS
@@ -141,6 +158,22 @@ class RLConfig:
         self.seed = int(self.seed)
         self.env_kwargs = dict(self.env_kwargs)
         self.hyperparams = dict(self.hyperparams)
+        self.reward_scale = float(self.reward_scale)
+        if not np.isfinite(self.reward_scale) or self.reward_scale <= 0:
+            raise ValueError(f"reward_scale must be a positive number, got {self.reward_scale!r}")
+        if self.start_curriculum is not None:
+            cur = dict(self.start_curriculum)
+            if set(cur) != {"steps", "from"} or int(cur["steps"]) < 1:
+                raise ValueError(
+                    "start_curriculum must be {'steps': N >= 1, 'from': [half-widths]}, "
+                    f"got {self.start_curriculum!r}"
+                )
+            self.start_curriculum = {"steps": int(cur["steps"]), "from": [float(v) for v in cur["from"]]}
+        if self.keep_best is not None:
+            kb = dict(self.keep_best)
+            if not set(kb) <= {"every", "env_kwargs"} or int(kb.get("every", 0)) < 1:
+                raise ValueError(f"keep_best must be {{'every': N >= 1, 'env_kwargs': {{...}}}}, got {kb!r}")
+            self.keep_best = {"every": int(kb["every"]), "env_kwargs": dict(kb.get("env_kwargs", {}))}
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The algorithm's constructor arguments: defaults overridden by :attr:`hyperparams`."""
@@ -154,17 +187,56 @@ class RLConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RLConfig:
-        keys = ("env", "env_kwargs", "algo", "steps", "seed", "hyperparams", "torch_threads")
+        keys = (
+            "env",
+            "env_kwargs",
+            "algo",
+            "steps",
+            "seed",
+            "hyperparams",
+            "torch_threads",
+            "reward_scale",
+            "start_curriculum",
+            "keep_best",
+        )
         return cls(**{k: d[k] for k in keys if k in d})
 
 
 def make_env(config: RLConfig, **overrides) -> gym.Env:
     """The environment of ``config`` (keyword ``overrides`` replace its ``env_kwargs``), wrapped
-    in SB3's ``Monitor`` so episode returns are recorded."""
+    in SB3's ``Monitor`` so the true episode returns are recorded, and - with a ``reward_scale``
+    other than 1 - in a reward scaling for the learner outside it."""
     from stable_baselines3.common.monitor import Monitor
 
     kwargs = {**config.env_kwargs, **overrides}
-    return Monitor(gym.make(config.env, **kwargs))
+    env = Monitor(gym.make(config.env, **kwargs))
+    if config.reward_scale != 1.0:
+        scale = config.reward_scale
+        env = gym.wrappers.TransformReward(env, lambda r: scale * r)
+    return env
+
+
+def _keep_best(config: RLConfig, every: int | None = None):
+    """The :class:`~learning.callbacks.KeepBestPolicy` of ``config`` (or ``None``)."""
+    if config.keep_best is None:
+        return None
+    from .callbacks import KeepBestPolicy
+
+    env = gym.make(config.env, **{**config.env_kwargs, **config.keep_best["env_kwargs"]})
+    gamma = float(config.algo_kwargs().get("gamma", 0.99))
+    return KeepBestPolicy(env, every or config.keep_best["every"], gamma)
+
+
+def _curriculum(config: RLConfig):
+    """The :class:`~learning.callbacks.StartCurriculum` of ``config`` (or ``None``)."""
+    if config.start_curriculum is None:
+        return None
+    from .callbacks import StartCurriculum
+
+    to = config.env_kwargs.get("random_start_box")
+    if to is None:
+        raise ValueError("start_curriculum needs env_kwargs['random_start_box'] (the box it ends at)")
+    return StartCurriculum(config.start_curriculum["steps"], config.start_curriculum["from"], to)
 
 
 def _algo_class(name: str):
@@ -223,7 +295,8 @@ def train(
 
     With ``out`` holding a finished run of the same configuration, the saved model is loaded and
     returned at once (runs are cached); a finished run of a *different* configuration raises
-    ``FileExistsError`` unless ``overwrite``.
+    ``FileExistsError`` unless ``overwrite``. ``callback`` is one SB3 callback or a list of them;
+    the configuration's own (curriculum, best-policy selection) are added.
     """
 
     out = Path(out) if out is not None else None
@@ -236,13 +309,19 @@ def train(
             "choose another directory or pass overwrite=True"
         )
     model = make_algorithm(config)
+    cur = _curriculum(config)
+    if cur is not None:  # the first episode already starts from the curriculum's first box
+        model.get_env().env_method("set_start_box", cur.box(0))
+    best = _keep_best(config)
     cb, bar = _progress(progress)
-    callbacks = [c for c in (callback, cb) if c is not None]
+    own = list(callback) if isinstance(callback, (list, tuple)) else [callback]
+    callbacks = [c for c in (*own, cb, cur, best) if c is not None]
     t0 = time.perf_counter()
     model.learn(config.steps, callback=callbacks or None, progress_bar=bar)
     wall = time.perf_counter() - t0
+    model.selection = best.summary() if best is not None else None
     if out is not None:
-        save(model, out, config, wall_s=wall)
+        save(model, out, config, wall_s=wall, extra={"selection": model.selection})
     return model
 
 
@@ -327,10 +406,17 @@ def continue_training(
     env.reset(seed=cfg.seed)
     model = load(run_dir, env=env, with_buffer=True)
     model.set_random_seed(cfg.seed)
+    cur = _curriculum(cfg)  # goes on where the schedule stood (usually: finished, the full box)
+    if cur is not None:
+        model.get_env().env_method("set_start_box", cur.box(model.num_timesteps))
+    best = _keep_best(cfg, every=max(1, min(cfg.keep_best["every"], n // 3))) if cfg.keep_best else None
     cb, bar = _progress(progress)
+    callbacks = [c for c in (cb, cur, best) if c is not None]
     t0 = time.perf_counter()
-    model.learn(n, callback=cb, progress_bar=bar, reset_num_timesteps=False)
-    save(model, out, cfg, wall_s=time.perf_counter() - t0, parent=str(run_dir), extra={"adapt": tag})
+    model.learn(n, callback=callbacks or None, progress_bar=bar, reset_num_timesteps=False)
+    selection = best.summary() if best is not None else None
+    wall = time.perf_counter() - t0
+    save(model, out, cfg, wall_s=wall, parent=str(run_dir), extra={"adapt": tag, "selection": selection})
     return out
 
 

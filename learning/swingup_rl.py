@@ -35,20 +35,62 @@ __all__ = [
 ]
 
 SWINGUP_ENV = "ocrl/CartPendulumSwingUp-v0"
-#: Default training budget (environment steps) of "RL" on the swing-up: the issue's target budget
-#: (the thesis used 2e7). Not yet shown to suffice: see benchmarks/perf_rl.py.
-DEFAULT_STEPS = 300_000
-#: Exploring starts while training (see :class:`learning.envs.CartPendulumSwingUpEnv`): half of the
-#: training episodes start from a random state; assessment always starts hanging at rest.
-TRAIN_RANDOM_START_PROB = 0.5
+#: Default training budget (environment steps) of "RL" on the swing-up (the issue's target is
+#: 300 000, the thesis used 2e7). With the curriculum below SAC first swings up after 30 000 -
+#: 45 000 steps; ``benchmarks/perf_rl.py`` measures what this budget gives over seeds.
+DEFAULT_STEPS = 100_000
+#: Exploring starts while training (see :class:`learning.envs.CartPendulumSwingUpEnv`): 70 % of the
+#: training episodes start from a random state, the others hanging at rest (the task itself);
+#: assessment always starts hanging at rest.
+TRAIN_RANDOM_START_PROB = 0.7
+#: Half-widths ``[s, phi, s_dot, phi_dot]`` of the random starts once the curriculum is through
+#: (the whole circle of angles).
+TRAIN_START_BOX = (1.0, float(np.pi), 1.0, 4.0)
+#: The start-state curriculum: random starts grow from this box around the upright goal ...
+CURRICULUM_START_BOX = (0.2, 0.3, 0.2, 0.3)
+#: ... to :data:`TRAIN_START_BOX` over this many steps (at most half of the budget). Without it
+#: SAC never found the swing-up (all variants up to 180 000 steps hung still): a crash costs
+#: -1000, about what hanging forever costs (10 per step over 1 / (1 - gamma) steps), so the
+#: learner has no reason to keep a swinging pendulum on the track until it knows how to catch it
+#: at the top; started near the top it learns that first, then ever lower starts.
+CURRICULUM_STEPS = 60_000
+#: Reward scale of the learner (:attr:`learning.sb3.RLConfig.reward_scale`).
+REWARD_SCALE = 0.01
+#: Hyper-parameters of the swing-up baseline over :data:`learning.sb3.DEFAULT_HYPERPARAMS`: SAC
+#: aims at a lower policy entropy than SB3's default (-dim(A) = -1). Measured on seed 0: regret
+#: 1.8-2.1 from 60 000 to 100 000 steps with -4, 2.0-3.2 with -1 (exploration noise left in a
+#: policy that has to time one pump to within a sample).
+SWINGUP_HYPERPARAMS: dict[str, dict] = {"sac": {"target_entropy": -4.0}}
+#: Steps between the learner's assessments of its deterministic policy from the fixed start
+#: (its own discounted return, no exploring starts); the best assessed policy is kept
+#: (:attr:`learning.sb3.RLConfig.keep_best`).
+SELECT_EVERY = 5_000
 
 
 def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, algo: str = "sac", **hyper) -> RLConfig:
-    """The :class:`~learning.sb3.RLConfig` of the swing-up baseline."""
+    """The :class:`~learning.sb3.RLConfig` of the swing-up baseline: exploring starts with a
+    start-state curriculum (:data:`CURRICULUM_STEPS`), rewards scaled by :data:`REWARD_SCALE`
+    for the learner, the best of its periodically assessed policies kept (:data:`SELECT_EVERY`),
+    ``hyper`` overriding the algorithm's defaults."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
-    env_kwargs = {"mu": float(mu), "random_start_prob": TRAIN_RANDOM_START_PROB}
-    return RLConfig(env=SWINGUP_ENV, env_kwargs=env_kwargs, algo=algo, steps=steps, seed=seed, hyperparams=hyper)
+    env_kwargs = {
+        "mu": float(mu),
+        "random_start_prob": TRAIN_RANDOM_START_PROB,
+        "random_start_box": list(TRAIN_START_BOX),
+    }
+    curriculum = {"steps": min(CURRICULUM_STEPS, max(1, int(steps) // 2)), "from": list(CURRICULUM_START_BOX)}
+    return RLConfig(
+        env=SWINGUP_ENV,
+        env_kwargs=env_kwargs,
+        algo=algo,
+        steps=steps,
+        seed=seed,
+        hyperparams={**SWINGUP_HYPERPARAMS.get(str(algo).lower(), {}), **hyper},
+        reward_scale=REWARD_SCALE,
+        start_curriculum=curriculum,
+        keep_best={"every": SELECT_EVERY, "env_kwargs": {"random_start_prob": 0.0}},
+    )
 
 
 def train_swingup(

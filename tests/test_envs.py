@@ -128,3 +128,18 @@ def test_random_start_box_is_respected_and_checked():
     assert starts[:, 1].max() > 0.4 and starts[:, 1].min() < -0.4  # the whole box is used
     with pytest.raises(ValueError, match="random_start_box"):
         CartPendulumSwingUpEnv(random_start_box=(3.0, 1.0, 1.0, 1.0))  # outside the cart limits
+    env.set_start_box([1.0, 3.0, 1.0, 4.0])  # what a start-state curriculum does between resets
+    wider = np.array([env.reset()[1]["x"] for _ in range(200)])
+    assert np.abs(wider[:, 1]).max() > 2.0 and np.abs(wider[:, 3]).max() > 2.0
+    for bad in ([1.0, 1.0, 1.0], [1.0, np.nan, 1.0, 1.0], [-0.1, 1.0, 1.0, 1.0]):
+        with pytest.raises(ValueError, match="random_start_box must be 4 half-widths"):
+            env.set_start_box(bad)
+
+
+def test_observation_is_the_scaled_state_with_the_angle_as_sine_and_cosine():
+    from learning.envs.cart_pendulum import OBSERVATION_SCALE
+
+    x = np.array([1.2, 2.5, -3.0, 7.0])
+    obs = swingup_observation(x)
+    np.testing.assert_allclose(obs * OBSERVATION_SCALE, [1.2, np.sin(2.5), np.cos(2.5), -3.0, 7.0], rtol=1e-6)
+    np.testing.assert_allclose(swingup_observation(x + [0, 2 * np.pi, 0, 0]), obs, atol=1e-6)  # periodic

@@ -217,7 +217,7 @@ def test_store_refuses_another_configuration(tmp_path):
     store.append(_row("RL", h=ha["RL"]))
     store.check_config(ca, ha)  # same configuration: fine
     store.check_config({"OC": cb["OC"]}, {"OC": hb["OC"]})  # RL not selected: fine
-    with pytest.raises(ConfigMismatch, match="RL \\(rl_steps: stored 2000, requested 5000\\)"):
+    with pytest.raises(ConfigMismatch, match="rl_steps: stored 2000, requested 5000"):
         store.check_config(cb, hb)
 
 

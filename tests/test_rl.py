@@ -7,7 +7,7 @@ import pytest
 
 from learning.envs import CartPendulumSwingUpEnv, swingup_observation
 from learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, make_algorithm, train
-from learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup
+from learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup, swingup_config
 
 TINY = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000, "policy_kwargs": {"net_arch": [16, 16]}}
 
@@ -28,6 +28,63 @@ def test_config_names_bad_input():
         RLConfig(steps=0)
     with pytest.raises(FileNotFoundError, match="not a saved run"):
         load_config("/nonexistent/run")
+
+
+def test_reward_scale_reaches_the_learner_but_not_the_monitor():
+    from learning.sb3 import make_env
+
+    returns, rewards = {}, {}
+    for scale in (1.0, 0.01):
+        env = make_env(RLConfig(env="cart_pendulum", reward_scale=scale))
+        env.reset(seed=0)
+        rs, done, info = [], False, {}
+        while not done:
+            _, r, term, trunc, info = env.step(np.array([0.3], np.float32))
+            rs.append(r)
+            done = term or trunc
+        returns[scale], rewards[scale] = info["episode"]["r"], np.array(rs)
+    np.testing.assert_allclose(rewards[0.01], 0.01 * rewards[1.0], rtol=1e-12)
+    assert returns[0.01] == pytest.approx(returns[1.0], rel=1e-5)  # Monitor keeps the true return
+    assert returns[1.0] == pytest.approx(rewards[1.0].sum(), rel=1e-5)
+    with pytest.raises(ValueError, match="reward_scale must be a positive number"):
+        RLConfig(reward_scale=0.0)
+
+
+def test_start_curriculum_widens_the_start_box_on_schedule():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from learning.callbacks import StartCurriculum
+
+    cur = StartCurriculum(100, [0.0, 0.0, 0.0, 0.0], [1.0, 2.0, 1.0, 4.0])
+    np.testing.assert_allclose(cur.box(50), [0.5, 1.0, 0.5, 2.0])
+    np.testing.assert_allclose(cur.box(10_000), [1.0, 2.0, 1.0, 4.0])
+
+    class Record(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.seen = []
+
+        def _on_step(self):
+            self.seen.append((self.model.num_timesteps, self.training_env.get_attr("random_start_box")[0].copy()))
+            return True
+
+    box_to = [1.0, 3.0, 1.0, 4.0]
+    cfg = _tiny(steps=400, start_curriculum={"steps": 200, "from": [0.1, 0.2, 0.1, 0.2]})
+    cfg.env_kwargs = {"random_start_prob": 1.0, "random_start_box": box_to}
+    rec = Record()
+    train(cfg, callback=rec)
+    sched = StartCurriculum(200, [0.1, 0.2, 0.1, 0.2], box_to)
+    for _, box in rec.seen:  # applied every 500 steps by default: in 400 steps only at the start ...
+        np.testing.assert_allclose(box, sched.box(0), atol=1e-12)
+    fine = StartCurriculum(200, [0.1, 0.2, 0.1, 0.2], box_to, update_every=1)
+    rec2 = Record()
+    model = make_algorithm(cfg)
+    model.learn(400, callback=[fine, rec2])
+    for t, box in rec2.seen:  # ... and with update_every=1 at every step
+        np.testing.assert_allclose(box, sched.box(t), atol=1e-12)
+    assert np.allclose(rec2.seen[-1][1], box_to)
+    with pytest.raises(ValueError, match="start_curriculum must be"):
+        RLConfig(start_curriculum={"steps": 0, "from": [0, 0, 0, 0]})
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3", "ddpg", "ppo"])
@@ -90,6 +147,9 @@ class _ControllerAsModel:
         self.t = 0.0
 
     def predict(self, obs, deterministic=True):
+        from learning.envs.cart_pendulum import OBSERVATION_SCALE
+
+        obs = np.asarray(obs, float) * OBSERVATION_SCALE
         phi = np.arctan2(obs[1], obs[2])
         prev = getattr(self, "phi", np.pi)
         self.phi = prev + np.angle(np.exp(1j * (phi - prev)))  # continuous angle, as NMPC needs
@@ -155,7 +215,7 @@ def test_cli_train_adapt_eval(tmp_path, capsys):
         == 0
     )
     cfg = load_config(base)
-    assert cfg.env_kwargs["random_start_prob"] == 0.5 and cfg.seed == 2  # the swing-up baseline's config
+    assert cfg.seed == 2 and cfg == swingup_config(steps=200, seed=2, **TINY)  # the swing-up baseline's config
     assert (
         main(
             [
@@ -226,3 +286,24 @@ def test_policy_network_imitating_lqr_balances_through_the_env_interfaces():
         _, _, term, _, info = test_env.step(ctrl(info["x"]) / 150.0)
         assert not term
     assert abs(info["x"][1]) < 0.02 and abs(info["x"][0]) < 0.1  # upright and near the centre
+
+
+def test_keep_best_policy_restores_the_best_assessed_policy():
+    """The selection keeps the policy whose assessment was best, and that policy gets the same
+    return again when re-assessed (the restore is exact)."""
+    import gymnasium as gym
+
+    from learning.callbacks import KeepBestPolicy
+
+    cfg = _tiny(steps=600)
+    model = make_algorithm(cfg)
+    kb = KeepBestPolicy(gym.make("ocrl/CartPendulumSwingUp-v0"), every=150, gamma=0.99)
+    model.learn(600, callback=kb)
+    steps, returns = zip(*kb.history, strict=True)
+    assert list(steps) == [150, 300, 450, 600] and kb.best == max(returns)
+    assert kb.best_steps == steps[int(np.argmax(returns))]
+    kb.model = model
+    assert kb.assess() == pytest.approx(kb.best, rel=1e-9, abs=1e-9)  # the kept policy is back in the model
+    assert 5 <= kb.eval_steps <= 5 * 100  # 5 assessments of one episode of at most 5 s (a crash ends it)
+    with pytest.raises(ValueError, match="keep_best must be"):
+        RLConfig(keep_best={"every": 0})

@@ -97,19 +97,20 @@ class Profile:
 
 
 # --- the three profiles ------------------------------------------------------------------------
-# RL budgets (environment steps at mu = 0). On these 2-core machines SB3's SAC does ~110
-# training steps per second (benchmarks/perf_rl.py), so the quick profile can afford 15 000 steps
-# per seed - far below what the swing-up needs (see the report: at that budget the policy has not
-# learned to swing up). paper uses the issue's target budget of 300 000 steps.
+# RL budgets (environment steps at mu = 0). SB3's SAC trains ~190 steps per second per core on
+# these 2-core machines (benchmarks/perf_rl.py). The quick profile uses the default budget of
+# learning.swingup_rl (100 000 steps, in which the curriculum-trained SAC learns the swing-up) for
+# two seeds: 2 x 100 000 training steps plus 2 x 11 x 5 000 RL-adapt steps, which is most of its
+# time. paper uses the issue's target budget of 300 000 steps.
 SMOKE_RL_STEPS = 2_000
-QUICK_RL_STEPS = 15_000
+QUICK_RL_STEPS = 100_000
 PAPER_RL_STEPS = 300_000
 
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
     "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
-    # The README's main job, <= 15 min on 2 cores: 11 friction values 0..0.2 (step 0.02), 3 RL seeds.
-    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.02), seeds=3, rl_steps=QUICK_RL_STEPS),
+    # The README's main job, ~15 min on 2 cores: 11 friction values 0..0.2 (step 0.02), 2 RL seeds.
+    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.02), seeds=2, rl_steps=QUICK_RL_STEPS),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
     "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
 }

@@ -11,10 +11,12 @@ pendulum friction ``mu``; one step is ``T_s = 0.05 s`` of zero-order-hold force;
   App. B.1). Shaping of this form leaves the optimal policy unchanged (Ng et al. 1999); its sign
   rewards approaching the goal.
 
-Actions are scaled to ``[-1, 1]`` (times 150 N). Observations are ``[s, sin phi, cos phi, s_dot,
-phi_dot]``: the angle enters as its sine and cosine because the task starts exactly at the wrap
-point ``phi = pi`` - a wrapped angle would jump between ``+pi`` and ``-pi`` there, which a
-function approximator sees as two far-apart states. The raw state (``info["x"]``, angle wrapped
+Actions are scaled to ``[-1, 1]`` (times 150 N). Observations are ``[s / 2.4, sin phi, cos phi,
+s_dot / 5, phi_dot / 10]``: the angle enters as its sine and cosine because the task starts
+exactly at the wrap point ``phi = pi`` - a wrapped angle would jump between ``+pi`` and ``-pi``
+there, which a function approximator sees as two far-apart states; positions and rates are
+divided by their typical ranges (:data:`OBSERVATION_SCALE`: cart limit, rates of a swing-up) so
+every input of a network with default initialisation is of order one. The raw state (``info["x"]``, angle wrapped
 into ``(-pi, pi]`` so the cost stays periodic), the un-shaped cost term ``info["cost"] = L(x', u)``
 and the constraint flag ``info["violated"]`` come with every step.
 """
@@ -31,7 +33,12 @@ import models
 from models.plant import PlantOptions
 from ocp.tasks import SWINGUP, SwingUpTask
 
-__all__ = ["CartPendulumSwingUpEnv", "wrap_angle", "swingup_observation"]
+__all__ = ["CartPendulumSwingUpEnv", "wrap_angle", "swingup_observation", "OBSERVATION_SCALE"]
+
+#: Divisors of ``[s, sin phi, cos phi, s_dot, phi_dot]`` in the observation: the cart limit (m),
+#: and cart and pendulum rates of the order a swing-up reaches (OC: |s_dot| <= 2.8 m/s,
+#: |phi_dot| <= 6.8 rad/s).
+OBSERVATION_SCALE = np.array([2.4, 1.0, 1.0, 5.0, 10.0])
 
 
 def wrap_angle(a):
@@ -40,9 +47,11 @@ def wrap_angle(a):
 
 
 def swingup_observation(x) -> np.ndarray:
-    """``[s, sin phi, cos phi, s_dot, phi_dot]`` of the state ``x = [s, phi, s_dot, phi_dot]``."""
+    """The observation ``[s, sin phi, cos phi, s_dot, phi_dot] / OBSERVATION_SCALE`` of the state
+    ``x = [s, phi, s_dot, phi_dot]``."""
     x = np.asarray(x, float)
-    return np.array([x[0], np.sin(x[1]), np.cos(x[1]), x[2], x[3]], dtype=np.float32)
+    obs = np.array([x[0], np.sin(x[1]), np.cos(x[1]), x[2], x[3]]) / OBSERVATION_SCALE
+    return obs.astype(np.float32)
 
 
 class CartPendulumSwingUpEnv(gym.Env):
@@ -62,7 +71,8 @@ class CartPendulumSwingUpEnv(gym.Env):
     random_start_prob : float
         Probability that an episode starts from a uniformly random state instead, drawn from
         ``[-b, b]`` with ``b = random_start_box`` (default: ``s`` in [-1, 1] m, ``phi`` in
-        (-pi, pi], ``s_dot`` in [-1, 1] m/s, ``phi_dot`` in [-2, 2] rad/s):
+        (-pi, pi], ``s_dot`` in [-1, 1] m/s, ``phi_dot`` in [-2, 2] rad/s; changed during
+        training by :meth:`set_start_box`, e.g. by a start-state curriculum):
         "exploring starts" for *training*, so the learner visits the upright region early instead
         of first having to discover the swing-up from the bottom. Assessment always uses the
         fixed start.
@@ -95,19 +105,13 @@ class CartPendulumSwingUpEnv(gym.Env):
         if not 0.0 <= random_start_prob <= 1.0:
             raise ValueError(f"random_start_prob must be in [0, 1], got {random_start_prob!r}")
         self.random_start_prob = float(random_start_prob)
-        box = np.asarray(random_start_box, float).reshape(-1)
-        if box.shape != (4,) or not np.all(np.isfinite(box)) or np.any(box < 0) or box[0] >= task.s_max:
-            raise ValueError(
-                f"random_start_box must be 4 half-widths >= 0 for [s, phi, s_dot, phi_dot] with s < {task.s_max}, "
-                f"got {random_start_box!r}"
-            )
-        self.random_start_box = box
+        self.task = task
+        self.set_start_box(random_start_box)
         self.system = models.get_system("cart_pendulum")
         self.mu = float(mu)
         self.p = np.array([self.mu])
         self.psi = float(shaping_weight)
         self.init_noise = float(init_noise)
-        self.task = task
         self.cost = task.cost
         self.plant_options = plant_options
         self.crash_reward = float(crash_reward)
@@ -120,6 +124,19 @@ class CartPendulumSwingUpEnv(gym.Env):
         self.k = 0
         if seed is not None:
             self.reset(seed=seed)
+
+    def set_start_box(self, box) -> None:
+        """Set the half-widths ``[s, phi, s_dot, phi_dot]`` of the random starts (next resets).
+
+        Raises ``ValueError`` unless they are 4 finite numbers >= 0 with ``s`` inside the cart limit.
+        """
+        b = np.asarray(box, float).reshape(-1)
+        if b.shape != (4,) or not np.all(np.isfinite(b)) or np.any(b < 0) or b[0] >= self.task.s_max:
+            raise ValueError(
+                "random_start_box must be 4 half-widths >= 0 for [s, phi, s_dot, phi_dot] with "
+                f"s < {self.task.s_max}, got {box!r}"
+            )
+        self.random_start_box = b
 
     def potential(self, x) -> float:
         """``P(x) = -psi ||W x||_1`` (angle wrapped)."""

@@ -8,8 +8,9 @@ Measures, in this process:
 * ``steps_to_target`` - for ``--seeds`` seeds (``--workers`` side by side), the environment
   steps the default configuration needs until the deterministic policy's regret against OC at
   ``mu = 0`` is below ``--target`` (assessed every ``--every`` steps; ``null`` when not reached
-  within ``--max-steps``), their mean, the regret at the end of the budget, the share of later
-  assessments still below the target, and the whole learning curve. Issue target: regret < 2
+  within ``--max-steps``), their mean, the regret at the end of the budget, the regret of the
+  policy the learner keeps (its best by its own return, what ``train`` returns), the share of
+  later assessments still below the target, and the whole learning curve. Issue target: regret < 2
   within 300 000 steps. Every run trains the full ``--max-steps`` (the budget sets the
   curriculum's length, as in the default configuration).
 
@@ -74,7 +75,8 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> di
 
     cb = PeriodicAssessment(assess, every)
     t0 = time.perf_counter()
-    train(cfg, callback=[cb, TqdmCallback(f"seed {seed}")])
+    model = train(cfg, callback=[cb, TqdmCallback(f"seed {seed}")])
+    kept = evaluate_swingup(None, mu=0.0, model=model)  # the policy the selection kept (train's result)
     below = [(h["steps"], h["regret"] is not None and h["regret"] < target) for h in cb.history]
     ok = [t for t, b in below if b]
     final = cb.history[-1] if cb.history else {}
@@ -82,6 +84,8 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> di
         "seed": seed,
         "steps": ok[0] if ok else None,
         "final_regret": final.get("regret"),
+        "kept_regret": None if kept["violated"] else kept["regret"],
+        "kept_steps": (model.selection or {}).get("best_steps"),
         "share_below_target_after_first": float(np.mean([b for t, b in below if t >= ok[0]])) if ok else None,
         "wall_s": time.perf_counter() - t0,
         "curve": cb.history,
@@ -126,6 +130,12 @@ def main(argv: list[str] | None = None) -> int:
             "per_seed": steps,
             "mean": float(np.mean(steps)) if all(s is not None for s in steps) else None,
             "final_regret_per_seed": [r["final_regret"] for r in runs],
+            "kept_regret_per_seed": [r["kept_regret"] for r in runs],
+            "kept_regret_mean": (
+                float(np.mean([r["kept_regret"] for r in runs]))
+                if all(r["kept_regret"] is not None for r in runs)
+                else None
+            ),
             "reached": sum(s is not None for s in steps),
             "runs": runs,
         }

@@ -136,9 +136,13 @@ class KeepBestPolicy(BaseCallback):
         Discount of the return.
     episodes : int
         Deterministic episodes per assessment.
+    assess_at_start : bool
+        Assess the policy the training starts from too, so it can be kept (continued training:
+        a learner moved to another system keeps its old policy unless it finds a better one
+        there; without it the continued run's few assessments compete with the best of many).
     """
 
-    def __init__(self, eval_env, every: int, gamma: float, episodes: int = 1) -> None:
+    def __init__(self, eval_env, every: int, gamma: float, episodes: int = 1, assess_at_start: bool = False) -> None:
         super().__init__()
         if int(every) < 1 or int(episodes) < 1:
             raise ValueError(f"every and episodes must be >= 1, got {every!r}, {episodes!r}")
@@ -146,6 +150,7 @@ class KeepBestPolicy(BaseCallback):
         self.every = int(every)
         self.gamma = float(gamma)
         self.episodes = int(episodes)
+        self.assess_at_start = bool(assess_at_start)
         self.history: list[tuple[int, float]] = []
         self.best: float = -np.inf
         self.best_steps: int | None = None
@@ -181,6 +186,8 @@ class KeepBestPolicy(BaseCallback):
 
     def _on_training_start(self) -> None:
         self._next = int(self.model.num_timesteps) + self.every
+        if self.assess_at_start:
+            self._check()
 
     def _on_step(self) -> bool:
         if self.model.num_timesteps >= self._next:

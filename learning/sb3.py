@@ -118,7 +118,8 @@ class RLConfig:
         Factor on the rewards the *learner* sees (the environment and its ``Monitor`` keep the
         true rewards). Returns of order one suit SB3's defaults (network initialisation,
         learning rates, the entropy coefficient's start value): on the swing-up, whose returns
-        are ~ -1000, SAC learns balancing in ~10 000 steps with 0.01 and not in 190 000 without.
+        are ~ -1000, SAC (with scaled observations) learns to balance from starts near upright in
+        10 000 - 20 000 steps with 0.01; unscaled, with its automatic entropy, it had not in 190 000.
     start_curriculum : dict, optional
         ``{"steps": N, "from": [half-widths]}``: random starts grow from the box ``from`` to the
         environment's ``random_start_box`` over the first ``N`` steps
@@ -127,7 +128,8 @@ class RLConfig:
         ``{"every": N, "env_kwargs": {...}}``: assess the deterministic policy every ``N`` steps
         by its discounted return on the environment with these overrides (e.g. without exploring
         starts) and keep the best policy (:class:`learning.callbacks.KeepBestPolicy`); a
-        continued run assesses three times within its steps (at most every ``N``).
+        continued run assesses the policy it starts from and three times within its steps (at
+        most every ``N``), on its new environment.
     """
 
     env: str = "cart_pendulum"
@@ -216,7 +218,7 @@ def make_env(config: RLConfig, **overrides) -> gym.Env:
     return env
 
 
-def _keep_best(config: RLConfig, every: int | None = None):
+def _keep_best(config: RLConfig, every: int | None = None, assess_at_start: bool = False):
     """The :class:`~learning.callbacks.KeepBestPolicy` of ``config`` (or ``None``)."""
     if config.keep_best is None:
         return None
@@ -224,7 +226,7 @@ def _keep_best(config: RLConfig, every: int | None = None):
 
     env = gym.make(config.env, **{**config.env_kwargs, **config.keep_best["env_kwargs"]})
     gamma = float(config.algo_kwargs().get("gamma", 0.99))
-    return KeepBestPolicy(env, every or config.keep_best["every"], gamma)
+    return KeepBestPolicy(env, every or config.keep_best["every"], gamma, assess_at_start=assess_at_start)
 
 
 def _curriculum(config: RLConfig):
@@ -409,7 +411,9 @@ def continue_training(
     cur = _curriculum(cfg)  # goes on where the schedule stood (usually: finished, the full box)
     if cur is not None:
         model.get_env().env_method("set_start_box", cur.box(model.num_timesteps))
-    best = _keep_best(cfg, every=max(1, min(cfg.keep_best["every"], n // 3))) if cfg.keep_best else None
+    # the policy it starts from is a candidate too: assessed on the new system like the others
+    every = max(1, min(cfg.keep_best["every"], n // 3)) if cfg.keep_best else None
+    best = _keep_best(cfg, every=every, assess_at_start=True)
     cb, bar = _progress(progress)
     callbacks = [c for c in (cb, cur, best) if c is not None]
     t0 = time.perf_counter()

@@ -307,3 +307,16 @@ def test_keep_best_policy_restores_the_best_assessed_policy():
     assert 5 <= kb.eval_steps <= 5 * 100  # 5 assessments of one episode of at most 5 s (a crash ends it)
     with pytest.raises(ValueError, match="keep_best must be"):
         RLConfig(keep_best={"every": 0})
+
+
+def test_continued_training_keeps_its_starting_policy_when_nothing_better_is_found(tmp_path):
+    """RL-adapt's selection assesses the policy it starts from on the new system: the kept policy's
+    assessed return is the best of that and the later assessments (recorded in run.json)."""
+    cfg = _tiny(steps=300)
+    cfg.keep_best = {"every": 5000, "env_kwargs": {}}
+    train(cfg, tmp_path / "base")
+    continue_training(tmp_path / "base", tmp_path / "adapt", env_kwargs={"mu": 0.1}, fraction=0.5)
+    sel = json.loads((tmp_path / "adapt" / "run.json").read_text())["selection"]
+    steps, returns = zip(*sel["history"], strict=True)
+    assert steps[0] == 300 and len(steps) == 1 + 3  # the starting policy, then three assessments in 150 steps
+    assert sel["best_return"] == max(returns) and sel["best_steps"] == steps[int(np.argmax(returns))]

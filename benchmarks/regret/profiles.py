@@ -11,6 +11,8 @@ mu = 0.2 (IPOPT struggles); iNMPC-adapt 2.7-3.9 s. SAC (learning.swingup_rl defa
 budget. Every worker process adds a few seconds of imports (CasADi, Pinocchio, torch). On the
 shared machine (load 4-5 on 2 cores) everything took 2-5x longer: smoke 65-70 s wall with 2
 workers, quick without RL 354 s (iNMPC at mu = 0.2 alone 179 s), SAC 20 000 steps 190 s.
+Quick profile (2 seeds x 100 000 steps, idle machine, empty code cache): 16.9 min wall, of which
+RL training 2 x 590 s and the 22 RL-adapt cells ~30 s each (5 000 steps); OC and NMPC 160 s.
 """
 
 from __future__ import annotations
@@ -109,7 +111,7 @@ PAPER_RL_STEPS = 300_000
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
     "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
-    # The README's main job, ~15 min on 2 cores: 11 friction values 0..0.2 (step 0.02), 2 RL seeds.
+    # The README's main job, ~17 min on 2 cores (target 15): 11 friction values 0..0.2 (step 0.02), 2 RL seeds.
     "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.02), seeds=2, rl_steps=QUICK_RL_STEPS),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
     "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),

@@ -36,8 +36,8 @@ __all__ = [
 
 SWINGUP_ENV = "ocrl/CartPendulumSwingUp-v0"
 #: Default training budget (environment steps) of "RL" on the swing-up (the issue's target is
-#: 300 000, the thesis used 2e7). With the curriculum below SAC first swings up after 30 000 -
-#: 45 000 steps; ``benchmarks/perf_rl.py`` measures what this budget gives over seeds.
+#: 300 000, the thesis used 2e7). With the curriculum below SAC first swung up after 30 000 -
+#: 60 000 steps in every run so far; ``benchmarks/perf_rl.py`` measures what this budget gives.
 DEFAULT_STEPS = 100_000
 #: Exploring starts while training (see :class:`learning.envs.CartPendulumSwingUpEnv`): 70 % of the
 #: training episodes start from a random state, the others hanging at rest (the task itself);

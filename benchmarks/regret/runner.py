@@ -270,8 +270,10 @@ def run_cells(
                dynamic_ncols=True, file=sys.stderr)
 
     def postfix() -> None:
+        training = len(by_seed) - len(rep.training)  # RL policies still being trained (or loaded from cache)
         bar.set_postfix(done=rep.skipped + rep.done, failed=rep.failed,
-                        remaining=len(cells) - rep.skipped - rep.done - rep.failed, refresh=False)
+                        remaining=len(cells) - rep.skipped - rep.done - rep.failed,
+                        **({"training": training} if training else {}), refresh=False)
 
     postfix()
     info: dict[Any, tuple[str, Any]] = {}
@@ -299,6 +301,9 @@ def run_cells(
         bar.refresh()
 
     try:
+        if by_seed:
+            log(f"regret: training RL at mu = 0 for seed(s) {sorted(by_seed)} ({ctx.rl_steps} steps each, cached "
+                "policies reused); their RL/RL-adapt cells start when a seed's policy is ready")
         for seed in sorted(by_seed):
             submit("train", seed)
         # the slowest cells first (frozen NMPC at large mu), so that no long cell starts last
@@ -316,7 +321,10 @@ def run_cells(
                 if kind == "train":
                     rep.training.append({"seed": what, "status": res["status"], "wall_s": res["wall_s"],
                                          "error": res.get("error")})
+                    postfix()
+                    bar.refresh()
                     if res["status"] == "ok":
+                        log(f"regret: RL policy of seed {what} ready ({res['wall_s']:.0f} s)")
                         for c in by_seed[what]:
                             submit("cell", c)
                     else:

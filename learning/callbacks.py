@@ -1,4 +1,5 @@
-"""Stable-Baselines3 callbacks: a tqdm progress bar, periodic assessment, a start-state curriculum."""
+"""Stable-Baselines3 callbacks: a tqdm progress bar, periodic assessment, a start-state curriculum,
+best-policy selection."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["TqdmCallback", "PeriodicAssessment", "StartCurriculum"]
+__all__ = ["TqdmCallback", "PeriodicAssessment", "StartCurriculum", "KeepBestPolicy"]
 
 
 class TqdmCallback(BaseCallback):
@@ -36,24 +37,18 @@ class TqdmCallback(BaseCallback):
 
 
 class PeriodicAssessment(BaseCallback):
-    """Call ``assess(model) -> dict`` every ``every`` environment steps and keep the history.
-
-    With ``stop_when(result) -> bool`` training stops at the first assessment that satisfies it
-    (used to measure the steps a configuration needs to reach a target).
-    """
+    """Call ``assess(model) -> dict`` every ``every`` environment steps and keep the history."""
 
     def __init__(
         self,
         assess: Callable[[Any], dict],
         every: int,
-        stop_when: Callable[[dict], bool] | None = None,
     ) -> None:
         super().__init__()
         if int(every) < 1:
             raise ValueError(f"every must be >= 1 step, got {every!r}")
         self.assess = assess
         self.every = int(every)
-        self.stop_when = stop_when
         self.history: list[dict] = []
         self._next = self.every
 
@@ -63,7 +58,7 @@ class PeriodicAssessment(BaseCallback):
         self._next += self.every
         res = {"steps": int(self.model.num_timesteps), **self.assess(self.model)}
         self.history.append(res)
-        return not (self.stop_when is not None and self.stop_when(res))
+        return True
 
 
 class StartCurriculum(BaseCallback):

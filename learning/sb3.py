@@ -229,8 +229,10 @@ def _keep_best(config: RLConfig, every: int | None = None, assess_at_start: bool
     return KeepBestPolicy(env, every or config.keep_best["every"], gamma, assess_at_start=assess_at_start)
 
 
-def _curriculum(config: RLConfig):
-    """The :class:`~learning.callbacks.StartCurriculum` of ``config`` (or ``None``)."""
+def _curriculum(config: RLConfig, model):
+    """The :class:`~learning.callbacks.StartCurriculum` of ``config`` (or ``None``), its box already
+    set on ``model``'s environments for the model's steps so far (``learn`` resets the environment
+    before callbacks start: the first episode must already start from the scheduled box)."""
     if config.start_curriculum is None:
         return None
     from .callbacks import StartCurriculum
@@ -238,7 +240,9 @@ def _curriculum(config: RLConfig):
     to = config.env_kwargs.get("random_start_box")
     if to is None:
         raise ValueError("start_curriculum needs env_kwargs['random_start_box'] (the box it ends at)")
-    return StartCurriculum(config.start_curriculum["steps"], config.start_curriculum["from"], to)
+    cur = StartCurriculum(config.start_curriculum["steps"], config.start_curriculum["from"], to)
+    model.get_env().env_method("set_start_box", cur.box(model.num_timesteps))
+    return cur
 
 
 def _algo_class(name: str):
@@ -311,9 +315,7 @@ def train(
             "choose another directory or pass overwrite=True"
         )
     model = make_algorithm(config)
-    cur = _curriculum(config)
-    if cur is not None:  # the first episode already starts from the curriculum's first box
-        model.get_env().env_method("set_start_box", cur.box(0))
+    cur = _curriculum(config, model)
     best = _keep_best(config)
     cb, bar = _progress(progress)
     own = list(callback) if isinstance(callback, (list, tuple)) else [callback]
@@ -408,9 +410,7 @@ def continue_training(
     env.reset(seed=cfg.seed)
     model = load(run_dir, env=env, with_buffer=True)
     model.set_random_seed(cfg.seed)
-    cur = _curriculum(cfg)  # goes on where the schedule stood (usually: finished, the full box)
-    if cur is not None:
-        model.get_env().env_method("set_start_box", cur.box(model.num_timesteps))
+    cur = _curriculum(cfg, model)  # goes on where the schedule stood (usually: finished, the full box)
     # the policy it starts from is a candidate too: assessed on the new system like the others
     every = max(1, min(cfg.keep_best["every"], n // 3)) if cfg.keep_best else None
     best = _keep_best(cfg, every=every, assess_at_start=True)

@@ -113,9 +113,13 @@ class StartCurriculum(BaseCallback):
 class KeepBestPolicy(BaseCallback):
     """Assess the deterministic policy every ``every`` steps on its own task and keep the best.
 
-    The assessment is the learner's own objective - the discounted return ``sum gamma^k r_k`` of
-    ``episodes`` deterministic episodes on ``eval_env`` (the training environment with its fixed
-    start: no exploring starts) - so nothing outside the learner's experience is used. At the end
+    The assessment runs ``episodes`` deterministic episodes on ``eval_env`` (the training
+    environment with its fixed start: no exploring starts) and scores them by the learner's own
+    experience, nothing else: with ``objective="return"`` the discounted return
+    ``sum gamma^k r_k``; with ``objective="cost"`` minus the discounted sum of the environment's
+    un-shaped cost term ``info["cost"]`` (the task's cost, without the shaping's terminal
+    potential, which can reorder policies that end a little off the goal), an episode that
+    terminates before its time limit (a constraint violation) scoring ``-inf``. At the end
     of training the policy is assessed once more and the best of all assessed policies is loaded
     back into the model (SAC's policy keeps moving by a few per cent of the cost from one
     assessment to the next at a constant learning rate; SB3's ``EvalCallback`` does the same
@@ -135,12 +139,27 @@ class KeepBestPolicy(BaseCallback):
         Assess the policy the training starts from too, so it can be kept (continued training:
         a learner moved to another system keeps its old policy unless it finds a better one
         there; without it the continued run's few assessments compete with the best of many).
+    objective : {"return", "cost"}
+        What an episode scores (see above).
     """
 
-    def __init__(self, eval_env, every: int, gamma: float, episodes: int = 1, assess_at_start: bool = False) -> None:
+    OBJECTIVES = ("return", "cost")
+
+    def __init__(
+        self,
+        eval_env,
+        every: int,
+        gamma: float,
+        episodes: int = 1,
+        assess_at_start: bool = False,
+        objective: str = "return",
+    ) -> None:
         super().__init__()
         if int(every) < 1 or int(episodes) < 1:
             raise ValueError(f"every and episodes must be >= 1, got {every!r}, {episodes!r}")
+        if objective not in self.OBJECTIVES:
+            raise ValueError(f"unknown objective {objective!r}; choose one of {list(self.OBJECTIVES)}")
+        self.objective = objective
         self.eval_env = eval_env
         self.every = int(every)
         self.gamma = float(gamma)
@@ -154,18 +173,23 @@ class KeepBestPolicy(BaseCallback):
         self._next = 0
 
     def assess(self) -> float:
-        """Mean discounted return of the deterministic policy over ``episodes`` episodes."""
+        """Mean score (:attr:`objective`) of the deterministic policy over ``episodes`` episodes."""
         total = 0.0
         for i in range(self.episodes):
             obs, _ = self.eval_env.reset(seed=i)
-            ret, disc, done = 0.0, 1.0, False
-            while not done:
+            ret, disc, term, trunc = 0.0, 1.0, False, False
+            while not (term or trunc):
                 action, _ = self.model.predict(obs, deterministic=True)
-                obs, r, term, trunc, _ = self.eval_env.step(action)
+                obs, r, term, trunc, info = self.eval_env.step(action)
+                if self.objective == "cost":
+                    if "cost" not in info:
+                        raise KeyError("objective='cost' needs info['cost'] (the un-shaped cost term) from the env")
+                    r = -float(info["cost"])
                 ret += disc * float(r)
                 disc *= self.gamma
                 self.eval_steps += 1
-                done = term or trunc
+            if self.objective == "cost" and term:
+                return -np.inf
             total += ret
         return total / self.episodes
 

@@ -71,12 +71,23 @@ def _cmd_adapt(args: argparse.Namespace) -> int:
 
     base = load_config(args.from_dir)
     if base.env.endswith("CartPendulumSwingUp-v0"):
-        kw = {"mu": args.mu} if args.mu is not None else {}
+        from .swingup_rl import adapt_swingup
+
+        # the swing-up baseline's RL-adapt (its learning-rate restart included), as the regret suite runs it
+        kw = {"mu": args.mu if args.mu is not None else float(base.env_kwargs.get("mu", 0.0))}
+        out = adapt_swingup(
+            args.from_dir, args.out, mu=kw["mu"], fraction=args.fraction, seed=args.seed, progress=not args.no_progress
+        )
     else:
         kw = {"added_mass": args.added_mass} if args.added_mass else {}
-    out = continue_training(
-        args.from_dir, args.out, env_kwargs=kw, fraction=args.fraction, seed=args.seed, progress=not args.no_progress
-    )
+        out = continue_training(
+            args.from_dir,
+            args.out,
+            env_kwargs=kw,
+            fraction=args.fraction,
+            seed=args.seed,
+            progress=not args.no_progress,
+        )
     print(json.dumps({"out": str(out), "from": str(args.from_dir), "env_kwargs": kw, "fraction": args.fraction}))
     return 0
 

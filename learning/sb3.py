@@ -125,9 +125,11 @@ class RLConfig:
         environment's ``random_start_box`` over the first ``N`` steps
         (:class:`learning.callbacks.StartCurriculum`).
     keep_best : dict, optional
-        ``{"every": N, "env_kwargs": {...}}``: assess the deterministic policy every ``N`` steps
-        by its discounted return on the environment with these overrides (e.g. without exploring
-        starts) and keep the best policy (:class:`learning.callbacks.KeepBestPolicy`); a
+        ``{"every": N, "env_kwargs": {...}, "objective": "return" | "cost"}``: assess the
+        deterministic policy every ``N`` steps on the environment with these overrides (e.g.
+        without exploring starts) by its discounted return or by its discounted un-shaped cost
+        (default ``"return"``) and keep the best policy
+        (:class:`learning.callbacks.KeepBestPolicy`); a
         continued run assesses the policy it starts from and three times within its steps (at
         most every ``N``), on its new environment.
     """
@@ -173,9 +175,20 @@ class RLConfig:
             self.start_curriculum = {"steps": int(cur["steps"]), "from": [float(v) for v in cur["from"]]}
         if self.keep_best is not None:
             kb = dict(self.keep_best)
-            if not set(kb) <= {"every", "env_kwargs"} or int(kb.get("every", 0)) < 1:
-                raise ValueError(f"keep_best must be {{'every': N >= 1, 'env_kwargs': {{...}}}}, got {kb!r}")
+            objective = kb.get("objective", "return")
+            if (
+                not set(kb) <= {"every", "env_kwargs", "objective"}
+                or int(kb.get("every", 0)) < 1
+                or objective not in ("return", "cost")
+            ):
+                raise ValueError(
+                    "keep_best must be {'every': N >= 1, 'env_kwargs': {...}, 'objective': 'return' | 'cost'}, "
+                    f"got {kb!r}"
+                )
             self.keep_best = {"every": int(kb["every"]), "env_kwargs": dict(kb.get("env_kwargs", {}))}
+            if objective != "return":
+                # only when not the default, so configs (and their hashes) of earlier runs stay equal
+                self.keep_best["objective"] = objective
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The algorithm's constructor arguments: defaults overridden by :attr:`hyperparams`."""
@@ -226,7 +239,13 @@ def _keep_best(config: RLConfig, every: int | None = None, assess_at_start: bool
 
     env = gym.make(config.env, **{**config.env_kwargs, **config.keep_best["env_kwargs"]})
     gamma = float(config.algo_kwargs().get("gamma", 0.99))
-    return KeepBestPolicy(env, every or config.keep_best["every"], gamma, assess_at_start=assess_at_start)
+    return KeepBestPolicy(
+        env,
+        every or config.keep_best["every"],
+        gamma,
+        assess_at_start=assess_at_start,
+        objective=config.keep_best.get("objective", "return"),
+    )
 
 
 def _curriculum(config: RLConfig, model):
@@ -251,6 +270,27 @@ def _algo_class(name: str):
     return {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}[name]
 
 
+def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
+    """SB3 learning-rate schedule from its JSON description.
+
+    ``{"linear": [start, end]}`` goes linearly from ``start`` to ``end`` over one ``learn`` call
+    (SB3 passes the remaining progress, 1 -> 0); ``{"linear": [start, end], "until": f}``
+    reaches ``end`` after the fraction ``f`` of the call and stays there.
+    """
+    if set(spec) - {"linear", "until"} or "linear" not in spec or len(spec["linear"]) != 2:
+        raise ValueError(f"learning_rate schedule must be {{'linear': [start, end], 'until': f}}, got {spec!r}")
+    start, end = (float(v) for v in spec["linear"])
+    until = float(spec.get("until", 1.0))
+    if not (start > 0 and end > 0 and 0 < until <= 1):
+        raise ValueError(f"learning_rate schedule needs start, end > 0 and 0 < until <= 1, got {spec!r}")
+
+    def rate(progress_remaining: float) -> float:
+        done = min(1.0, (1.0 - progress_remaining) / until)
+        return start + done * (end - start)
+
+    return rate
+
+
 def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     """A fresh SB3 model for ``config`` (on ``env``, default :func:`make_env`)."""
     import torch
@@ -264,6 +304,8 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
 
         n = env.action_space.shape[0]
         kw["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
+    if isinstance(kw.get("learning_rate"), dict):
+        kw["learning_rate"] = learning_rate_schedule(kw["learning_rate"])
     env.reset(seed=config.seed)
     env.action_space.seed(config.seed)
     return _algo_class(config.algo)("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
@@ -381,14 +423,17 @@ def continue_training(
     fraction: float = 0.05,
     steps: int | None = None,
     seed: int | None = None,
+    learning_rate: float | dict[str, Any] | None = None,
     progress: bool = False,
 ) -> Path:
     """Continue a saved run on another environment ("RL-adapt") and save it to ``out``.
 
     The weights, optimiser states and (off-policy) the replay buffer are restored; training goes
     on for ``steps`` environment steps, default ``fraction`` of the original run's steps (thesis:
-    5 %). Cached like :func:`train`: a finished adaptation of the same parent and settings in
-    ``out`` is reused.
+    5 %). The learning rate goes on along the run's own schedule (a constant stays constant; a
+    decayed one stays near its end), or follows ``learning_rate`` (a number or a
+    :func:`learning_rate_schedule` description) over the continued steps. Cached like
+    :func:`train`: a finished adaptation of the same parent and settings in ``out`` is reused.
     """
     if not np.isfinite(fraction) or fraction <= 0:
         raise ValueError(f"fraction must be a positive number, got {fraction!r}")
@@ -401,6 +446,11 @@ def continue_training(
         cfg.seed = int(seed)
     out = Path(out)
     tag = {"parent": str(Path(run_dir).resolve()), "adapt_steps": n, "env_kwargs": cfg.env_kwargs, "seed": cfg.seed}
+    if learning_rate is not None:
+        rate = learning_rate_schedule(learning_rate) if isinstance(learning_rate, dict) else None
+        if rate is None and not (np.isfinite(learning_rate) and learning_rate > 0):
+            raise ValueError(f"learning_rate must be a positive number or a schedule, got {learning_rate!r}")
+        tag["learning_rate"] = learning_rate
     if (out / "run.json").exists():
         saved = json.loads((out / "run.json").read_text())
         if saved.get("adapt") == tag and saved.get("finished"):
@@ -410,6 +460,12 @@ def continue_training(
     env.reset(seed=cfg.seed)
     model = load(run_dir, env=env, with_buffer=True)
     model.set_random_seed(cfg.seed)
+    if learning_rate is not None:
+        # SB3's progress runs on from n_old / (n_old + n) to 0 in this call: map it to 1 -> 0
+        start = n / (model.num_timesteps + n)
+        model.lr_schedule = (
+            (lambda p: rate(min(1.0, p / start))) if rate is not None else (lambda p: float(learning_rate))
+        )
     cur = _curriculum(cfg, model)  # goes on where the schedule stood (usually: finished, the full box)
     # the policy it starts from is a candidate too: assessed on the new system like the others
     every = max(1, min(cfg.keep_best["every"], n // 3)) if cfg.keep_best else None

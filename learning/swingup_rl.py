@@ -26,6 +26,7 @@ from .sb3 import PolicyController, RLConfig, continue_training, load, load_confi
 __all__ = [
     "SWINGUP_ENV",
     "DEFAULT_STEPS",
+    "ADAPT_LEARNING_RATE",
     "swingup_config",
     "train_swingup",
     "adapt_swingup",
@@ -60,11 +61,22 @@ REWARD_SCALE = 0.01
 #: aims at a lower policy entropy than SB3's default (-dim(A) = -1). Measured on seed 0: regret
 #: 1.8-2.1 from 60 000 to 100 000 steps with -4, 2.0-3.2 with -1 (exploration noise left in a
 #: policy that has to time one pump to within a sample).
-SWINGUP_HYPERPARAMS: dict[str, dict] = {"sac": {"target_entropy": -4.0}}
+#: Its learning rate decays linearly from SB3's 3e-4 to 3e-5 over the budget: at a constant
+#: rate the policy kept moving by a few per cent of the cost between assessments (seed 0:
+#: regret 2.4 - 5.7 from 45k to 100k steps, never below 2), decayed it settles (below 2 from
+#: 64k on, 1.6 - 1.7 at the end).
+SWINGUP_HYPERPARAMS: dict[str, dict] = {"sac": {"target_entropy": -4.0, "learning_rate": {"linear": [3e-4, 3e-5]}}}
 #: Steps between the learner's assessments of its deterministic policy from the fixed start
-#: (its own discounted return, no exploring starts); the best assessed policy is kept
-#: (:attr:`learning.sb3.RLConfig.keep_best`).
-SELECT_EVERY = 5_000
+#: (no exploring starts), scored by the task's discounted, un-shaped cost along its own
+#: trajectory; the best assessed policy is kept (:attr:`learning.sb3.RLConfig.keep_best`).
+#: Scoring by the shaped return instead adds the shaping's terminal potential, which ranked an
+#: adapted policy ending a little off-centre below its starting policy although its cost was
+#: lower.
+SELECT_EVERY = 1_000
+#: "RL-adapt" restarts the learning-rate decay over its own steps (3e-4 -> 3e-5): a learner
+#: moved to another system learns again. Continuing at the decayed 3e-5 changed little in 5 %
+#: of the experience (seed 0, mu = 0.1: regret 5.32 frozen, 4.97 continued, 3.70 restarted).
+ADAPT_LEARNING_RATE: dict = {"linear": [3e-4, 3e-5]}
 
 
 def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, algo: str = "sac", **hyper) -> RLConfig:
@@ -89,7 +101,7 @@ def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, a
         hyperparams={**SWINGUP_HYPERPARAMS.get(str(algo).lower(), {}), **hyper},
         reward_scale=REWARD_SCALE,
         start_curriculum=curriculum,
-        keep_best={"every": SELECT_EVERY, "env_kwargs": {"random_start_prob": 0.0}},
+        keep_best={"every": SELECT_EVERY, "env_kwargs": {"random_start_prob": 0.0}, "objective": "cost"},
     )
 
 
@@ -120,11 +132,19 @@ def adapt_swingup(
     progress: bool = False,
 ) -> Path:
     """ "RL-adapt": continue the policy of ``from_dir`` on the plant with friction ``mu`` for
-    ``fraction`` of its training steps; saved to ``out_dir`` (cached). Returns ``out_dir``."""
+    ``fraction`` of its training steps, the learning rate of SAC restarting its decay
+    (:data:`ADAPT_LEARNING_RATE`); saved to ``out_dir`` (cached). Returns ``out_dir``."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
+    lr = ADAPT_LEARNING_RATE if load_config(from_dir).algo == "sac" else None
     return continue_training(
-        from_dir, out_dir, env_kwargs={"mu": float(mu)}, fraction=fraction, seed=seed, progress=progress
+        from_dir,
+        out_dir,
+        env_kwargs={"mu": float(mu)},
+        fraction=fraction,
+        seed=seed,
+        learning_rate=lr,
+        progress=progress,
     )
 
 

@@ -320,3 +320,95 @@ def test_continued_training_keeps_its_starting_policy_when_nothing_better_is_fou
     steps, returns = zip(*sel["history"], strict=True)
     assert steps[0] == 300 and len(steps) == 1 + 3  # the starting policy, then three assessments in 150 steps
     assert sel["best_return"] == max(returns) and sel["best_steps"] == steps[int(np.argmax(returns))]
+
+
+class _FixedPolicy:
+    """Stands in for an SB3 model: ``bias - gain * (s / 2.4 + s_dot / 5)`` from the observation."""
+
+    def __init__(self, bias, gain=0.0):
+        self.bias, self.gain = bias, gain
+
+    def action(self, obs):
+        return np.clip(np.array([self.bias - self.gain * (obs[0] + obs[3])], np.float32), -1, 1)
+
+    def predict(self, obs, deterministic=True):
+        return self.action(obs), None
+
+
+def test_keep_best_cost_objective_is_the_unshaped_task_cost_and_fails_violations():
+    """Scored by its cost, an assessment is minus the discounted sum of L(x', u) (computed here
+    from SPEC's weights); by its return it differs from that exactly by the telescoped shaping
+    potential gamma^K P(x_K) - P(x_0). A run off the track scores -inf under the cost."""
+    import gymnasium as gym
+
+    from learning.callbacks import KeepBestPolicy
+
+    g = 0.99
+    W, V = np.diag([2.0, 1.0, 0.2, 0.5]), 0.0005
+    env = gym.make("ocrl/CartPendulumSwingUp-v0")
+    by_cost = KeepBestPolicy(env, every=1, gamma=g, objective="cost")
+    by_return = KeepBestPolicy(env, every=1, gamma=g)
+    policy = _FixedPolicy(0.05, gain=0.5)  # a push, the cart held near the centre: swings, stays on the track
+    by_cost.model = by_return.model = policy
+    score = by_cost.assess()
+
+    obs, info = env.reset(seed=0)
+    xs, expected = [info["x"]], 0.0
+    for k in range(100):
+        obs, _, term, trunc, info = env.step(policy.action(obs))
+        x = info["x"]
+        expected -= g**k * (x @ W @ x + V * float(info["u"][0]) ** 2)
+        xs.append(x)
+        assert not term
+    assert trunc and score == pytest.approx(expected, rel=1e-9)
+
+    def potential(x):
+        return -20.0 * np.abs(W @ x).sum()
+
+    assert by_return.assess() == pytest.approx(expected + g**100 * potential(xs[-1]) - potential(xs[0]), rel=1e-9)
+
+    by_cost.model = _FixedPolicy(1.0)  # full force one way: off the track within 5 s
+    assert by_cost.assess() == -np.inf
+    with pytest.raises(ValueError, match="unknown objective 'regret'"):
+        KeepBestPolicy(env, every=1, gamma=g, objective="regret")
+    with pytest.raises(ValueError, match="keep_best must be"):
+        RLConfig(keep_best={"every": 10, "objective": "regret"})
+    assert RLConfig(keep_best={"every": 10, "objective": "cost"}).keep_best["objective"] == "cost"
+
+
+def test_learning_rate_schedule_goes_linearly_and_reaches_the_model():
+    from learning.sb3 import learning_rate_schedule
+
+    rate = learning_rate_schedule({"linear": [1e-3, 1e-4], "until": 0.5})
+    assert rate(1.0) == pytest.approx(1e-3) and rate(0.75) == pytest.approx(5.5e-4)
+    assert rate(0.5) == pytest.approx(1e-4) and rate(0.0) == pytest.approx(1e-4)
+    cfg = _tiny(steps=200)
+    cfg.hyperparams["learning_rate"] = {"linear": [1e-3, 1e-4]}
+    model = make_algorithm(cfg)
+    model.learn(200)
+    lr = model.actor.optimizer.param_groups[0]["lr"]
+    assert 1e-4 <= lr < 1.1e-4  # SB3 sets the rate from the remaining progress before each update
+    with pytest.raises(ValueError, match="learning_rate schedule"):
+        learning_rate_schedule({"cosine": [1e-3, 1e-4]})
+
+
+def test_continued_training_follows_its_own_learning_rate_when_given(tmp_path):
+    """RL-adapt goes on along the run's decayed rate by default; with ``learning_rate`` it follows
+    that over its own steps (the rate of the last update is the schedule's end)."""
+    cfg = _tiny(steps=300)
+    cfg.hyperparams["learning_rate"] = {"linear": [1e-3, 1e-4]}
+    train(cfg, tmp_path / "base")
+    continue_training(tmp_path / "base", tmp_path / "same", fraction=0.5)
+    continue_training(tmp_path / "base", tmp_path / "new", fraction=0.5, learning_rate={"linear": [2e-3, 5e-4]})
+    continue_training(tmp_path / "base", tmp_path / "const", fraction=0.5, learning_rate=7e-4)
+
+    def last_rate(run):
+        return load(tmp_path / run).actor.optimizer.param_groups[0]["lr"]
+
+    assert last_rate("base") == pytest.approx(1e-4, rel=0.05)
+    assert last_rate("same") == pytest.approx(1e-4, rel=0.05)  # the base's schedule ended at 1e-4
+    assert last_rate("new") == pytest.approx(5e-4, rel=0.05)
+    assert last_rate("const") == pytest.approx(7e-4)
+    assert json.loads((tmp_path / "new" / "run.json").read_text())["adapt"]["learning_rate"] == {"linear": [2e-3, 5e-4]}
+    with pytest.raises(ValueError, match="learning_rate must be a positive number"):
+        continue_training(tmp_path / "base", tmp_path / "bad", fraction=0.5, learning_rate=-1.0)

@@ -11,10 +11,12 @@ Measures, in this process:
   within ``--max-steps``), their mean, the regret at the end of the budget, the regret of the
   policy the learner keeps (its best by its own return, what ``train`` returns), the share of
   later assessments still below the target, and the whole learning curve. Issue target: regret < 2
-  within 300 000 steps. Every run trains the full ``--max-steps`` (the budget sets the
+  within 300 000 steps;
+* ``adapt_per_seed`` - RL-adapt (5 % more steps at ``--adapt-mu``, default 0.1) against the
+  frozen kept policy there (issue: RL-adapt lower). Every run trains the full ``--max-steps`` (the budget sets the
   curriculum's length, as in the default configuration).
 
-Usage: ``python -m benchmarks.perf_rl [--seeds 3] [--max-steps N] [--every 5000] [--out FILE]``
+Usage: ``python -m benchmarks.perf_rl [--seeds 3] [--max-steps N] [--every 1000] [--adapt-mu 0.1] [--out FILE]``
 (``--quick`` only measures the speeds; ``--max-steps`` defaults to the default budget).
 """
 
@@ -58,7 +60,23 @@ def _train_speed(n: int = 3000, seed: int = 0) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> dict:
+def _adapt_check(run_dir, seed: int, mu: float) -> dict:
+    """RL-adapt at ``mu`` against the frozen policy of ``run_dir`` there (the issue's criterion)."""
+    import tempfile
+
+    from learning.swingup_rl import adapt_swingup, evaluate_swingup
+
+    frozen = evaluate_swingup(run_dir, mu=mu)
+    with tempfile.TemporaryDirectory() as tmp:
+        adapted = evaluate_swingup(adapt_swingup(run_dir, f"{tmp}/adapt", mu=mu, seed=seed), mu=mu)
+    return {
+        "mu": mu,
+        "frozen_regret": None if frozen["violated"] else frozen["regret"],
+        "adapted_regret": None if adapted["violated"] else adapted["regret"],
+    }
+
+
+def _steps_to_target(seed: int, target: float, max_steps: int, every: int, adapt_mu: float | None = None) -> dict:
     """Train the default configuration (budget ``max_steps``, so its curriculum is the default's)
     and assess it every ``every`` steps; the first assessment below ``target`` gives ``steps``."""
     from learning.callbacks import PeriodicAssessment, TqdmCallback
@@ -73,10 +91,15 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> di
         print(f"seed {seed} step {m.num_timesteps}: {res}", file=sys.stderr, flush=True)  # progress of long runs
         return res
 
+    import tempfile
+
     cb = PeriodicAssessment(assess, every)
     t0 = time.perf_counter()
-    model = train(cfg, callback=[cb, TqdmCallback(f"seed {seed}")])
-    kept = evaluate_swingup(None, mu=0.0, model=model)  # the policy the selection kept (train's result)
+    with tempfile.TemporaryDirectory() as tmp:
+        model = train(cfg, f"{tmp}/run", callback=[cb, TqdmCallback(f"seed {seed}")])
+        wall = time.perf_counter() - t0
+        kept = evaluate_swingup(None, mu=0.0, model=model)  # the policy the selection kept (train's result)
+        adapt = _adapt_check(f"{tmp}/run", seed, adapt_mu) if adapt_mu is not None else None
     below = [(h["steps"], h["regret"] is not None and h["regret"] < target) for h in cb.history]
     ok = [t for t, b in below if b]
     final = cb.history[-1] if cb.history else {}
@@ -87,7 +110,8 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int) -> di
         "kept_regret": None if kept["violated"] else kept["regret"],
         "kept_steps": (model.selection or {}).get("best_steps"),
         "share_below_target_after_first": float(np.mean([b for t, b in below if t >= ok[0]])) if ok else None,
-        "wall_s": time.perf_counter() - t0,
+        "adapt": adapt,
+        "wall_s": wall,
         "curve": cb.history,
     }
 
@@ -97,7 +121,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--target", type=float, default=2.0)
     ap.add_argument("--max-steps", type=int, default=None, help="training budget (default: DEFAULT_STEPS)")
-    ap.add_argument("--every", type=int, default=5000)
+    ap.add_argument("--every", type=int, default=1000)
+    ap.add_argument(
+        "--adapt-mu", type=float, default=0.1, help="also compare RL-adapt with the frozen policy at this mu (<0: skip)"
+    )
     ap.add_argument("--workers", type=int, default=2, help="seeds trained side by side (processes)")
     ap.add_argument("--quick", action="store_true", help="only the speeds, no steps-to-target runs")
     ap.add_argument("--out")
@@ -120,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max(1, args.workers), mp_context=mp.get_context("spawn")) as pool:
-            job = (args.target, args.max_steps, args.every)
+            job = (args.target, args.max_steps, args.every, args.adapt_mu if args.adapt_mu >= 0 else None)
             futs = [pool.submit(_steps_to_target, s, *job) for s in range(args.seeds)]
             runs = [f.result() for f in futs]
         steps = [r["steps"] for r in runs]
@@ -137,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
                 else None
             ),
             "reached": sum(s is not None for s in steps),
+            "adapt_per_seed": [r["adapt"] for r in runs],
             "runs": runs,
         }
     result["provenance"] = provenance(vars(args))

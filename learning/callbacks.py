@@ -116,10 +116,12 @@ class KeepBestPolicy(BaseCallback):
     The assessment runs ``episodes`` deterministic episodes on ``eval_env`` (the training
     environment with its fixed start: no exploring starts) and scores them by the learner's own
     experience, nothing else: with ``objective="return"`` the discounted return
-    ``sum gamma^k r_k``; with ``objective="cost"`` minus the discounted sum of the environment's
-    un-shaped cost term ``info["cost"]`` (the task's cost, without the shaping's terminal
-    potential, which can reorder policies that end a little off the goal), an episode that
-    terminates before its time limit (a constraint violation) scoring ``-inf``. At the end
+    ``sum gamma^k r_k``; with ``objective="cost"`` minus the task's own cost of the episode's
+    trajectory, ``eval_env.unwrapped.trajectory_cost(x, u)`` of the states ``info["x"]`` (from
+    the reset on) and controls ``info["u"]`` (no shaping, whose terminal potential can reorder
+    policies that end a little off the goal; the swing-up's cost (3.6), by which the regret is
+    measured), an episode that terminates before its time limit (a constraint violation)
+    scoring ``-inf``. At the end
     of training the policy is assessed once more and the best of all assessed policies is loaded
     back into the model (SAC's policy keeps moving by a few per cent of the cost from one
     assessment to the next at a constant learning rate; SB3's ``EvalCallback`` does the same
@@ -174,22 +176,26 @@ class KeepBestPolicy(BaseCallback):
 
     def assess(self) -> float:
         """Mean score (:attr:`objective`) of the deterministic policy over ``episodes`` episodes."""
+        task_cost = getattr(self.eval_env.unwrapped, "trajectory_cost", None)
+        if self.objective == "cost" and task_cost is None:
+            raise TypeError(f"objective='cost' needs a trajectory_cost(x, u) method of the environment {self.eval_env}")
         total = 0.0
         for i in range(self.episodes):
-            obs, _ = self.eval_env.reset(seed=i)
+            obs, info = self.eval_env.reset(seed=i)
             ret, disc, term, trunc = 0.0, 1.0, False, False
+            xs, us = [info.get("x")], []
             while not (term or trunc):
                 action, _ = self.model.predict(obs, deterministic=True)
                 obs, r, term, trunc, info = self.eval_env.step(action)
-                if self.objective == "cost":
-                    if "cost" not in info:
-                        raise KeyError("objective='cost' needs info['cost'] (the un-shaped cost term) from the env")
-                    r = -float(info["cost"])
                 ret += disc * float(r)
                 disc *= self.gamma
+                xs.append(info.get("x"))
+                us.append(info.get("u"))
                 self.eval_steps += 1
-            if self.objective == "cost" and term:
-                return -np.inf
+            if self.objective == "cost":
+                if term:
+                    return -np.inf
+                ret = -float(task_cost(xs, us))
             total += ret
         return total / self.episodes
 

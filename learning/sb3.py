@@ -41,6 +41,7 @@ __all__ = [
     "load",
     "load_config",
     "continue_training",
+    "learning_rate_schedule",
     "evaluate",
     "PolicyController",
 ]
@@ -111,7 +112,9 @@ class RLConfig:
         Seed of the algorithm (networks, exploration) and of the environment.
     hyperparams : dict
         Overrides of :data:`DEFAULT_HYPERPARAMS` (any SB3 constructor argument;
-        ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation).
+        ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation;
+        ``learning_rate`` may be a schedule such as ``{"linear": [3e-4, 3e-5]}``, see
+        :func:`learning_rate_schedule`).
     torch_threads : int
         Threads torch may use (1: several runs share the machine's cores).
     reward_scale : float

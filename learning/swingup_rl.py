@@ -11,7 +11,8 @@
 The swing-up is symmetric: a policy may swing to the other side than OC does, with the same
 cost. Trajectories are therefore returned *aligned* with OC's direction (mirrored
 ``s, phi, s_dot, phi_dot, F -> -s, 2 pi - phi, ...`` when that matches OC better) with the angle
-unwrapped from ``pi``; ``mirrored`` says when that happened. Costs never depend on it.
+unwrapped from ``pi``; ``mirrored`` says when that happened. Costs never depend on it: the cost
+counts upright on either side (:func:`learning.envs.swingup_trajectory_cost`).
 """
 
 from __future__ import annotations
@@ -203,9 +204,10 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
     (the thesis does not draw it).
     """
     from ocp.closed_loop import r_squared
-    from ocp.cost import trajectory_cost
     from ocp.swingup import solve_swingup
     from ocp.tasks import SWINGUP
+
+    from .envs import swingup_trajectory_cost
 
     if model is None:
         model = load(run_dir)
@@ -216,7 +218,7 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
     roll = rollout_swingup(ctrl, mu)
     oc = solve_swingup(mu)
     x, u, mirrored = align_to_reference(roll["x"], roll["u"], oc.x)
-    cost = trajectory_cost(x, u, SWINGUP.cost, SWINGUP.gamma, SWINGUP.dt)
+    cost = swingup_trajectory_cost(roll["x"], roll["u"], SWINGUP)  # the learner's own selection measure
     k = len(u)
     r2 = dict(
         zip(

@@ -335,40 +335,62 @@ class _FixedPolicy:
         return self.action(obs), None
 
 
-def test_keep_best_cost_objective_is_the_unshaped_task_cost_and_fails_violations():
-    """Scored by its cost, an assessment is minus the discounted sum of L(x', u) (computed here
-    from SPEC's weights); by its return it differs from that exactly by the telescoped shaping
-    potential gamma^K P(x_K) - P(x_0). A run off the track scores -inf under the cost."""
+def test_keep_best_cost_objective_is_the_task_cost_and_fails_violations():
+    """Scored by its cost, an assessment is minus the trajectory cost (3.6) of the episode,
+    sum_i gamma^i L(x_i, u_i) T_s with the last state's term and the angle continuous (computed
+    here from SPEC's weights), the cost by which evaluate_swingup measures the regret;
+    scored by its return it is the shaped return, which telescopes to minus the sum of
+    gamma^k L(x_{k+1}, u_k) plus gamma^K P(x_K) - P(x_0). A run off the track scores -inf."""
     import gymnasium as gym
 
     from learning.callbacks import KeepBestPolicy
+    from learning.envs import wrap_angle
 
-    g = 0.99
+    g, dt = 0.99, 0.05
     W, V = np.diag([2.0, 1.0, 0.2, 0.5]), 0.0005
     env = gym.make("ocrl/CartPendulumSwingUp-v0")
     by_cost = KeepBestPolicy(env, every=1, gamma=g, objective="cost")
     by_return = KeepBestPolicy(env, every=1, gamma=g)
     policy = _FixedPolicy(0.05, gain=0.5)  # a push, the cart held near the centre: swings, stays on the track
     by_cost.model = by_return.model = policy
-    score = by_cost.assess()
 
     obs, info = env.reset(seed=0)
-    xs, expected = [info["x"]], 0.0
+    xs, fs, shaped_free = [info["x"]], [], 0.0
     for k in range(100):
         obs, _, term, trunc, info = env.step(policy.action(obs))
-        x = info["x"]
-        expected -= g**k * (x @ W @ x + V * float(info["u"][0]) ** 2)
-        xs.append(x)
         assert not term
-    assert trunc and score == pytest.approx(expected, rel=1e-9)
+        xs.append(info["x"])
+        fs.append(float(info["u"][0]))
+        x = info["x"]
+        shaped_free -= g**k * (x @ W @ x + V * fs[-1] ** 2)
+    assert trunc
+    xc = np.array(xs)
+    xc[:, 1] = xc[0, 1] + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(xc[:, 1])))])  # continuous angle
+    costs = []
+    for goal in (0.0, 2 * np.pi):  # upright reached on either side: the cheaper reading counts
+        d = xc - [0.0, goal, 0.0, 0.0]
+        stage = np.einsum("ki,ij,kj->k", d, W, d)
+        stage[:-1] += V * np.array(fs) ** 2
+        costs.append(float(np.sum(g ** np.arange(101) * stage) * dt))
+    cost_36 = min(costs)
+    assert by_cost.assess() == pytest.approx(-cost_36, rel=1e-9)
+    # ... the cost by which the regret study measures the policy
+    assert evaluate_swingup(None, mu=0.0, model=policy)["cost"] == pytest.approx(cost_36, rel=1e-9)
 
     def potential(x):
+        x = np.array(x, float)
+        x[1] = wrap_angle(x[1])
         return -20.0 * np.abs(W @ x).sum()
 
-    assert by_return.assess() == pytest.approx(expected + g**100 * potential(xs[-1]) - potential(xs[0]), rel=1e-9)
+    expected_return = shaped_free + g**100 * potential(xs[-1]) - potential(xs[0])
+    assert by_return.assess() == pytest.approx(expected_return, rel=1e-9)
 
     by_cost.model = _FixedPolicy(1.0)  # full force one way: off the track within 5 s
     assert by_cost.assess() == -np.inf
+    with pytest.raises(TypeError, match="needs a trajectory_cost"):
+        kb = KeepBestPolicy(gym.make("ocrl/InvertedPendulum-v0"), every=1, gamma=g, objective="cost")
+        kb.model = policy
+        kb.assess()
     with pytest.raises(ValueError, match="unknown objective 'regret'"):
         KeepBestPolicy(env, every=1, gamma=g, objective="regret")
     with pytest.raises(ValueError, match="keep_best must be"):

@@ -157,8 +157,10 @@ def _why(summary: dict[str, Any]) -> list[str]:
         f"- **RL algorithm and budget.** The thesis learned 2·10⁵ episodes (2·10⁷ steps) with a tile-coding "
         f"actor-critic and adapted for 5 % more; we train `{cfg.get('rl_algo')}` for {cfg.get('rl_steps')} steps "
         f"per seed with {cfg.get('seeds')} seed(s) and adapt for {cfg.get('adapt_fraction')} of that; our learner "
-        "trains from exploring starts grown from upright to the whole circle (a start-state curriculum) and keeps "
-        "the best of its periodically assessed policies (`learning.swingup_rl`). A policy "
+        "trains from exploring starts grown from upright to the whole circle (a start-state curriculum) with a "
+        "decaying learning rate and keeps the best of its policies assessed by their own task cost from the "
+        "hanging start; RL-adapt restarts the decay and keeps its starting policy unless it finds a cheaper one "
+        "on the new system (`learning.swingup_rl`). A policy "
         "closer to OC lowers RL-adapt's regret and moves the break-even to smaller μ; a weaker policy moves it "
         "to larger μ or removes it.",
         "- **The NMPC implementation.** Our iNMPC and RTI NMPC (multiple shooting, IPOPT / RTI with the "

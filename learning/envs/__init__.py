@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .cart_pendulum import CartPendulumSwingUpEnv, swingup_observation, wrap_angle
+from .cart_pendulum import CartPendulumSwingUpEnv, swingup_observation, swingup_trajectory_cost, wrap_angle
 from .inverted_pendulum import InvertedPendulumEnv
 
 __all__ = [
@@ -20,6 +20,7 @@ __all__ = [
     "register_envs",
     "ENV_IDS",
     "swingup_observation",
+    "swingup_trajectory_cost",
     "wrap_angle",
 ]
 

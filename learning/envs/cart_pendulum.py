@@ -33,7 +33,13 @@ import models
 from models.plant import PlantOptions
 from ocp.tasks import SWINGUP, SwingUpTask
 
-__all__ = ["CartPendulumSwingUpEnv", "wrap_angle", "swingup_observation", "OBSERVATION_SCALE"]
+__all__ = [
+    "CartPendulumSwingUpEnv",
+    "wrap_angle",
+    "swingup_observation",
+    "swingup_trajectory_cost",
+    "OBSERVATION_SCALE",
+]
 
 #: Divisors of ``[s, sin phi, cos phi, s_dot, phi_dot]`` in the observation: the cart limit (m),
 #: and cart and pendulum rates of the order a swing-up reaches (OC: |s_dot| <= 2.8 m/s,
@@ -52,6 +58,33 @@ def swingup_observation(x) -> np.ndarray:
     x = np.asarray(x, float)
     obs = np.array([x[0], np.sin(x[1]), np.cos(x[1]), x[2], x[3]]) / OBSERVATION_SCALE
     return obs.astype(np.float32)
+
+
+def swingup_trajectory_cost(x, u, task: SwingUpTask = SWINGUP) -> float:
+    """The swing-up's trajectory cost (3.6) of a run, as the regret study measures it.
+
+    As for OC and NMPC the angle is continuous along the run (unwrapped: a full turn costs), and
+    upright may be reached on either side (``0`` or ``2 pi`` from the hanging start): the cheaper
+    of the two readings counts (a mirrored swing-up costs what its mirror image in OC's direction
+    costs).
+
+    Parameters
+    ----------
+    x : array_like, shape (K + 1, 4)
+        States from the start (angle wrapped or not).
+    u : array_like, shape (K,) or (K, 1)
+        Forces (N).
+    task : SwingUpTask
+    """
+    from ocp.cost import trajectory_cost
+
+    x = np.array(x, float).reshape(-1, 4)
+    u = np.asarray(u, float).reshape(-1, 1)
+    x[:, 1] = np.unwrap(x[:, 1])
+    x[:, 1] += 2 * np.pi * np.round((np.pi - x[0, 1]) / (2 * np.pi))  # measured from the hanging pi
+    mirrored = np.column_stack([-x[:, 0], 2 * np.pi - x[:, 1], -x[:, 2], -x[:, 3]])
+    g, dt = task.gamma, task.dt
+    return min(trajectory_cost(x, u, task.cost, g, dt), trajectory_cost(mirrored, -u, task.cost, g, dt))
 
 
 class CartPendulumSwingUpEnv(gym.Env):
@@ -143,6 +176,12 @@ class CartPendulumSwingUpEnv(gym.Env):
         x = np.asarray(x, float).copy()
         x[1] = wrap_angle(x[1])
         return -self.psi * float(self._w_abs @ np.abs(x))
+
+    def trajectory_cost(self, x, u) -> float:
+        """The task's trajectory cost (3.6) of an episode (:func:`swingup_trajectory_cost`): ``x``
+        the states from the reset on (``info["x"]``, K+1 of them), ``u`` the forces applied
+        (``info["u"]``, K). What :class:`learning.callbacks.KeepBestPolicy` ranks policies by."""
+        return swingup_trajectory_cost(x, u, self.task)
 
     def action_to_force(self, action) -> np.ndarray:
         """The force (N) of an action in ``[-1, 1]`` (clipped into that range first)."""

@@ -23,7 +23,7 @@ test: venv
 lint: venv
 	$(PY) -m ruff check .
 
-# The main job: the quick profile of the break-even regret study (Ch. 3; ~17 min on 2 cores, RL training most of it).
+# The main job: the quick profile of the break-even regret study (Ch. 3; ~13 min on 2 cores, RL training most of it).
 # Writes results/regret/{cells.csv,summary.json,regret.png,trajectories.png,report.md}; running it
 # again resumes (finished cells are kept).
 run: venv

@@ -11,8 +11,10 @@ mu = 0.2 (IPOPT struggles); iNMPC-adapt 2.7-3.9 s. SAC (learning.swingup_rl defa
 budget. Every worker process adds a few seconds of imports (CasADi, Pinocchio, torch). On the
 shared machine (load 4-5 on 2 cores) everything took 2-5x longer: smoke 65-70 s wall with 2
 workers, quick without RL 354 s (iNMPC at mu = 0.2 alone 179 s), SAC 20 000 steps 190 s.
-Quick profile (2 seeds x 100 000 steps, idle machine, empty code cache): 16.9 min wall, of which
-RL training 2 x 590 s and the 22 RL-adapt cells ~30 s each (5 000 steps); OC and NMPC 160 s.
+Quick profile (2 seeds x 100 000 steps, idle machine): with mu step 0.02 it took 16.9 min wall
+(empty code cache), of which RL training 2 x 590 s and the 22 RL-adapt cells ~30 s each
+(5 000 steps), OC and NMPC 160 s; with step 0.04 (6 mu values, 12 RL-adapt cells) 12.7 min
+(empty code cache) and 13.0 min (warm): training 2 x 530 s, RL-adapt cells 28 s each.
 """
 
 from __future__ import annotations
@@ -102,7 +104,7 @@ class Profile:
 # RL budgets (environment steps at mu = 0). SB3's SAC trains ~190 steps per second per core on
 # these 2-core machines (benchmarks/perf_rl.py). The quick profile uses the default budget of
 # learning.swingup_rl (100 000 steps, in which the curriculum-trained SAC learns the swing-up) for
-# two seeds: 2 x 100 000 training steps plus 2 x 11 x 5 000 RL-adapt steps, which is most of its
+# two seeds: 2 x 100 000 training steps plus 2 x 6 x 5 000 RL-adapt steps, which is most of its
 # time. paper uses the issue's target budget of 300 000 steps.
 SMOKE_RL_STEPS = 2_000
 QUICK_RL_STEPS = 100_000
@@ -111,8 +113,10 @@ PAPER_RL_STEPS = 300_000
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
     "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
-    # The README's main job, ~17 min on 2 cores (target 15): 11 friction values 0..0.2 (step 0.02), 2 RL seeds.
-    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.02), seeds=2, rl_steps=QUICK_RL_STEPS),
+    # The README's main job, <= 15 min on 2 cores: 6 friction values 0..0.2 (step 0.04, the thesis's
+    # break-even 0.04 on the grid), 2 RL seeds. With step 0.02 it took 16.9 min: RL-adapt cells
+    # (5 000 SAC steps, ~30 s each) are per mu and seed.
+    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
     "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
 }

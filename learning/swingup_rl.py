@@ -76,7 +76,7 @@ SWINGUP_HYPERPARAMS: dict[str, dict] = {"sac": {"target_entropy": -4.0, "learnin
 SELECT_EVERY = 1_000
 #: "RL-adapt" restarts the learning-rate decay over its own steps (3e-4 -> 3e-5): a learner
 #: moved to another system learns again. Continuing at the decayed 3e-5 changed little in 5 %
-#: of the experience (seed 0, mu = 0.1: regret 5.32 frozen, 4.97 continued, 3.70 restarted).
+#: of the experience (a seed-0 policy at mu = 0.1: regret 5.32 frozen, 4.97 continued, 3.70 restarted).
 ADAPT_LEARNING_RATE: dict = {"linear": [3e-4, 3e-5]}
 
 

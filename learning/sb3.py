@@ -130,8 +130,8 @@ class RLConfig:
     keep_best : dict, optional
         ``{"every": N, "env_kwargs": {...}, "objective": "return" | "cost"}``: assess the
         deterministic policy every ``N`` steps on the environment with these overrides (e.g.
-        without exploring starts) by its discounted return or by its discounted un-shaped cost
-        (default ``"return"``) and keep the best policy
+        without exploring starts) by its discounted return (default) or by the task's cost of its
+        trajectory (the environment's ``trajectory_cost(x, u)``, no shaping) and keep the best policy
         (:class:`learning.callbacks.KeepBestPolicy`); a
         continued run assesses the policy it starts from and three times within its steps (at
         most every ``N``), on its new environment.

@@ -68,8 +68,9 @@ REWARD_SCALE = 0.01
 #: 64k on, 1.6 - 1.7 at the end).
 SWINGUP_HYPERPARAMS: dict[str, dict] = {"sac": {"target_entropy": -4.0, "learning_rate": {"linear": [3e-4, 3e-5]}}}
 #: Steps between the learner's assessments of its deterministic policy from the fixed start
-#: (no exploring starts), scored by the task's discounted, un-shaped cost along its own
-#: trajectory; the best assessed policy is kept (:attr:`learning.sb3.RLConfig.keep_best`).
+#: (no exploring starts), scored by the trajectory cost (3.6) of its own episode (the measure
+#: of the regret, :func:`learning.envs.swingup_trajectory_cost`); the best assessed policy is
+#: kept (:attr:`learning.sb3.RLConfig.keep_best`).
 #: Scoring by the shaped return instead adds the shaping's terminal potential, which ranked an
 #: adapted policy ending a little off-centre below its starting policy although its cost was
 #: lower.

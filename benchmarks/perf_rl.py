@@ -9,12 +9,12 @@ Measures, in this process:
   steps the default configuration needs until the deterministic policy's regret against OC at
   ``mu = 0`` is below ``--target`` (assessed every ``--every`` steps; ``null`` when not reached
   within ``--max-steps``), their mean, the regret at the end of the budget, the regret of the
-  policy the learner keeps (its best by its own return, what ``train`` returns), the share of
-  later assessments still below the target, and the whole learning curve. Issue target: regret < 2
-  within 300 000 steps;
+  policy the learner keeps (its best by its own trajectory cost, what ``train`` returns), the
+  share of later assessments still below the target, and the whole learning curve. Issue target:
+  regret < 2 within 300 000 steps. Every run trains the full ``--max-steps`` (the budget sets the
+  curriculum's length and the learning-rate decay, as in the default configuration);
 * ``adapt_per_seed`` - RL-adapt (5 % more steps at ``--adapt-mu``, default 0.1) against the
-  frozen kept policy there (issue: RL-adapt lower). Every run trains the full ``--max-steps`` (the budget sets the
-  curriculum's length, as in the default configuration).
+  frozen kept policy there (issue: RL-adapt lower).
 
 Usage: ``python -m benchmarks.perf_rl [--seeds 3] [--max-steps N] [--every 1000] [--adapt-mu 0.1] [--out FILE]``
 (``--quick`` only measures the speeds; ``--max-steps`` defaults to the default budget).
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -62,8 +63,6 @@ def _train_speed(n: int = 3000, seed: int = 0) -> float:
 
 def _adapt_check(run_dir, seed: int, mu: float) -> dict:
     """RL-adapt at ``mu`` against the frozen policy of ``run_dir`` there (the issue's criterion)."""
-    import tempfile
-
     from learning.swingup_rl import adapt_swingup, evaluate_swingup
 
     frozen = evaluate_swingup(run_dir, mu=mu)
@@ -90,8 +89,6 @@ def _steps_to_target(seed: int, target: float, max_steps: int, every: int, adapt
         res = {"regret": None if r["violated"] else r["regret"], "violated": r["violated"]}
         print(f"seed {seed} step {m.num_timesteps}: {res}", file=sys.stderr, flush=True)  # progress of long runs
         return res
-
-    import tempfile
 
     cb = PeriodicAssessment(assess, every)
     t0 = time.perf_counter()

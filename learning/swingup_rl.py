@@ -187,9 +187,11 @@ def align_to_reference(x, u, x_ref) -> tuple[np.ndarray, np.ndarray, bool]:
     The mirror image of ``(s, phi, s_dot, phi_dot, F)`` (angle unwrapped from ``pi``) is
     ``(-s, 2 pi - phi, -s_dot, -phi_dot, -F)``; it has the same cost. Returns ``(x, u, mirrored)``.
     """
+    from .envs import mirror_swingup
+
     x, u, x_ref = np.asarray(x, float), np.asarray(u, float), np.asarray(x_ref, float)
     k = min(len(x), len(x_ref))
-    xm = np.column_stack([-x[:, 0], 2 * np.pi - x[:, 1], -x[:, 2], -x[:, 3]])
+    xm = mirror_swingup(x)
     if np.sum((xm[:k] - x_ref[:k]) ** 2) < np.sum((x[:k] - x_ref[:k]) ** 2):
         return xm, -u, True
     return x, u, False

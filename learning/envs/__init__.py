@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .cart_pendulum import CartPendulumSwingUpEnv, swingup_observation, swingup_trajectory_cost, wrap_angle
+from .cart_pendulum import (
+    CartPendulumSwingUpEnv,
+    mirror_swingup,
+    swingup_observation,
+    swingup_trajectory_cost,
+    wrap_angle,
+)
 from .inverted_pendulum import InvertedPendulumEnv
 
 __all__ = [
@@ -19,6 +25,7 @@ __all__ = [
     "InvertedPendulumEnv",
     "register_envs",
     "ENV_IDS",
+    "mirror_swingup",
     "swingup_observation",
     "swingup_trajectory_cost",
     "wrap_angle",

@@ -38,6 +38,7 @@ __all__ = [
     "wrap_angle",
     "swingup_observation",
     "swingup_trajectory_cost",
+    "mirror_swingup",
     "OBSERVATION_SCALE",
 ]
 
@@ -58,6 +59,13 @@ def swingup_observation(x) -> np.ndarray:
     x = np.asarray(x, float)
     obs = np.array([x[0], np.sin(x[1]), np.cos(x[1]), x[2], x[3]]) / OBSERVATION_SCALE
     return obs.astype(np.float32)
+
+
+def mirror_swingup(x) -> np.ndarray:
+    """The mirror image ``(-s, 2 pi - phi, -s_dot, -phi_dot)`` of swing-up states ``x`` (K, 4)
+    (angle unwrapped from ``pi``); the forces mirror to ``-F``. It has the same dynamics and cost."""
+    x = np.asarray(x, float)
+    return np.column_stack([-x[:, 0], 2 * np.pi - x[:, 1], -x[:, 2], -x[:, 3]])
 
 
 def swingup_trajectory_cost(x, u, task: SwingUpTask = SWINGUP) -> float:
@@ -82,7 +90,7 @@ def swingup_trajectory_cost(x, u, task: SwingUpTask = SWINGUP) -> float:
     u = np.asarray(u, float).reshape(-1, 1)
     x[:, 1] = np.unwrap(x[:, 1])
     x[:, 1] += 2 * np.pi * np.round((np.pi - x[0, 1]) / (2 * np.pi))  # measured from the hanging pi
-    mirrored = np.column_stack([-x[:, 0], 2 * np.pi - x[:, 1], -x[:, 2], -x[:, 3]])
+    mirrored = mirror_swingup(x)
     g, dt = task.gamma, task.dt
     return min(trajectory_cost(x, u, task.cost, g, dt), trajectory_cost(mirrored, -u, task.cost, g, dt))
 

@@ -309,9 +309,28 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
         kw["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
     if isinstance(kw.get("learning_rate"), dict):
         kw["learning_rate"] = learning_rate_schedule(kw["learning_rate"])
+    if kw.pop("mirror_buffer", False):
+        kw.update(_mirror_buffer_kwargs(config, env))
     env.reset(seed=config.seed)
     env.action_space.seed(config.seed)
     return _algo_class(config.algo)("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
+
+
+def _mirror_buffer_kwargs(config: RLConfig, env: gym.Env) -> dict[str, Any]:
+    """``replay_buffer_class`` / ``_kwargs`` of a :class:`~learning.buffers.MirroredReplayBuffer`
+    with the environment's ``mirror_signs`` (``hyperparams["mirror_buffer"] = True``)."""
+    from .buffers import MirroredReplayBuffer
+
+    if config.algo == "ppo":
+        raise ValueError("mirror_buffer needs an off-policy algorithm with a replay buffer (sac, td3, ddpg), not ppo")
+    signs = getattr(env.unwrapped, "mirror_signs", None)
+    if signs is None:
+        raise ValueError(f"mirror_buffer: environment {config.env!r} declares no mirror_signs (obs, action)")
+    obs_sign, action_sign = signs
+    return {
+        "replay_buffer_class": MirroredReplayBuffer,
+        "replay_buffer_kwargs": {"obs_sign": np.asarray(obs_sign), "action_sign": np.asarray(action_sign)},
+    }
 
 
 def _write_json(path: Path, data: dict) -> None:

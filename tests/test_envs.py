@@ -143,3 +143,21 @@ def test_observation_is_the_scaled_state_with_the_angle_as_sine_and_cosine():
     obs = swingup_observation(x)
     np.testing.assert_allclose(obs * OBSERVATION_SCALE, [1.2, np.sin(2.5), np.cos(2.5), -3.0, 7.0], rtol=1e-6)
     np.testing.assert_allclose(swingup_observation(x + [0, 2 * np.pi, 0, 0]), obs, atol=1e-6)  # periodic
+
+
+def test_mirror_signs_are_a_symmetry_of_the_swingup_plant_and_reward(rng):
+    """Stepping the mirrored state with the mirrored action gives the mirrored observation and the
+    same reward (checked on the simulator, not assumed), so mirrored replay transitions are real ones."""
+    obs_sign, act_sign = CartPendulumSwingUpEnv.mirror_signs
+    env, twin = CartPendulumSwingUpEnv(mu=0.07), CartPendulumSwingUpEnv(mu=0.07)
+    for _ in range(20):
+        x = rng.uniform([-2.0, -np.pi, -3.0, -8.0], [2.0, np.pi, 3.0, 8.0])
+        a = rng.uniform(-1.0, 1.0, size=1)
+        o, _ = env.reset(options={"x0": x})
+        om, _ = twin.reset(options={"x0": x * np.array([-1, -1, -1, -1])})
+        np.testing.assert_allclose(om, o * obs_sign, atol=1e-6)
+        o1, r1, term1, _, _ = env.step(a)
+        o2, r2, term2, _, _ = twin.step(a * act_sign)
+        np.testing.assert_allclose(o2, o1 * obs_sign, atol=1e-5)
+        assert r2 == pytest.approx(r1, rel=1e-9, abs=1e-9)
+        assert term1 == term2

@@ -12,10 +12,11 @@ from learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_sw
 TINY = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000, "policy_kwargs": {"net_arch": [16, 16]}}
 
 
-def _tiny(algo="sac", steps=300, **kw):
+def _tiny(algo="sac", steps=300, extra_hyper=None, **kw):
     hyper = dict(TINY)
     if algo == "ppo":
         hyper = {"n_steps": 64, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16, 16]}}
+    hyper.update(extra_hyper or {})
     return RLConfig(env="cart_pendulum", algo=algo, steps=steps, seed=1, hyperparams=hyper, **kw)
 
 
@@ -434,3 +435,27 @@ def test_continued_training_follows_its_own_learning_rate_when_given(tmp_path):
     assert json.loads((tmp_path / "new" / "run.json").read_text())["adapt"]["learning_rate"] == {"linear": [2e-3, 5e-4]}
     with pytest.raises(ValueError, match="learning_rate must be a positive number"):
         continue_training(tmp_path / "base", tmp_path / "bad", fraction=0.5, learning_rate=-1.0)
+
+
+def test_mirror_buffer_stores_each_transition_and_its_mirror_image(tmp_path):
+    cfg = _tiny("sac", steps=200, extra_hyper={"mirror_buffer": True})
+    model = make_algorithm(cfg)
+    model.learn(cfg.steps)
+    buf = model.replay_buffer
+    assert type(buf).__name__ == "MirroredReplayBuffer" and buf.size() == 2 * model.num_timesteps
+    obs_sign, act_sign = CartPendulumSwingUpEnv.mirror_signs
+    o, o2, a = buf.observations[: buf.pos, 0], buf.next_observations[: buf.pos, 0], buf.actions[: buf.pos, 0]
+    np.testing.assert_array_equal(o[1::2], o[0::2] * obs_sign)
+    np.testing.assert_array_equal(o2[1::2], o2[0::2] * obs_sign)
+    np.testing.assert_array_equal(a[1::2], a[0::2] * act_sign)
+    np.testing.assert_array_equal(buf.rewards[1 : buf.pos : 2], buf.rewards[0 : buf.pos : 2])
+    np.testing.assert_array_equal(buf.timeouts[1 : buf.pos : 2], buf.timeouts[0 : buf.pos : 2])
+    # it survives save / load with the buffer (RL-adapt continues on it)
+    train(cfg, tmp_path / "run")
+    assert type(load(tmp_path / "run", with_buffer=True).replay_buffer).__name__ == "MirroredReplayBuffer"
+    with pytest.raises(ValueError, match="off-policy"):
+        make_algorithm(_tiny("ppo", extra_hyper={"mirror_buffer": True}))
+    from learning.buffers import MirroredReplayBuffer
+
+    with pytest.raises(ValueError, match=r"\+1 or -1"):
+        MirroredReplayBuffer(10, model.observation_space, model.action_space, obs_sign=[2, 1, 1, 1, 1], action_sign=[1])

@@ -126,6 +126,10 @@ class CartPendulumSwingUpEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    #: The task's mirror symmetry on observations and actions: ``s, phi, s_dot, phi_dot, F ->
+    #: -s, -phi, -s_dot, -phi_dot, -F`` leaves the dynamics, the cost, the shaping and the
+    #: hanging start unchanged (used by :class:`learning.buffers.MirroredReplayBuffer`).
+    mirror_signs = (np.array([-1.0, -1.0, 1.0, -1.0, -1.0]), np.array([-1.0]))
 
     def __init__(
         self,

@@ -48,6 +48,10 @@ class OCP:
         Quadratic stage cost ``L``; also gives the Gauss-Newton residual.
     stage_cost : callable, optional
         General stage cost ``(x, u) -> scalar`` on CasADi symbols, used when ``cost`` is None.
+    stage_residual : callable, optional
+        Nonlinear least-squares stage cost ``L = r(x, u)^T r(x, u)``, ``(x, u) -> r`` on CasADi
+        symbols (when ``cost`` and ``stage_cost`` are None); Gauss-Newton solvers (RTI) use
+        ``2 J^T J`` as its Hessian.
     terminal_cost : callable or None or "stage"
         ``V_f(x)``. The default ``"stage"`` is ``dt * L(x_N, u_ref)``, which makes the objective the
         thesis's trajectory cost (3.6). ``None`` means no terminal cost.
@@ -73,6 +77,7 @@ class OCP:
     x0: np.ndarray
     cost: QuadraticCost | None = None
     stage_cost: Callable | None = None
+    stage_residual: Callable | None = None
     terminal_cost: Callable | str | None = "stage"
     gamma: float = 1.0
     p: np.ndarray | None = None
@@ -130,8 +135,10 @@ class OCP:
                 f"infeasible problem: x0 violates the state bounds at {names} "
                 f"(x0={x0[out].tolist()}, bounds [{self.x_min[out].tolist()}, {self.x_max[out].tolist()}])"
             )
-        if self.cost is None and self.stage_cost is None:
-            raise ValueError("give a stage cost: cost=QuadraticCost(...) or stage_cost=callable")
+        if self.cost is None and self.stage_cost is None and self.stage_residual is None:
+            raise ValueError(
+                "give a stage cost: cost=QuadraticCost(...), stage_cost=callable or stage_residual=callable"
+            )
         if self.cost is not None and (self.cost.nx != nx or self.cost.nu != nu):
             raise ValueError(f"cost weights are for nx={self.cost.nx}, nu={self.cost.nu}; the ode has {nx}, {nu}")
         if self.terminal_cost == "stage" and self.cost is None:
@@ -171,7 +178,12 @@ class OCP:
 
     def stage(self, x, u):
         """Stage cost ``L(x, u)`` on symbols."""
-        return self.cost(x, u) if self.cost is not None else self.stage_cost(x, u)
+        if self.cost is not None:
+            return self.cost(x, u)
+        if self.stage_cost is not None:
+            return self.stage_cost(x, u)
+        r = self.stage_residual(x, u)
+        return ca.dot(r, r)
 
     def terminal(self, x):
         """Terminal cost ``V_f(x)`` on symbols (0 if none)."""

@@ -100,6 +100,9 @@ class RealTimeIteration(ControllerBase):
     init_solver : object, optional
         Solver used by :meth:`reset` to initialise the trajectory (default: IPOPT with the
         structured multistart of :mod:`ocp.guesses`).
+    init_multistart : bool
+        Initialise with the structured multistart (default) or with one solve of
+        ``init_solver`` from its default guess (rest at ``x0``).
     soft_state_bounds : {"fallback", "always", "never"}
         Condensed QPs only. With slacks, the state bounds get an exact l1 penalty plus a small
         quadratic one (``slack_weights``), so that a plant off the model (linearised bounds
@@ -107,6 +110,12 @@ class RealTimeIteration(ControllerBase):
         the fast hard-bounded QP and retries with slacks only when it fails; such steps are
         reported (``stats["soft"]``, ``stats["slack_max"]``) and the closed loop counts the
         actual violations.
+
+    Path constraints ``g(x, u) >= 0`` of the OCP are linearised into the condensed QP (nodes
+    1..N-1, and node 0 when they depend on the control) and softened with the state bounds in
+    the slack QP; with them, ``"auto"`` falls back to the slack QP instead of HPIPM (the sparse
+    backends refuse them). A least-squares OCP (``stage_residual``) gets the Gauss-Newton
+    Hessian ``2 J^T J``; a :class:`~ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
 
     Notes
     -----
@@ -124,6 +133,7 @@ class RealTimeIteration(ControllerBase):
         init_solver=None,
         soft_state_bounds: str = "fallback",
         slack_weights: tuple[float, float] = (1e3, 1e1),
+        init_multistart: bool = True,
     ) -> None:
         if qp not in RTI_QP_BACKENDS:
             raise ValueError(f"unknown RTI QP backend {qp!r}; choose one of {RTI_QP_BACKENDS}")
@@ -133,18 +143,25 @@ class RealTimeIteration(ControllerBase):
         self.qp_name = qp
         self.p = ocp.p.copy()
         self._init_solver = init_solver
+        self.init_multistart = bool(init_multistart)
         self._build_functions(codegen)
         N = ocp.N
         self._bounded = np.nonzero(np.isfinite(ocp.x_min) | np.isfinite(ocp.x_max))[0]
         if soft_state_bounds not in ("fallback", "always", "never"):
             raise ValueError(f"soft_state_bounds must be 'fallback', 'always' or 'never', got {soft_state_bounds!r}")
-        self.soft_mode = soft_state_bounds if len(self._bounded) > 0 else "never"
+        n_path = self._path_nodes.size * self.ms.ng_path
+        if n_path and qp not in ("auto", "proxsuite", "osqp"):
+            raise ValueError(
+                f"RTI QP backend {qp!r} does not handle path constraints; "
+                "use a condensed one ('auto', 'proxsuite', 'osqp')"
+            )
+        self.soft_mode = soft_state_bounds if len(self._bounded) + n_path > 0 else "never"
         self.slack_weights = slack_weights
-        n_s = N * len(self._bounded)
+        n_s = N * len(self._bounded) + n_path
         n_u = N * ocp.nu
         dense = {"proxsuite": DenseProxQP, "osqp": _DenseOSQP, "auto": DenseProxQP}.get(qp)
-        self._fallback_hpipm = qp == "auto"
-        if qp == "auto":
+        self._fallback_hpipm = qp == "auto" and not n_path
+        if self._fallback_hpipm:
             self.soft_mode = "never"  # the fallback is HPIPM on the sparse QP
             self._hpipm = None
         if dense is not None:
@@ -173,8 +190,15 @@ class RealTimeIteration(ControllerBase):
         xn = ms.F(x, u, p)
         lin = ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
         z = ca.vertcat(x, u)
-        Lz = ms.L(x, u)
-        Hl, gl = ca.hessian(Lz, z)
+        res = ocp.stage_residual(x, u) if ocp.cost is None and ocp.stage_residual is not None else None
+        if res is not None:
+            # Gauss-Newton: L = r^T r, Hessian 2 J^T J (positive semidefinite), gradient 2 J^T r
+            Jr = ca.jacobian(res, z)
+            Hl, gl = 2 * ca.mtimes(Jr.T, Jr), 2 * ca.mtimes(Jr.T, res)
+        else:
+            Lz = ms.L(x, u)
+            Hl, gl = ca.hessian(Lz, z)
+        self.gauss_newton = res is not None
         cost = ca.Function("rti_cost", [x, u], [Hl, gl])
         Vf = ms.Vf(x)
         Hv, gv = ca.hessian(Vf, x)
@@ -189,6 +213,16 @@ class RealTimeIteration(ControllerBase):
         HN, gN = term(xN)
         # one flat output: a single call and a single conversion per preparation
         parts = [Fk, Ak, Bk, ca.densify(Hk), ca.densify(gk), HN, gN]
+        # path constraints g(x_k, u_k) >= 0, linearised at nodes 1..N-1 (and at node 0 when they
+        # depend on the control: a state-only constraint at the measured x_0 is data, not a choice)
+        self._path_nodes = np.zeros(0, int)
+        if ms.ng_path:
+            gp = ms.G(x, u)
+            path = ca.Function("rti_path", [x, u], [gp, ca.jacobian(gp, x), ca.jacobian(gp, u)])
+            Gk, Gxk, Guk = path.map(N)(X, U)
+            parts += [ca.densify(Gk), ca.densify(Gxk), ca.densify(Guk)]
+            first = 0 if ca.depends_on(gp, u) else 1
+            self._path_nodes = np.arange(first, N)
         self._sizes = [int(a.numel()) for a in parts]
         fn = ca.Function("rti_eval", [X, U, P, xN], [ca.vertcat(*[ca.vec(a) for a in parts])])
         self.codegen = codegen_enabled(codegen) and ocp.integrator == "rk4"
@@ -216,7 +250,10 @@ class RealTimeIteration(ControllerBase):
 
         if self._init_solver is None:
             self._init_solver = IpoptSolver(self.ocp)
-        sol = solve_multistart(self._init_solver, x0=x0, p=self.p)
+        if self.init_multistart:
+            sol = solve_multistart(self._init_solver, x0=x0, p=self.p)
+        else:
+            sol = self._init_solver.solve(x0=x0, p=self.p)
         self.init_solution = sol
         self.w = sol.w.copy()
         self._z = None
@@ -267,7 +304,7 @@ class RealTimeIteration(ControllerBase):
         nx, nu, N = ms.nx, ms.nu, ms.N
         xs, us = ms.unpack(self.w)
         flat = np.asarray(self._eval(xs[:-1].T, us.T, self.p, xs[-1])).ravel()
-        Fk, Ak, Bk, Hk, gk, HN, gN = np.split(flat, np.cumsum(self._sizes)[:-1])
+        Fk, Ak, Bk, Hk, gk, HN, gN, *path = np.split(flat, np.cumsum(self._sizes)[:-1])
         nz = nx + nu
         # CasADi is column-major: a (r, c) block comes back as its transpose when reshaped row-major
         A = Ak.reshape(N, nx, nx).transpose(0, 2, 1)  # (N, nx, nx)
@@ -332,6 +369,21 @@ class RealTimeIteration(ControllerBase):
         self._Cx_sig = sig[1:, self._bounded].reshape(-1)
         self._lx = (ocp.x_min[self._bounded] - xs_b).reshape(-1)
         self._ux = (ocp.x_max[self._bounded] - xs_b).reshape(-1)
+        if path:
+            # g_k + Gx_k dx_k + Gu_k du_k >= 0 with dx_k = Phi_k dx0 + Gam_k dU + sig_k, appended
+            # to the state-bound rows (softened with them in the slack QP)
+            ng, nodes = ms.ng_path, self._path_nodes
+            gk_p = path[0].reshape(N, ng)[nodes]
+            Gx = path[1].reshape(N, nx, ng).transpose(0, 2, 1)[nodes]
+            Gu = path[2].reshape(N, nu, ng).transpose(0, 2, 1)[nodes]
+            Cp = np.matmul(Gx, Gam[nodes])  # (n, ng, nU)
+            for i, k in enumerate(nodes):
+                Cp[i, :, k * nu : (k + 1) * nu] += Gu[i]
+            Cx = np.vstack([Cx, Cp.reshape(-1, nU)])
+            self._Cx_phi = np.vstack([self._Cx_phi, np.matmul(Gx, Phi[nodes]).reshape(-1, nx)])
+            self._Cx_sig = np.concatenate([self._Cx_sig, np.matmul(Gx, sig[nodes, :, None]).reshape(-1)])
+            self._lx = np.concatenate([self._lx, -gk_p.reshape(-1)])
+            self._ux = np.concatenate([self._ux, np.full(gk_p.size, np.inf)])
         self._C = np.vstack([Cx, np.eye(nU)])
         self._Cx = Cx
         self._soft_C = None

@@ -1,0 +1,465 @@
+"""Leo squatting (thesis Ch. 4.5): the OCP, the NMPC and the squat episode.
+
+Steps, as in acados' examples: the model (:func:`squat_system`, Leo with its feet fixed, the
+shoulder held by a PD controller, three voltages for ankle, knee and hip of both legs), the
+problem (:func:`squat_ocp`), the controller (:func:`squat_nmpc`) and the closed loop
+(:func:`run_squat`).
+
+The setpoint height ``h_bar`` is part of the controller's state: the OCP's state is
+``[q (4), v (4), h_bar]`` with ``h_bar' = 0``, so one compiled NLP serves both setpoints and
+a controller sees exactly what the thesis's RL state holds (angles, rates, setpoint).
+
+The episode starts at rest at one setpoint (chosen by the seed), aims at the other, and
+switches the setpoint whenever the root point is within ``switch_tol`` of it; a fall
+(|torso pitch| > 57.3 deg) ends it. Measures (Ch. 4.5.4): ``L_up`` / ``L_low`` the stage cost
+summed while reaching the upper / lower setpoint (mean over the completed reaches),
+``squats`` (half a squat per reached setpoint), ``falls``, ``violations`` (centre of mass
+off the foot, joint limits).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+import models
+from models.plant import PlantOptions
+from models.system import System
+
+from .controller import REQUIRED_STATS, check_controller
+from .problem import OCP
+from .tasks import LEO_SQUAT, LeoSquatTask
+
+__all__ = [
+    "SQUAT_PLANTS",
+    "squat_system",
+    "squat_plant",
+    "squat_functions",
+    "squat_ocp",
+    "squat_nmpc",
+    "rest_pose",
+    "SquatResult",
+    "run_squat",
+]
+
+#: The plants of Ch. 4.5.1: the idealized model (no friction) and the realistic one with
+#: Coulomb friction ``-0.2 tanh(2000 phid)`` in all joints.
+SQUAT_PLANTS: dict[str, PlantOptions] = {
+    "ideal": PlantOptions(),
+    "coulomb": PlantOptions(coulomb=0.2, coulomb_k=2000.0),
+}
+
+
+def squat_system(**params) -> System:
+    """The squatting Leo of Ch. 4.5 with the shoulder held by its PD controller (the thesis's
+    NMPC controls ankle, knee and hip; ``params`` override :class:`models.LeoSquatParams`)."""
+    params.setdefault("arm", "pd")
+    return models.get_system("leo_squat", **params)
+
+
+def squat_plant(plant: str | PlantOptions) -> PlantOptions:
+    """:class:`~models.plant.PlantOptions` of a named plant (:data:`SQUAT_PLANTS`) or the options given."""
+    if isinstance(plant, PlantOptions):
+        return plant
+    if plant not in SQUAT_PLANTS:
+        raise ValueError(f"unknown squat plant {plant!r}; choose one of {sorted(SQUAT_PLANTS)} or pass PlantOptions")
+    return SQUAT_PLANTS[plant]
+
+
+def squat_functions(system: System, task: LeoSquatTask = LEO_SQUAT) -> dict[str, ca.Function]:
+    """CasADi functions of the squat (built once per system and task, cached in ``system.extras``).
+
+    ``height(q)`` root point height, ``com_x(q)`` horizontal centre of mass, ``pose(q)`` torso
+    pitch (ankle + knee + hip), ``support(q)`` = (x_toe - x_c, x_c - x_heel) (>= 0: statically
+    stable), ``residual(x, u, h_bar)`` and ``L = |residual|^2`` the stage cost of Ch. 4.5.2
+    (``x`` the 8 plant states; see :class:`~ocp.tasks.LeoSquatTask` for the weights).
+    """
+    key = ("squat_functions", task)
+    if key in system.extras:
+        return system.extras[key]
+    q = ca.SX.sym("q", system.nq)
+    height = system.frame_position("root")(q)[2]
+    com_x = system.center_of_mass(q)[0]
+    pose = q[0] + q[1] + q[2]
+    heel_x = system.frame_position("heel")(q)[0]
+    toe_x = system.frame_position("toe")(q)[0]
+    x_c0 = 0.5 * (heel_x + toe_x) if task.com_ref is None else task.com_ref
+    x = ca.SX.sym("x", system.nx)
+    u = ca.SX.sym("u", system.nu)
+    h_bar = ca.SX.sym("h_bar")
+    qx, vx = x[: system.nq], x[system.nq :]
+    f_h = ca.Function("height", [q], [height], ["q"], ["height"])
+    f_c = ca.Function("com_x", [q], [com_x], ["q"], ["com_x"])
+    f_p = ca.Function("pose", [q], [pose], ["q"], ["pose"])
+    f_s = ca.Function("support", [q], [ca.vertcat(toe_x - com_x, com_x - heel_x)], ["q"], ["support"])
+    f_ref = ca.Function("com_ref", [q], [x_c0])
+    r = ca.vertcat(
+        task.w_height * (f_h(qx) - h_bar),
+        task.w_com * (f_c(qx) - f_ref(qx)),
+        task.w_pose * (f_p(qx) - task.pose_ref),
+        task.w_vel * vx[:3],
+    )
+    L = ca.dot(r, r)
+    out = {
+        "height": f_h,
+        "com_x": f_c,
+        "pose": f_p,
+        "support": f_s,
+        "L": ca.Function("L_squat", [x, u, h_bar], [L], ["x", "u", "h_bar"], ["L"]),
+        "residual": ca.Function("r_squat", [x, u, h_bar], [r], ["x", "u", "h_bar"], ["r"]),
+    }
+    system.extras[key] = out
+    return out
+
+
+def squat_ocp(task: LeoSquatTask = LEO_SQUAT, system: System | None = None, substeps: int = 4) -> OCP:
+    """The NMPC problem of Ch. 4.5.2 on the augmented state ``[q, v, h_bar]``.
+
+    Objective: the stage cost summed over ``horizon / dt`` intervals (no discount, no terminal
+    term), times ``dt`` (the integral (4.2a)); dynamics: the idealized model (RK4, ``substeps``
+    per interval); constraints: the centre of mass over the foot, the joint limits, ``|u| <=
+    u_max``.
+    """
+    system = system or squat_system()
+    fn = squat_functions(system, task)
+    nx8, nu = system.nx, system.nu
+    x, u, p = ca.SX.sym("x", nx8 + 1), ca.SX.sym("u", nu), ca.SX.sym("p", system.np)
+    ode = ca.Function(
+        "ode_squat", [x, u, p], [ca.vertcat(system.ode(x[:nx8], u, p), 0)], ["x", "u", "p"], ["xdot"]
+    )
+    lo, hi = task.setpoints
+
+    def residual(xs, us):
+        return fn["residual"](xs[:nx8], us, xs[nx8])
+
+    def support(xs, us):
+        return fn["support"](xs[: system.nq])
+
+    u_max = np.full(nu, task.u_max)
+    nq = system.nq
+    v_max = np.full(nq, task.v_max)
+    return OCP(
+        ode=ode,
+        horizon=task.horizon,
+        dt=task.dt,
+        x0=np.concatenate([rest_pose(lo, system, task)[0], [hi]]),
+        stage_residual=residual,
+        terminal_cost=None,
+        gamma=1.0,
+        p=system.p0,
+        x_min=np.concatenate([system.x_min[:nq], -v_max, [0.0]]),
+        x_max=np.concatenate([system.x_max[:nq], v_max, [1.0]]),
+        u_min=-u_max,
+        u_max=u_max,
+        path_constraints=support,
+        substeps=substeps,
+        state_names=(*system.state_names, "h_bar"),
+        control_names=system.control_names,
+    )
+
+
+def squat_nmpc(
+    kind: str = "rti",
+    task: LeoSquatTask = LEO_SQUAT,
+    system: System | None = None,
+    codegen: bool | str = "auto",
+    **kwargs,
+):
+    """The squat's NMPC on the idealized model.
+
+    ``"rti"`` (default; the thesis's controller, as MUSCOD's real-time iterations): one
+    Gauss-Newton QP per sample (:class:`~ocp.rti.RealTimeIteration`, path constraints
+    linearised), initialised by one IPOPT solve; ``"inmpc"``: IPOPT to convergence at every
+    sample (:class:`~ocp.nmpc.IdealNMPC`; about 10 iterations, ~50x slower). ``kwargs`` go to the
+    controller.
+    """
+    from .ipopt import IpoptSolver
+
+    ocp = squat_ocp(task, system)
+    if kind == "rti":
+        from .rti import RealTimeIteration
+
+        init = IpoptSolver(ocp, tol=1e-6, codegen=False)
+        kwargs.setdefault("qp", "proxsuite")
+        return RealTimeIteration(ocp, codegen=codegen, init_solver=init, init_multistart=False, **kwargs)
+    if kind == "inmpc":
+        from .nmpc import IdealNMPC
+
+        return IdealNMPC(ocp, solver=IpoptSolver(ocp, tol=1e-6, codegen=codegen), multistart_on_reset=False, **kwargs)
+    raise ValueError(f"unknown squat controller {kind!r}; choose 'rti' or 'inmpc'")
+
+
+def rest_pose(height: float, system: System | None = None, task: LeoSquatTask = LEO_SQUAT):
+    """A static pose at the root height ``height`` and the voltages that hold it.
+
+    Solves ``min 0.10 (x_c - x_c0)^2 + 0.05 (pose - 0.3)^2`` (the task's static cost terms) over
+    the joint angles and leg voltages, subject to ``height(q) = height``, the state being an
+    equilibrium of the model (zero velocities and accelerations, the shoulder held by its PD
+    controller), the joint limits and ``|u| <= u_max``.
+
+    Returns
+    -------
+    x : numpy.ndarray, shape (8,)
+        ``[q, 0]``.
+    u : numpy.ndarray, shape (3,)
+        Holding voltages.
+    """
+    system = system or squat_system()
+    if not (np.isfinite(height) and height > 0):
+        raise ValueError(f"height must be a positive number, got {height!r}")
+    key = ("rest_pose", float(height), task)
+    if key in system.extras:
+        return tuple(a.copy() for a in system.extras[key])
+    fn = squat_functions(system, task)
+    nq, nu = system.nq, system.nu
+    q, u = ca.SX.sym("q", nq), ca.SX.sym("u", nu)
+    x = ca.vertcat(q, ca.SX.zeros(nq))
+    acc = system.ode(x, u, system.p0)[nq:]
+    J = fn["L"](x, u, height) - task.w_height * (fn["height"](q) - height) ** 2
+    g = ca.vertcat(fn["height"](q) - height, acc, fn["support"](q))
+    solver = ca.nlpsol("rest", "ipopt", {"x": ca.vertcat(q, u), "f": J, "g": g}, _QUIET)
+    q_lo, q_hi = system.x_min[:nq], system.x_max[:nq]
+    lbx = np.concatenate([np.maximum(q_lo, -np.pi), -task.u_max * np.ones(nu)])
+    ubx = np.concatenate([np.minimum(q_hi, np.pi), task.u_max * np.ones(nu)])
+    q0 = np.array([0.4, -0.8, 0.5, 0.0])[:nq]
+    lbg, ubg = np.r_[np.zeros(1 + nq), 0, 0], np.r_[np.zeros(1 + nq), np.inf, np.inf]
+    r = solver(x0=np.concatenate([q0, np.zeros(nu)]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    if not solver.stats()["success"]:
+        status = solver.stats()["return_status"]
+        raise ValueError(f"no static pose of Leo at root height {height} m within the limits ({status})")
+    z = np.asarray(r["x"]).ravel()
+    out = (np.concatenate([z[:nq], np.zeros(nq)]), z[nq:])
+    system.extras[key] = out
+    return tuple(a.copy() for a in out)
+
+
+_QUIET = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-10}
+
+
+@dataclass
+class SquatResult:
+    """One squat episode.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (K + 1,)
+    x : numpy.ndarray, shape (K + 1, 8)
+        Plant states.
+    u : numpy.ndarray, shape (K, 3)
+        Applied voltages.
+    h_bar : numpy.ndarray, shape (K + 1,)
+        The setpoint aimed at in each step.
+    L : numpy.ndarray, shape (K,)
+        Stage cost of each step (the state, the applied control and the step's setpoint).
+    switches : list of int
+        Steps at which a setpoint was reached (the setpoint switches after them).
+    L_up, L_low : float
+        Stage cost summed over a reach of the upper / lower setpoint, mean over the completed
+        reaches (over the episode's only, unfinished reach when none was completed; NaN if the
+        setpoint was never aimed at).
+    squats : float
+        Half a squat per reached setpoint.
+    fell : bool
+        Whether the torso pitch passed the fall angle (the episode stops there).
+    violations : dict
+        Steps with the centre of mass off the foot (``support``) and with a joint limit passed
+        (``joint_limits``), and the largest violation of each (m, rad).
+    failures : int
+        Controller steps reported as failed (``stats["success"] == False``).
+    stats : list of dict
+        The controller's stats per step.
+    meta : dict
+        Configuration (plant, start, seed, task, controller).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    h_bar: np.ndarray
+    L: np.ndarray
+    switches: list[int]
+    L_up: float
+    L_low: float
+    squats: float
+    fell: bool
+    violations: dict[str, Any]
+    failures: int
+    stats: list[dict[str, Any]] = field(repr=False)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def reached_up(self) -> int:
+        """Number of completed reaches of the upper setpoint."""
+        hi = max(self.meta["task"]["setpoints"])
+        return sum(1 for k in self.switches if self.h_bar[k] == hi)
+
+    @property
+    def reached_low(self) -> int:
+        """Number of completed reaches of the lower setpoint."""
+        return len(self.switches) - self.reached_up
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON-friendly measures (no trajectories)."""
+        return {
+            "L_up": self.L_up,
+            "L_low": self.L_low,
+            "squats": self.squats,
+            "fell": self.fell,
+            "falls": int(self.fell),
+            "violations": self.violations,
+            "failures": self.failures,
+            "reached_up": self.reached_up,
+            "reached_low": self.reached_low,
+            "steps": len(self.u),
+            **{k: v for k, v in self.meta.items() if k != "task"},
+        }
+
+
+def _phase_costs(L: np.ndarray, h_bar: np.ndarray, switches: list[int], level: float) -> float:
+    """Mean over completed reaches of ``level`` of the summed stage cost (see :class:`SquatResult`)."""
+    bounds, start = [], 0
+    for k in switches:
+        bounds.append((start, k + 1, True))
+        start = k + 1
+    if start < len(L):
+        bounds.append((start, len(L), False))
+    sums = [(float(L[a:b].sum()), done) for a, b, done in bounds if h_bar[a] == level]
+    done = [s for s, d in sums if d]
+    if done:
+        return float(np.mean(done))
+    return sums[0][0] if sums else float("nan")
+
+
+def run_squat(
+    controller,
+    plant: str | PlantOptions = "ideal",
+    *,
+    task: LeoSquatTask = LEO_SQUAT,
+    system: System | None = None,
+    start: str | None = None,
+    seed: int = 0,
+    duration: float | None = None,
+    progress: bool = False,
+) -> SquatResult:
+    """Run a squat episode of ``controller`` on a plant.
+
+    Parameters
+    ----------
+    controller : Controller
+        Sees the augmented state ``[q, v, h_bar]`` (9,) and returns the three leg voltages.
+    plant : {"ideal", "coulomb"} or PlantOptions
+        The simulated plant (:data:`SQUAT_PLANTS`).
+    task : LeoSquatTask
+    system : System, optional
+        The plant's rigid-body model (default :func:`squat_system`).
+    start : {"lower", "upper"}, optional
+        The setpoint the robot starts at rest at (it aims at the other); by default chosen at
+        random with ``seed`` (the thesis's random start).
+    seed : int
+    duration : float, optional
+        Episode length (default ``task.episode``, 15 s).
+    progress : bool
+        A tqdm progress bar.
+
+    Returns
+    -------
+    SquatResult
+    """
+    from tqdm.auto import tqdm
+
+    check_controller(controller)
+    system = system or squat_system()
+    options = squat_plant(plant)
+    fn = squat_functions(system, task)
+    rng = np.random.default_rng(seed)
+    lo, hi = task.setpoints
+    if start is None:
+        start = "lower" if rng.random() < 0.5 else "upper"
+    if start not in ("lower", "upper"):
+        raise ValueError(f"start must be 'lower' or 'upper', got {start!r}")
+    duration = task.episode if duration is None else float(duration)
+    n = int(round(duration / task.dt))
+    if n < 1:
+        raise ValueError(f"duration {duration} s is shorter than one sample ({task.dt} s)")
+    x0, _ = rest_pose(lo if start == "lower" else hi, system, task)
+    target = hi if start == "lower" else lo
+    nx, nu, nq = system.nx, system.nu, system.nq
+    xs = np.empty((n + 1, nx))
+    us = np.empty((n, nu))
+    hb = np.empty(n + 1)
+    Ls = np.empty(n)
+    xs[0], hb[0] = x0, target
+    stats, switches, failures, fell = [], [], 0, False
+    height, support, pose, Lf = fn["height"], fn["support"], fn["pose"], fn["L"]
+    q_lo, q_hi = system.x_min[:nq], system.x_max[:nq]
+    n_sup = n_lim = 0
+    worst_sup = worst_lim = 0.0
+    t0 = time.perf_counter()
+    controller.reset(np.concatenate([x0, [target]]))
+    k_end = n
+    u_prev = None
+    for k in tqdm(range(n), disable=not progress, desc="squat", leave=False):
+        xa = np.concatenate([xs[k], [hb[k]]])
+        uk = np.asarray(controller(xa, k * task.dt), float).reshape(-1)
+        if uk.shape != (nu,):
+            raise ValueError(f"{type(controller).__name__} returned a control of shape {uk.shape}, expected ({nu},)")
+        st = dict(controller.stats)
+        missing = [key for key in REQUIRED_STATS if key not in st]
+        if missing:
+            raise TypeError(f"{type(controller).__name__}.stats lacks {missing}")
+        stats.append(st)
+        if not st["success"]:
+            failures += 1
+        if not np.all(np.isfinite(uk)):
+            failures += 1
+            uk = np.zeros(nu) if u_prev is None else u_prev
+        us[k] = uk
+        Ls[k] = float(Lf(xs[k], uk, hb[k]))
+        xs[k + 1] = system.simulate(xs[k], uk, task.dt, options=options, u_prev=uk if u_prev is None else u_prev)
+        u_prev = uk
+        q = xs[k + 1, :nq]
+        s = np.asarray(support(q)).ravel()
+        if s.min() < -1e-9:
+            n_sup += 1
+            worst_sup = max(worst_sup, float(-s.min()))
+        lim = max(float(np.max(q_lo - q)), float(np.max(q - q_hi)))
+        if lim > 1e-9:
+            n_lim += 1
+            worst_lim = max(worst_lim, lim)
+        hb[k + 1] = hb[k]
+        if abs(float(height(q)) - hb[k]) <= task.switch_tol:
+            switches.append(k)
+            hb[k + 1] = lo if hb[k] == hi else hi
+        if abs(float(pose(q))) > task.fall_angle:
+            fell, k_end = True, k + 1
+            break
+    xs, us, hb, Ls = xs[: k_end + 1], us[:k_end], hb[: k_end + 1], Ls[:k_end]
+    task_d = {f: getattr(task, f) for f in task.__dataclass_fields__}
+    return SquatResult(
+        t=np.arange(k_end + 1) * task.dt,
+        x=xs,
+        u=us,
+        h_bar=hb,
+        L=Ls,
+        switches=switches,
+        L_up=_phase_costs(Ls, hb, switches, hi),
+        L_low=_phase_costs(Ls, hb, switches, lo),
+        squats=0.5 * len(switches),
+        fell=fell,
+        violations={"support": n_sup, "support_max": worst_sup, "joint_limits": n_lim, "joint_limits_max": worst_lim},
+        failures=failures,
+        stats=stats,
+        meta={
+            "plant": plant if isinstance(plant, str) else repr(plant),
+            "start": start,
+            "seed": seed,
+            "controller": type(controller).__name__,
+            "duration": duration,
+            "wall_s": time.perf_counter() - t0,
+            "task": task_d,
+        },
+    )

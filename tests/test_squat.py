@@ -1,0 +1,155 @@
+"""Leo squatting (Ch. 4.5): cost and poses against Pinocchio, RTI with path constraints against
+IPOPT, and the NMPC closed loops on the ideal and the Coulomb plant (Table 4.1's motivation)."""
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ocp.problem import OCP
+from ocp.squat import rest_pose, run_squat, squat_functions, squat_nmpc, squat_ocp, squat_system
+from ocp.tasks import LEO_SQUAT, LeoSquatTask
+
+KT, KG, R = 6.33e-3, 212.6, 4.6  # App. A.1
+
+
+@pytest.fixture(scope="module")
+def leo_pd():
+    return squat_system()
+
+
+def _pin_quantities(system, q):
+    model = system.pin_model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    root = data.oMf[model.getFrameId("root")].translation
+    heel = data.oMf[model.getFrameId("heel")].translation
+    toe = data.oMf[model.getFrameId("toe")].translation
+    com = pin.centerOfMass(model, data, q)
+    return root[2], com[0], heel[0], toe[0]
+
+
+def test_squat_cost_is_the_weighted_least_squares_of_pinocchio_quantities(leo_pd, rng):
+    fn = squat_functions(leo_pd)
+    for _ in range(5):
+        q = rng.uniform([-0.5, -2.0, 0.0, -0.5], [1.0, -0.2, 2.0, 0.5])
+        v = rng.normal(size=4)
+        h_bar = rng.choice(LEO_SQUAT.setpoints)
+        height, com_x, heel_x, toe_x = _pin_quantities(leo_pd, q)
+        pose = q[0] + q[1] + q[2]
+        expected = (
+            (0.05 * (height - h_bar)) ** 2
+            + (0.10 * (com_x - 0.5 * (heel_x + toe_x))) ** 2
+            + (0.05 * (pose - 0.3)) ** 2
+            + 0.003**2 * float(v[:3] @ v[:3])  # the shoulder's rate is not penalised
+        )
+        x = np.concatenate([q, v])
+        assert float(fn["L"](x, np.zeros(3), h_bar)) == pytest.approx(expected, rel=1e-12)
+        np.testing.assert_allclose(np.array(fn["support"](q)).ravel(), [toe_x - com_x, com_x - heel_x], atol=1e-14)
+
+
+@pytest.mark.parametrize("height", [0.28, 0.35])
+def test_rest_pose_is_an_equilibrium_at_the_setpoint_held_by_the_motors(leo_pd, height):
+    x, u = rest_pose(height, leo_pd)
+    q = x[:4]
+    root_z, com_x, heel_x, toe_x = _pin_quantities(leo_pd, q)
+    assert root_z == pytest.approx(height, abs=1e-8)
+    assert heel_x <= com_x <= toe_x
+    assert np.all(np.abs(u) <= 10.0)
+    # gravity torques (Pinocchio) = the motors' stall torques of App. A.1 (two motors per leg
+    # joint) and, at the shoulder, its PD voltage through one motor
+    g = pin.computeGeneralizedGravity(leo_pd.pin_model, leo_pd.pin_model.createData(), q)
+    par = leo_pd.params
+    u_arm = par.arm_kp * (par.arm_ref - q[3])
+    tau = np.concatenate([2 * KT * KG * u / R, [KT * KG * u_arm / R]])
+    np.testing.assert_allclose(tau, g, atol=1e-7)
+    # and the static terms of the cost are at their optimum on the pose family: pose = 0.3, x_c centred
+    assert q[0] + q[1] + q[2] == pytest.approx(0.3, abs=1e-5)
+    assert com_x == pytest.approx(0.5 * (heel_x + toe_x), abs=1e-5)
+
+
+def test_task_and_plant_input_is_checked(leo_pd):
+    with pytest.raises(ValueError, match="setpoints"):
+        LeoSquatTask(setpoints=(0.35, 0.28))
+    with pytest.raises(ValueError, match="dt"):
+        LeoSquatTask(dt=0.0)
+    from ocp.controller import ConstantController
+
+    with pytest.raises(ValueError, match="unknown squat plant"):
+        run_squat(ConstantController(np.zeros(3)), "icy", system=leo_pd)
+    with pytest.raises(TypeError, match="Controller protocol"):
+        run_squat(object(), "ideal", system=leo_pd)
+    with pytest.raises(ValueError, match="no static pose"):
+        rest_pose(0.6, leo_pd)  # taller than the stretched robot
+    with pytest.raises(ValueError, match="unknown squat controller"):
+        squat_nmpc("lqr")
+
+
+def _double_integrator_ocp(x0):
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    ode = ca.Function("ode", [x, u, p], [ca.vertcat(x[1], u)])
+
+    def residual(xs, us):
+        return ca.vertcat(xs[0] - 1.0, 0.3 * xs[1], 0.1 * us)
+
+    def path(xs, us):  # mixed state-control constraint: x_1 + 0.5 u <= 0.4
+        return 0.4 - xs[1] - 0.5 * us
+
+    return OCP(
+        ode=ode, horizon=1.0, dt=0.1, x0=x0, stage_residual=residual, terminal_cost=None,
+        path_constraints=path, u_min=[-5.0], u_max=[5.0], substeps=2,
+    )
+
+
+@pytest.mark.parametrize("qp", ["proxsuite", "osqp", "auto"])
+def test_rti_with_path_constraints_solves_a_linear_least_squares_ocp_exactly(qp):
+    """Linear dynamics, linear residuals and a linear path constraint: one Gauss-Newton QP from any
+    linearisation point is the exact optimum, so RTI's first feedback from a new state must be IPOPT's
+    solution for that state, with the path constraint active."""
+    from ocp.ipopt import IpoptSolver
+    from ocp.rti import RealTimeIteration
+
+    ocp = _double_integrator_ocp([0.0, 0.0])
+    rti = RealTimeIteration(ocp, qp=qp, codegen=False, init_multistart=False)
+    assert rti.gauss_newton and list(rti._path_nodes) == list(range(10))  # mixed: node 0 included
+    rti.reset(np.array([0.0, 0.0]))
+    x_new = np.array([-0.5, 0.2])
+    u0 = rti(x_new, 0.0)
+    ref = IpoptSolver(ocp, tol=1e-10, codegen=False).solve(x0=x_new)
+    assert ref.success
+    g = 0.4 - ref.x[:-1, 1] - 0.5 * ref.u[:, 0]
+    assert g.min() < 1e-6  # the constraint binds somewhere
+    xs, us = rti.ms.unpack(rti.w)  # the plan after the call, already shifted by one interval
+    np.testing.assert_allclose(us[:-1], ref.u[1:], atol=2e-4)
+    np.testing.assert_allclose(xs[:-1], ref.x[1:], atol=2e-4)
+    assert u0[0] == pytest.approx(ref.u[0, 0], abs=2e-4)
+    with pytest.raises(ValueError, match="does not handle path constraints"):
+        RealTimeIteration(ocp, qp="hpipm", codegen=False)
+
+
+@pytest.fixture(scope="module")
+def squat_rti(leo_pd):
+    return squat_nmpc("rti", system=leo_pd)
+
+
+def test_squat_ocp_is_augmented_with_the_setpoint(leo_pd):
+    ocp = squat_ocp(system=leo_pd)
+    assert ocp.nx == 9 and ocp.nu == 3 and ocp.N == 30 and ocp.state_names[-1] == "h_bar"
+    xdot = np.array(ocp.ode(np.r_[rest_pose(0.28, leo_pd)[0], 0.35], np.zeros(3), ocp.p)).ravel()
+    assert xdot[-1] == 0.0
+
+
+def test_nmpc_squats_on_the_ideal_plant_and_stalls_on_the_coulomb_plant(leo_pd, squat_rti):
+    """Ch. 4.5 / Table 4.1: NMPC realises about 3 squats in 15 s on the idealized model and
+    reaches neither setpoint under Coulomb friction -0.2 tanh(2000 phid)."""
+    ideal = run_squat(squat_rti, "ideal", system=leo_pd, start="lower")
+    assert 2.5 <= ideal.squats <= 4.5
+    assert not ideal.fell and ideal.failures == 0
+    assert ideal.violations["support"] == 0 and ideal.violations["joint_limits"] == 0
+    assert ideal.reached_up >= 2 and ideal.reached_low >= 2 and np.isfinite(ideal.L_up + ideal.L_low)
+    coulomb = run_squat(squat_rti, "coulomb", system=leo_pd, start="lower")
+    assert coulomb.squats == 0 and not coulomb.fell
+    # it does move towards the setpoint but stalls short of the switching band
+    h = float(squat_functions(leo_pd)["height"](coulomb.x[-1, :4]))
+    assert 0.30 < h < 0.35 - LEO_SQUAT.switch_tol
+    assert coulomb.L_up > ideal.L_up  # the unfinished reach costs more than a completed one

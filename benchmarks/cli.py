@@ -7,6 +7,8 @@ import json
 import math
 import sys
 
+import numpy as np
+
 __all__ = ["main", "build_parser"]
 
 
@@ -168,6 +170,50 @@ def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_squat(args: argparse.Namespace) -> int:
+    from ocp.squat import THESIS_TABLE_4_1, run_squat, squat_nmpc, squat_rmse, squat_system
+
+    if args.duration is not None and args.duration <= 0:
+        raise ValueError(f"--duration must be positive, got {args.duration}")
+    system = squat_system()
+    controller = squat_nmpc(args.controller, system=system)
+    run = run_squat(controller, args.plant, system=system, start=args.start, seed=args.seed, duration=args.duration,
+                    progress=not args.json)
+    ideal = run if args.plant == "ideal" else run_squat(
+        controller, "ideal", system=system, start=run.meta["start"], seed=args.seed, duration=args.duration
+    )
+    out = {
+        **run.summary(),
+        "rmse": squat_rmse(run, ideal),
+        "rmse_reference": "NMPC on the ideal plant from the same start (leg joint angles, rad)",
+        "train_steps": 0,
+        "thesis_table_4_1": THESIS_TABLE_4_1[f"nmpc_{args.plant}"],
+        "feedback_ms_median": float(np.median([s.get("feedback_ms", np.nan) for s in run.stats])),
+    }
+    if args.plot:
+        from ocp.leo_figures import plot_squat
+
+        plot_squat(run, args.plot, system, title=f"{args.controller} on the {args.plant} plant",
+                   reference=None if ideal is run else ideal)
+        out["plot"] = args.plot
+    if args.animate:
+        from ocp.leo_figures import animate_squat
+
+        animate_squat(run, args.animate, system, title=f"{args.controller}, {args.plant} plant")
+        out["animation"] = args.animate
+    if args.json:
+        from ocp.closed_loop import _jsonable
+
+        print(json.dumps(_jsonable(out)))
+    else:
+        print(
+            f"{args.controller} on the {args.plant} plant: {out['squats']:g} squats in {run.t[-1]:.1f} s, "
+            f"L_up {out['L_up']:.3g}, L_low {out['L_low']:.3g}, falls {out['falls']}, rmse {out['rmse']:.3g} rad, "
+            f"violations {run.violations['support'] + run.violations['joint_limits']}, failures {run.failures}"
+        )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``ocrl`` (one sub-command per job)."""
     parser = argparse.ArgumentParser(
@@ -235,6 +281,20 @@ def build_parser() -> argparse.ArgumentParser:
     p_ns.add_argument("--json", action="store_true")
     p_ns.add_argument("--plot", metavar="FILE")
     p_ns.set_defaults(func=_cmd_nmpc_swingup)
+
+    p_sq = sub.add_parser("squat", help="Leo squatting (Ch. 4.5): NMPC on the ideal or the Coulomb-friction plant")
+    p_sq.add_argument(
+        "--controller", choices=["rti", "inmpc"], default="rti",
+        help="NMPC: real-time iteration (the thesis's) or IPOPT to convergence every sample",
+    )
+    p_sq.add_argument("--plant", choices=["ideal", "coulomb"], default="ideal")
+    p_sq.add_argument("--start", choices=["lower", "upper"], default=None, help="default: random with --seed")
+    p_sq.add_argument("--seed", type=int, default=0)
+    p_sq.add_argument("--duration", type=_finite_float, default=None, help="episode length (s, default 15)")
+    p_sq.add_argument("--json", action="store_true")
+    p_sq.add_argument("--plot", metavar="FILE", help="root height, setpoints and voltages")
+    p_sq.add_argument("--animate", metavar="FILE.gif", help="stick-figure animation of Leo")
+    p_sq.set_defaults(func=_cmd_squat)
 
     from learning.cli import add_parser as add_rl_parser
 

@@ -44,7 +44,20 @@ __all__ = [
     "rest_pose",
     "SquatResult",
     "run_squat",
+    "squat_rmse",
+    "THESIS_TABLE_4_1",
 ]
+
+#: Table 4.1 of the thesis (simulation; L x 10, RMSE x 1e4), for the comparison in reports. The
+#: thesis's L has its own scale (its NMPC and reward weights are 1000x the printed ones, see
+#: :class:`~ocp.tasks.LeoSquatTask`); ratios between its rows are what compares.
+THESIS_TABLE_4_1: dict[str, dict[str, float]] = {
+    "nmpc_ideal": {"L_up_x10": 5.2, "L_low_x10": 4.0, "squats": 3.0},
+    "nmpc_coulomb": {"L_up_x10": 9.3, "L_low_x10": 7.1, "squats": 0.0, "rmse_x1e4": 20.4},
+    "mpml_coulomb": {"L_up_x10": 5.4, "L_low_x10": 4.1, "squats": 3.2},
+    "cal_g0.97_coulomb": {"L_up_x10": 5.6, "L_low_x10": 4.6, "squats": 2.5},
+    "cal_g0.99_coulomb": {"L_up_x10": 5.4, "L_low_x10": 4.1, "squats": 3.9},
+}
 
 #: The plants of Ch. 4.5.1: the idealized model (no friction) and the realistic one with
 #: Coulomb friction ``-0.2 tanh(2000 phid)`` in all joints.
@@ -463,3 +476,14 @@ def run_squat(
             "task": task_d,
         },
     )
+
+
+def squat_rmse(result: SquatResult, reference: SquatResult) -> float:
+    """Root mean squared difference (rad) of the leg joint angles (ankle, knee, hip) of ``result``
+    from ``reference`` (e.g. NMPC on the ideal plant from the same start), over their common
+    samples."""
+    n = min(len(result.x), len(reference.x))
+    if n == 0:
+        raise ValueError("empty squat result")
+    d = result.x[:n, :3] - reference.x[:n, :3]
+    return float(np.sqrt(np.mean(d**2)))

@@ -153,3 +153,21 @@ def test_nmpc_squats_on_the_ideal_plant_and_stalls_on_the_coulomb_plant(leo_pd, 
     h = float(squat_functions(leo_pd)["height"](coulomb.x[-1, :4]))
     assert 0.30 < h < 0.35 - LEO_SQUAT.switch_tol
     assert coulomb.L_up > ideal.L_up  # the unfinished reach costs more than a completed one
+
+
+def test_cli_squat_json_has_the_issue_keys_and_writes_figures(tmp_path, capsys):
+    import json
+
+    from benchmarks.cli import main
+
+    gif, png = tmp_path / "leo.gif", tmp_path / "leo.png"
+    argv = ["squat", "--plant", "coulomb", "--duration", "1.0", "--start", "upper", "--json"]
+    assert main([*argv, "--animate", str(gif), "--plot", str(png)]) == 0
+    out = json.loads(capsys.readouterr().out)  # strict JSON: an unreached setpoint's L is null, not NaN
+    for key in ("L_up", "L_low", "squats", "rmse", "falls", "violations", "train_steps"):
+        assert key in out
+    assert out["L_up"] is None and out["L_low"] > 0 and out["squats"] == 0 and out["rmse"] > 0
+    assert out["thesis_table_4_1"]["squats"] == 0.0
+    assert gif.stat().st_size > 0 and png.stat().st_size > 0
+    assert main(["squat", "--duration", "-1"]) == 2  # named error, exit code 2
+    assert "--duration must be positive" in capsys.readouterr().err

@@ -66,7 +66,15 @@ REWARD_SCALE = 0.01
 #: rate the policy kept moving by a few per cent of the cost between assessments (seed 0:
 #: regret 2.4 - 5.7 from 45k to 100k steps, never below 2), decayed it settles (below 2 from
 #: 64k on, 1.6 - 1.7 at the end).
-SWINGUP_HYPERPARAMS: dict[str, dict] = {"sac": {"target_entropy": -4.0, "learning_rate": {"linear": [3e-4, 3e-5]}}}
+#: The replay buffer also stores every transition's mirror image (``mirror_buffer``,
+#: :class:`learning.buffers.MirroredReplayBuffer`; the swing-up is symmetric under ``s, phi, F ->
+#: -s, -phi, -F``). Without it, 2 of 4 seeds settled in a "hard push" swing-up (one big push,
+#: twice OC's pendulum speed over the top; regret 5.85 and 4.76 at 100k steps); with it all four
+#: went below 2 (first at 67k / 77k / 67k / 53k steps, best 1.04 / 1.19 / 1.13 / 1.08) at the
+#: same cost per step. A bigger critic had helped one of the two (256x256) or neither (128x128).
+SWINGUP_HYPERPARAMS: dict[str, dict] = {
+    "sac": {"target_entropy": -4.0, "learning_rate": {"linear": [3e-4, 3e-5]}, "mirror_buffer": True}
+}
 #: Steps between the learner's assessments of its deterministic policy from the fixed start
 #: (no exploring starts), scored by the trajectory cost (3.6) of its own episode (the measure
 #: of the regret, :func:`learning.envs.swingup_trajectory_cost`); the best assessed policy is

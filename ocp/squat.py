@@ -43,6 +43,7 @@ __all__ = [
     "squat_nmpc",
     "rest_pose",
     "SquatResult",
+    "SquatEpisode",
     "run_squat",
     "squat_rmse",
     "THESIS_TABLE_4_1",
@@ -347,6 +348,92 @@ def _phase_costs(L: np.ndarray, h_bar: np.ndarray, switches: list[int], level: f
     return sums[0][0] if sums else float("nan")
 
 
+class SquatEpisode:
+    """The squat episode's bookkeeping, one plant step at a time (shared by :func:`run_squat` and
+    the RL environments of :mod:`learning.compensators`).
+
+    ``reset`` puts the robot at rest at a setpoint aiming at the other; ``step(u)`` advances the
+    plant by one sample, counts constraint violations, switches the setpoint when the root point
+    is within ``switch_tol`` of it and detects a fall (which ends the episode).
+
+    Parameters
+    ----------
+    system : System
+        The plant's rigid-body model (:func:`squat_system`).
+    plant : {"ideal", "coulomb"} or PlantOptions
+    task : LeoSquatTask
+    """
+
+    def __init__(self, system: System, plant: str | PlantOptions = "ideal", task: LeoSquatTask = LEO_SQUAT) -> None:
+        self.system, self.task = system, task
+        self.options = squat_plant(plant)
+        self.plant = plant
+        self.fn = squat_functions(system, task)
+        self._q_lo, self._q_hi = system.x_min[: system.nq], system.x_max[: system.nq]
+        self.x = None
+
+    @property
+    def augmented(self) -> np.ndarray:
+        """``[q, v, h_bar]``: what the controller sees."""
+        return np.concatenate([self.x, [self.h_bar]])
+
+    def reset(self, start: str) -> np.ndarray:
+        """Rest at the ``"lower"`` or ``"upper"`` setpoint, aiming at the other; returns the augmented state."""
+        if start not in ("lower", "upper"):
+            raise ValueError(f"start must be 'lower' or 'upper', got {start!r}")
+        lo, hi = self.task.setpoints
+        self.x, _ = rest_pose(lo if start == "lower" else hi, self.system, self.task)
+        self.h_bar = hi if start == "lower" else lo
+        self.start = start
+        self.k = 0
+        self.switches: list[int] = []
+        self.fell = False
+        self.u_prev = None
+        self.violations = {"support": 0, "support_max": 0.0, "joint_limits": 0, "joint_limits_max": 0.0}
+        return self.augmented
+
+    def stage_cost(self, x, u, h_bar) -> float:
+        """The NMPC stage cost ``L(x, u)`` with setpoint ``h_bar``."""
+        return float(self.fn["L"](x, u, h_bar))
+
+    def step(self, u) -> dict[str, Any]:
+        """Apply ``u`` for one sample. Returns ``{"x", "h_bar", "L", "switched", "fell",
+        "violated"}``: the new plant state, the setpoint aimed at next, the stage cost of this step
+        (state before the step, ``u``, this step's setpoint), and the step's events."""
+        if self.x is None:
+            raise RuntimeError("call reset() before step()")
+        if self.fell:
+            raise RuntimeError("the robot fell: reset() before stepping again")
+        u = self.system.check_control(u)
+        task, nq = self.task, self.system.nq
+        L = self.stage_cost(self.x, u, self.h_bar)
+        x_next = self.system.simulate(
+            self.x, u, task.dt, options=self.options, u_prev=u if self.u_prev is None else self.u_prev
+        )
+        q = x_next[:nq]
+        v = self.violations
+        s = np.asarray(self.fn["support"](q)).ravel()
+        violated = False
+        if s.min() < -1e-9:
+            v["support"] += 1
+            v["support_max"] = max(v["support_max"], float(-s.min()))
+            violated = True
+        lim = max(float(np.max(self._q_lo - q)), float(np.max(q - self._q_hi)))
+        if lim > 1e-9:
+            v["joint_limits"] += 1
+            v["joint_limits_max"] = max(v["joint_limits_max"], lim)
+            violated = True
+        switched = abs(float(self.fn["height"](q)) - self.h_bar) <= task.switch_tol
+        if switched:
+            self.switches.append(self.k)
+            lo, hi = task.setpoints
+            self.h_bar = lo if self.h_bar == hi else hi
+        self.fell = abs(float(self.fn["pose"](q))) > task.fall_angle
+        self.x, self.u_prev = x_next, u
+        self.k += 1
+        return {"x": x_next, "h_bar": self.h_bar, "L": L, "switched": switched, "fell": self.fell, "violated": violated}
+
+
 def run_squat(
     controller,
     plant: str | PlantOptions = "ideal",
@@ -386,37 +473,27 @@ def run_squat(
 
     check_controller(controller)
     system = system or squat_system()
-    options = squat_plant(plant)
-    fn = squat_functions(system, task)
+    episode = SquatEpisode(system, plant, task)
     rng = np.random.default_rng(seed)
     lo, hi = task.setpoints
     if start is None:
         start = "lower" if rng.random() < 0.5 else "upper"
-    if start not in ("lower", "upper"):
-        raise ValueError(f"start must be 'lower' or 'upper', got {start!r}")
     duration = task.episode if duration is None else float(duration)
     n = int(round(duration / task.dt))
     if n < 1:
         raise ValueError(f"duration {duration} s is shorter than one sample ({task.dt} s)")
-    x0, _ = rest_pose(lo if start == "lower" else hi, system, task)
-    target = hi if start == "lower" else lo
-    nx, nu, nq = system.nx, system.nu, system.nq
+    xa = episode.reset(start)
+    nx, nu = system.nx, system.nu
     xs = np.empty((n + 1, nx))
     us = np.empty((n, nu))
     hb = np.empty(n + 1)
     Ls = np.empty(n)
-    xs[0], hb[0] = x0, target
-    stats, switches, failures, fell = [], [], 0, False
-    height, support, pose, Lf = fn["height"], fn["support"], fn["pose"], fn["L"]
-    q_lo, q_hi = system.x_min[:nq], system.x_max[:nq]
-    n_sup = n_lim = 0
-    worst_sup = worst_lim = 0.0
+    xs[0], hb[0] = episode.x, episode.h_bar
+    stats, failures = [], 0
     t0 = time.perf_counter()
-    controller.reset(np.concatenate([x0, [target]]))
+    controller.reset(xa)
     k_end = n
-    u_prev = None
     for k in tqdm(range(n), disable=not progress, desc="squat", leave=False):
-        xa = np.concatenate([xs[k], [hb[k]]])
         uk = np.asarray(controller(xa, k * task.dt), float).reshape(-1)
         if uk.shape != (nu,):
             raise ValueError(f"{type(controller).__name__} returned a control of shape {uk.shape}, expected ({nu},)")
@@ -429,29 +506,19 @@ def run_squat(
             failures += 1
         if not np.all(np.isfinite(uk)):
             failures += 1
-            uk = np.zeros(nu) if u_prev is None else u_prev
+            uk = np.zeros(nu) if episode.u_prev is None else episode.u_prev
         us[k] = uk
-        Ls[k] = float(Lf(xs[k], uk, hb[k]))
-        xs[k + 1] = system.simulate(xs[k], uk, task.dt, options=options, u_prev=uk if u_prev is None else u_prev)
-        u_prev = uk
-        q = xs[k + 1, :nq]
-        s = np.asarray(support(q)).ravel()
-        if s.min() < -1e-9:
-            n_sup += 1
-            worst_sup = max(worst_sup, float(-s.min()))
-        lim = max(float(np.max(q_lo - q)), float(np.max(q - q_hi)))
-        if lim > 1e-9:
-            n_lim += 1
-            worst_lim = max(worst_lim, lim)
-        hb[k + 1] = hb[k]
-        if abs(float(height(q)) - hb[k]) <= task.switch_tol:
-            switches.append(k)
-            hb[k + 1] = lo if hb[k] == hi else hi
-        if abs(float(pose(q))) > task.fall_angle:
-            fell, k_end = True, k + 1
+        ev = episode.step(uk)
+        Ls[k] = ev["L"]
+        xs[k + 1], hb[k + 1] = ev["x"], ev["h_bar"]
+        xa = episode.augmented
+        if ev["fell"]:
+            k_end = k + 1
             break
     xs, us, hb, Ls = xs[: k_end + 1], us[:k_end], hb[: k_end + 1], Ls[:k_end]
+    # the setpoint of each step is the one aimed at before it (a switch shows from the next step)
     task_d = {f: getattr(task, f) for f in task.__dataclass_fields__}
+    switches = episode.switches
     return SquatResult(
         t=np.arange(k_end + 1) * task.dt,
         x=xs,
@@ -462,8 +529,8 @@ def run_squat(
         L_up=_phase_costs(Ls, hb, switches, hi),
         L_low=_phase_costs(Ls, hb, switches, lo),
         squats=0.5 * len(switches),
-        fell=fell,
-        violations={"support": n_sup, "support_max": worst_sup, "joint_limits": n_lim, "joint_limits_max": worst_lim},
+        fell=episode.fell,
+        violations=dict(episode.violations),
         failures=failures,
         stats=stats,
         meta={

@@ -112,7 +112,9 @@ class RLConfig:
         Seed of the algorithm (networks, exploration) and of the environment.
     hyperparams : dict
         Overrides of :data:`DEFAULT_HYPERPARAMS` (any SB3 constructor argument;
-        ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation;
+        ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation,
+        ``ar1_noise = {"sigma": s, "rho": 0.5}`` the thesis's autoregressive ("OU") noise
+        (:class:`learning.exploration.AR1ActionNoise`) instead;
         ``learning_rate`` may be a schedule such as ``{"linear": [3e-4, 3e-5]}``, see
         :func:`learning_rate_schedule`).
     torch_threads : int
@@ -302,6 +304,15 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     env = env if env is not None else make_env(config)
     kw = config.algo_kwargs()
     noise_std = kw.pop("action_noise_std", None)
+    ar1 = kw.pop("ar1_noise", None)
+    if ar1 is not None:
+        if config.algo not in ("td3", "ddpg"):
+            raise ValueError(f"ar1_noise is an action noise of td3/ddpg, not {config.algo}")
+        from .exploration import AR1ActionNoise
+
+        noise_std = None
+        n = env.action_space.shape[0]
+        kw["action_noise"] = AR1ActionNoise(float(ar1["sigma"]), n, rho=float(ar1.get("rho", 0.5)), seed=config.seed)
     if noise_std and config.algo in ("td3", "ddpg"):
         from stable_baselines3.common.noise import NormalActionNoise
 

@@ -35,6 +35,7 @@ __all__ = [
 ENV_IDS = {
     "cart_pendulum": "ocrl/CartPendulumSwingUp-v0",
     "inverted_pendulum": "ocrl/InvertedPendulum-v0",
+    "leo_squat": "ocrl/LeoSquatCompensation-v0",
 }
 
 
@@ -43,6 +44,7 @@ def register_envs() -> None:
     specs = {
         "ocrl/CartPendulumSwingUp-v0": "learning.envs.cart_pendulum:CartPendulumSwingUpEnv",
         "ocrl/InvertedPendulum-v0": "learning.envs.inverted_pendulum:InvertedPendulumEnv",
+        "ocrl/LeoSquatCompensation-v0": "learning.compensators:LeoSquatCompensationEnv",
     }
     for env_id, entry in specs.items():
         if env_id not in gym.registry:

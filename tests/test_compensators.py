@@ -1,0 +1,103 @@
+"""RL compensators beside NMPC (Ch. 4): the compensated controller, the training environment's
+rewards (CAL, MPML) and the thesis's autoregressive exploration noise."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+import learning  # noqa: F401  (registers the environments)
+from learning.compensators import CompensatedController, LeoSquatCompensationEnv, squat_observation
+from learning.exploration import AR1ActionNoise
+from ocp.squat import run_squat, squat_functions, squat_nmpc, squat_system
+
+
+@pytest.fixture(scope="module")
+def leo_pd():
+    return squat_system()
+
+
+def test_ar1_noise_has_the_stationary_spread_and_memory_of_its_recursion():
+    sigma, rho = 0.3, 0.5
+    noise = AR1ActionNoise(sigma, size=2, rho=rho, seed=0)
+    z = np.array([noise() for _ in range(200_000)])
+    # du_{k+1} = rho du_k + N(0, sigma^2): var = sigma^2 / (1 - rho^2), lag-1 autocorrelation rho
+    np.testing.assert_allclose(z.std(axis=0), sigma / np.sqrt(1 - rho**2), rtol=0.02)
+    for j in range(2):
+        r1 = np.corrcoef(z[1:, j], z[:-1, j])[0, 1]
+        assert r1 == pytest.approx(rho, abs=0.01)
+    noise.reset()
+    assert np.all(noise._du == 0)
+    with pytest.raises(ValueError, match="rho"):
+        AR1ActionNoise(0.1, 1, rho=1.0)
+    with pytest.raises(ValueError, match="sigma"):
+        AR1ActionNoise(-0.1, 1)
+
+
+def test_zero_compensation_is_the_nominal_controller(leo_pd):
+    nominal = squat_nmpc(system=leo_pd)
+    plain = run_squat(nominal, "coulomb", system=leo_pd, start="lower", duration=2.0)
+    zero = CompensatedController(squat_nmpc(system=leo_pd), lambda obs: np.zeros(3), mode="mpml")
+    comp = run_squat(zero, "coulomb", system=leo_pd, start="lower", duration=2.0)
+    np.testing.assert_allclose(comp.u, plain.u, atol=1e-9)
+    np.testing.assert_allclose(comp.x, plain.x, atol=1e-9)
+    st = comp.stats[-1]
+    assert st["mode"] == "mpml" and st["u_rl"] == [0.0, 0.0, 0.0] and st["success"]
+
+
+def test_compensation_adds_and_the_total_is_clipped(leo_pd):
+    class Fixed:
+        def __init__(self, u):
+            self.u = np.asarray(u, float)
+            self.stats = {"status": "ok", "success": True, "iterations": 0}
+
+        def reset(self, x0):
+            pass
+
+        def __call__(self, x, t):
+            return self.u
+
+    c = CompensatedController(Fixed([1.0, 9.5, -2.0]), lambda obs: np.array([0.1, 0.2, -2.0]), u_rl_max=5.0)
+    x = np.r_[np.zeros(8), 0.35]
+    np.testing.assert_allclose(c(x, 0.0), [1.5, 10.0, -7.0])  # 9.5 + 1.0 clipped; action -2 clipped to -1
+    with pytest.raises(ValueError, match="mode"):
+        CompensatedController(Fixed([0, 0, 0]), lambda o: o, mode="dpg")
+    with pytest.raises(ValueError, match="nominal=None"):
+        CompensatedController(None, lambda o: o, mode="cal")
+    with pytest.raises(ValueError, match="9 entries"):
+        squat_observation(np.zeros(8))
+
+
+def test_env_passes_check_env_and_its_rewards_are_cal_and_mpml(leo_pd):
+    fn = squat_functions(leo_pd)
+    for mode in ("cal", "mpml"):
+        env = gym.make("ocrl/LeoSquatCompensation-v0", mode=mode, plant="coulomb")
+        check_env(env.unwrapped, skip_render_check=True)
+        obs, info = env.reset(seed=3, options={"start": "upper"})
+        assert obs[-1] == pytest.approx(-1.0)  # started at the upper setpoint, aiming at the lower
+        for _ in range(5):
+            x = env.unwrapped.episode.x.copy()
+            h_bar = env.unwrapped.episode.h_bar
+            obs, r, term, trunc, info = env.step(np.array([0.02, -0.01, 0.0]))
+            np.testing.assert_allclose(info["u"], np.clip(info["u_nominal"] + info["u_rl"], -10, 10))
+            if mode == "cal":
+                assert r == pytest.approx(-float(fn["L"](info["x"], info["u"], h_bar)), rel=1e-12)
+            else:
+                pred = leo_pd.simulate(x, info["u_nominal"], 1 / 30)  # ideal model, nominal control
+                assert r == pytest.approx(-np.linalg.norm(info["x"][:3] - pred[:3]), rel=1e-9)
+                assert r < 0  # the Coulomb plant does not do what the model predicts
+    # on the ideal plant without compensation the model is exact: no mismatch at all
+    env = LeoSquatCompensationEnv(mode="mpml", plant="ideal", seed=0)
+    rewards = [env.step(np.zeros(3))[1] for _ in range(10)]
+    assert max(abs(r) for r in rewards) < 1e-12
+
+
+def test_plain_rl_without_the_nmpc_falls_when_it_does_nothing():
+    """Without NMPC nothing holds Leo up: zero voltage lets it collapse (the fall ends the episode)."""
+    env = LeoSquatCompensationEnv(mode="rl", plant="coulomb", seed=0, fall_reward=-1.0)
+    env.reset(options={"start": "upper"})
+    steps, term = 0, False
+    while not term and steps < 450:
+        _, r, term, trunc, info = env.step(np.zeros(3))
+        steps += 1
+    assert term and info["fell"] and r < -1.0 + 1e-9 and steps < 200

@@ -234,3 +234,31 @@ class KeepBestPolicy(BaseCallback):
             "history": [[t, r] for t, r in self.history],
             "assessment_env_steps": self.eval_steps,
         }
+
+
+class SafetyMonitor(BaseCallback):
+    """Counts the safety events of training as the learner experiences them (thesis Fig. 4.4):
+    falls (``info["fell"]``), steps with a constraint violation (``info["violated"]``) and
+    episodes, from the environment's step infos. ``history`` holds ``(steps, falls,
+    violations)`` at every episode end, for cumulative curves."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.falls = 0
+        self.violations = 0
+        self.episodes = 0
+        self.history: list[tuple[int, int, int]] = []
+
+    def _on_step(self) -> bool:
+        infos = self.locals.get("infos", [])
+        dones = self.locals.get("dones", [False] * len(infos))
+        for info, done in zip(infos, dones, strict=False):
+            self.falls += int(bool(info.get("fell", False)))
+            self.violations += int(bool(info.get("violated", False)))
+            if done:
+                self.episodes += 1
+                self.history.append((int(self.num_timesteps), self.falls, self.violations))
+        return True
+
+    def summary(self) -> dict:
+        return {"falls": self.falls, "violations": self.violations, "episodes": self.episodes, "steps": self.num_timesteps}

@@ -166,7 +166,8 @@ class RealTimeIteration(ControllerBase):
             self._hpipm = None
         if dense is not None:
             self._qp = dense(n_u, n_s + n_u, max_iter=100) if qp == "auto" else dense(n_u, n_s + n_u)
-            self._qp_soft = dense(n_u + n_s, 3 * n_s + n_u) if self.soft_mode != "never" else None
+            soft_iter = {"max_iter": 100} if qp == "auto" else {}  # "auto" is the real-time mode
+            self._qp_soft = dense(n_u + n_s, 3 * n_s + n_u, **soft_iter) if self.soft_mode != "never" else None
         elif qp == "hpipm":
             self._sparse = "hpipm"
             self._hpipm = None

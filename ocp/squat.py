@@ -165,8 +165,8 @@ def squat_ocp(task: LeoSquatTask = LEO_SQUAT, system: System | None = None, subs
         terminal_cost=None,
         gamma=1.0,
         p=system.p0,
-        x_min=np.concatenate([system.x_min[:nq], -v_max, [0.0]]),
-        x_max=np.concatenate([system.x_max[:nq], v_max, [1.0]]),
+        x_min=np.concatenate([system.x_min[:nq], -v_max, [-np.inf]]),
+        x_max=np.concatenate([system.x_max[:nq], v_max, [np.inf]]),
         u_min=-u_max,
         u_max=u_max,
         path_constraints=support,
@@ -198,7 +198,10 @@ def squat_nmpc(
         from .rti import RealTimeIteration
 
         init = IpoptSolver(ocp, tol=1e-6, codegen=False)
-        kwargs.setdefault("qp", "proxsuite")
+        # OSQP on the condensed QP: with exploring compensations (random +-2 V on top of the
+        # NMPC) ProxSuite's dense QP hit its iteration cap and fell back to the (slow) slack QP
+        # from the ~100th step on; OSQP solved all 300 steps of the same run, 10 ms per step.
+        kwargs.setdefault("qp", "osqp")
         return RealTimeIteration(ocp, codegen=codegen, init_solver=init, init_multistart=False, **kwargs)
     if kind == "inmpc":
         from .nmpc import IdealNMPC

@@ -1,0 +1,116 @@
+"""Learning the CAL / MPML compensators (and the plain-RL baseline) on Leo's squat (Ch. 4.5).
+
+* :func:`compensator_config` - the :class:`~learning.sb3.RLConfig` (TD3, the deterministic
+  policy gradient family of the thesis's learner, with its autoregressive exploration noise);
+* :func:`train_compensator` - train and save a run;
+* :func:`evaluate_compensator` - one deterministic 15 s squat episode of the compensated NMPC
+  (:class:`learning.compensators.CompensatedController`) with the Ch. 4.5.4 measures, and the
+  RMSE of its joint angles against NMPC on the ideal plant from the same start.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .compensators import COMPENSATION_MODES, CompensatedController
+from .sb3 import RLConfig, load, load_config, train
+
+__all__ = ["SQUAT_ENV", "REWARD_SCALES", "compensator_config", "train_compensator", "evaluate_compensator"]
+
+SQUAT_ENV = "ocrl/LeoSquatCompensation-v0"
+#: Learner reward scales: per-step rewards of order 0.1 on the Coulomb plant with no compensation
+#: (measured: MPML mismatch ~8e-3 rad per step; CAL's stage cost ~2e-6 near the stalled setpoint).
+REWARD_SCALES = {"mpml": 10.0, "cal": 5e4, "rl": 5e4}
+#: Volts of a full RL action: the Coulomb friction is 0.2 N m, i.e. 0.34 V of a leg joint's two
+#: motors (0.585 N m/V) or 0.68 V of the shoulder's one; 2 V leaves room (thesis: |u_RL| <= 10 V,
+#: plain RL needs the full range).
+U_RL_MAX = {"mpml": 2.0, "cal": 2.0, "rl": 10.0}
+#: Discount of the thesis's learner (Ch. 4.5.3).
+GAMMA = 0.97
+
+
+def compensator_config(
+    mode: str = "mpml",
+    plant: str = "coulomb",
+    steps: int = 50_000,
+    seed: int = 0,
+    sigma: float = 0.05,
+    algo: str = "td3",
+    **hyper,
+) -> RLConfig:
+    """The RL configuration of a compensator.
+
+    Parameters
+    ----------
+    mode : {"mpml", "cal", "rl"}
+    plant : {"ideal", "coulomb"}
+        The plant RL learns on.
+    steps : int
+        Environment steps (thesis: 10^6; issue target <= 2 * 10^5).
+    sigma : float
+        Innovation of the exploration noise ``du' = 0.5 du + N(0, sigma)`` in action units
+        (1 = ``U_RL_MAX`` volts).
+    hyper : dict
+        Overrides of the algorithm's hyper-parameters.
+    """
+    if mode not in COMPENSATION_MODES:
+        raise ValueError(f"mode must be one of {COMPENSATION_MODES}, got {mode!r}")
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise ValueError(f"sigma must be a number >= 0, got {sigma!r}")
+    base: dict[str, Any] = {"gamma": GAMMA, "learning_starts": 1000, "policy_kwargs": {"net_arch": [64, 64]}}
+    if algo in ("td3", "ddpg"):
+        base["ar1_noise"] = {"sigma": float(sigma), "rho": 0.5}
+        base["action_noise_std"] = None
+    return RLConfig(
+        env=SQUAT_ENV,
+        env_kwargs={"mode": mode, "plant": plant, "u_rl_max": U_RL_MAX[mode]},
+        algo=algo,
+        steps=int(steps),
+        seed=int(seed),
+        hyperparams={**base, **hyper},
+        reward_scale=REWARD_SCALES[mode],
+    )
+
+
+def train_compensator(out: str | Path, progress: bool = False, callback=None, **kwargs) -> Path:
+    """Train :func:`compensator_config` (``kwargs``) into ``out`` (cached like :func:`learning.sb3.train`)."""
+    cfg = compensator_config(**kwargs)
+    train(cfg, out, progress=progress, callback=callback)
+    return Path(out)
+
+
+def evaluate_compensator(
+    run: str | Path | None = None,
+    *,
+    model=None,
+    mode: str | None = None,
+    plant: str = "coulomb",
+    start: str = "lower",
+    duration: float | None = None,
+) -> dict[str, Any]:
+    """One deterministic squat episode of the NMPC compensated by a trained policy.
+
+    Give a run directory ``run`` (its mode and scale are read from its configuration) or a
+    ``model`` with ``mode``. Returns :meth:`ocp.squat.SquatResult.summary` plus ``rmse`` (against
+    NMPC on the ideal plant from the same start) and the result itself under ``"result"``.
+    """
+    from ocp.squat import run_squat, squat_nmpc, squat_rmse, squat_system
+
+    if run is not None:
+        cfg = load_config(run)
+        model = load(run)
+        mode = cfg.env_kwargs["mode"]
+        u_rl_max = cfg.env_kwargs["u_rl_max"]
+    else:
+        if model is None or mode is None:
+            raise ValueError("give a run directory, or a model and its mode")
+        u_rl_max = U_RL_MAX[mode]
+    system = squat_system()
+    nominal = None if mode == "rl" else squat_nmpc(system=system)
+    ctrl = CompensatedController(nominal, model, mode=mode, u_rl_max=u_rl_max)
+    res = run_squat(ctrl, plant, system=system, start=start, duration=duration)
+    ref = run_squat(squat_nmpc(system=system), "ideal", system=system, start=start, duration=duration)
+    return {**res.summary(), "rmse": squat_rmse(res, ref), "result": res}

@@ -261,4 +261,10 @@ class SafetyMonitor(BaseCallback):
         return True
 
     def summary(self) -> dict:
-        return {"falls": self.falls, "violations": self.violations, "episodes": self.episodes, "steps": self.num_timesteps}
+        """Totals so far: falls, violating steps, episodes, steps."""
+        return {
+            "falls": self.falls,
+            "violations": self.violations,
+            "episodes": self.episodes,
+            "steps": int(self.num_timesteps),
+        }

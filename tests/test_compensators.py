@@ -101,3 +101,30 @@ def test_plain_rl_without_the_nmpc_falls_when_it_does_nothing():
         _, r, term, trunc, info = env.step(np.zeros(3))
         steps += 1
     assert term and info["fell"] and r < -1.0 + 1e-9 and steps < 200
+
+
+def test_safety_monitor_counts_what_the_environment_reports():
+    """SafetyMonitor's falls and violations equal an independent count taken inside the env."""
+    from learning.callbacks import SafetyMonitor
+    from learning.sb3 import RLConfig, make_algorithm
+
+    class Counting(gym.Wrapper):
+        falls = violations = 0
+
+        def step(self, action):
+            out = super().step(action)
+            Counting.falls += int(out[4]["fell"])
+            Counting.violations += int(out[4]["violated"])
+            return out
+
+    cfg = RLConfig(
+        env="ocrl/LeoSquatCompensation-v0", env_kwargs={"mode": "rl", "plant": "coulomb"}, algo="td3", steps=400,
+        seed=0, hyperparams={"learning_starts": 1000, "policy_kwargs": {"net_arch": [8]}},
+    )
+    env = Counting(gym.make(cfg.env, **cfg.env_kwargs))
+    model = make_algorithm(cfg, env)
+    mon = SafetyMonitor()
+    model.learn(400, callback=mon)
+    assert mon.falls == Counting.falls and mon.violations == Counting.violations
+    assert mon.falls >= 1  # random voltages without NMPC: Leo falls within 400 steps
+    assert mon.episodes >= mon.falls and mon.history[-1][1] == mon.falls

@@ -1,0 +1,140 @@
+"""Leo squat benchmark (issue 8): NMPC speed, compensator training speed and sample efficiency.
+
+Prints one JSON object (and writes it with ``--out``):
+
+* ``nmpc`` - RTI feedback / preparation milliseconds per sample and the real-time factor of a 15 s
+  episode on the ideal and the Coulomb plant, with squats and costs (the baseline rows);
+* ``env_steps_per_s`` - the compensation environment (plant + NMPC) with random actions, and the
+  SB3 training steps per second on it (their ratio is SB3's share);
+* ``training`` (unless ``--quick``) - for each ``--modes`` (MPML, CAL) learned on the Coulomb
+  plant for ``--steps`` steps: the assessments every ``--every`` steps (one deterministic 15 s
+  episode from each setpoint: squats, L_up, L_low), the steps until the compensated NMPC first
+  does >= 3 squats with L_up and L_low within 20 % of ideal NMPC's (the issue's criterion), and
+  the falls and constraint violations met during training.
+
+``python -m benchmarks.perf_squat [--quick] [--modes mpml cal] [--steps 50000] [--every 5000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.provenance import provenance
+
+
+def _nmpc_rows() -> dict:
+    from ocp.squat import run_squat, squat_nmpc, squat_system
+
+    system = squat_system()
+    nmpc = squat_nmpc(system=system)
+    out = {}
+    for plant in ("ideal", "coulomb"):
+        r = run_squat(nmpc, plant, system=system, start="lower")
+        fb = [s["feedback_ms"] for s in r.stats]
+        pr = [s.get("preparation_ms", 0.0) for s in r.stats]
+        out[plant] = {
+            **{k: v for k, v in r.summary().items() if k in ("squats", "L_up", "L_low", "falls", "failures")},
+            "feedback_ms_median": float(np.median(fb)),
+            "preparation_ms_median": float(np.median(pr)),
+            "real_time_factor": float(r.t[-1] / r.meta["wall_s"]),
+        }
+    return out
+
+
+def _env_speed(n: int = 300) -> float:
+    from learning.compensators import LeoSquatCompensationEnv
+
+    env = LeoSquatCompensationEnv(mode="mpml", seed=0, u_rl_max=2.0)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 3))
+        if term or trunc:
+            env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def _assess(model, mode: str, ideal: dict) -> dict:
+    from learning.compensators import CompensatedController
+    from learning.squat_rl import U_RL_MAX
+    from ocp.squat import run_squat, squat_nmpc, squat_system
+
+    system = squat_system()
+    ctrl = CompensatedController(squat_nmpc(system=system), model, mode=mode, u_rl_max=U_RL_MAX[mode])
+    rows = {start: run_squat(ctrl, "coulomb", system=system, start=start).summary() for start in ("lower", "upper")}
+    squats = float(np.mean([r["squats"] for r in rows.values()]))
+    L_up = float(np.nanmean([r["L_up"] for r in rows.values()]))
+    L_low = float(np.nanmean([r["L_low"] for r in rows.values()]))
+    ok = squats >= 3 and L_up <= 1.2 * ideal["L_up"] and L_low <= 1.2 * ideal["L_low"]
+    return {"squats": squats, "L_up": L_up, "L_low": L_low, "falls": sum(r["falls"] for r in rows.values()), "ok": ok}
+
+
+def _train(mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict) -> dict:
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from learning.callbacks import PeriodicAssessment, SafetyMonitor
+    from learning.sb3 import train
+    from learning.squat_rl import compensator_config
+
+    cfg = compensator_config(mode=mode, steps=steps, seed=seed, sigma=sigma)
+    curve = []
+    monitor = SafetyMonitor()
+    t0 = time.perf_counter()
+
+    def assess(model):
+        row = {"steps": int(model.num_timesteps), **_assess(model, mode, ideal), **monitor.summary()}
+        row["wall_s"] = time.perf_counter() - t0
+        curve.append(row)
+        print(f"{mode} step {row['steps']}: {row}", flush=True)
+        return row
+
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        model = train(cfg, Path(tmp) / "run", callback=CallbackList([monitor, PeriodicAssessment(assess, every)]))
+    wall = time.perf_counter() - t0
+    first = next((r["steps"] for r in curve if r["ok"]), None)
+    del model
+    return {
+        "mode": mode,
+        "config": cfg.to_dict(),
+        "steps_to_criterion": first,
+        "criterion": ">= 3 squats, L_up and L_low within 20 % of ideal NMPC's (mean of both starts)",
+        "train_steps_per_s": steps / wall,
+        "safety": monitor.summary(),
+        "curve": curve,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="NMPC and environment speeds only")
+    ap.add_argument("--modes", nargs="+", default=["mpml", "cal"], choices=["mpml", "cal", "rl"])
+    ap.add_argument("--steps", type=int, default=50_000)
+    ap.add_argument("--every", type=int, default=5_000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sigma", type=float, default=0.05)
+    ap.add_argument("--out")
+    args = ap.parse_args(argv)
+    nmpc = _nmpc_rows()
+    report = {"benchmark": "perf_squat", "nmpc": nmpc, "env_steps_per_s": _env_speed()}
+    if not args.quick:
+        ideal = {"L_up": nmpc["ideal"]["L_up"], "L_low": nmpc["ideal"]["L_low"]}
+        report["training"] = [_train(m, args.steps, args.every, args.seed, args.sigma, ideal) for m in args.modes]
+        report["train_over_env"] = [t["train_steps_per_s"] / report["env_steps_per_s"] for t in report["training"]]
+    report["provenance"] = provenance(vars(args))
+    text = json.dumps(report, indent=2, default=float)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -14,7 +14,8 @@ workers, quick without RL 354 s (iNMPC at mu = 0.2 alone 179 s), SAC 20 000 step
 Quick profile (2 seeds x 100 000 steps, idle machine): with mu step 0.02 it took 16.9 min wall
 (empty code cache), of which RL training 2 x 590 s and the 22 RL-adapt cells ~30 s each
 (5 000 steps), OC and NMPC 160 s; with step 0.04 (6 mu values, 12 RL-adapt cells) 12.7 min
-(empty code cache) and 13.0 min (warm): training 2 x 530 s, RL-adapt cells 28 s each.
+(empty code cache) and 13.0 min (warm): training 2 x 530 s, RL-adapt cells 28 s each; with the
+mirrored replay buffer 12.9 min (warm).
 """
 
 from __future__ import annotations

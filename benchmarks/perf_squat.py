@@ -60,18 +60,14 @@ def _env_speed(n: int = 300) -> float:
 
 
 def _assess(model, mode: str, ideal: dict) -> dict:
-    from learning.compensators import CompensatedController
-    from learning.squat_rl import U_RL_MAX
-    from ocp.squat import run_squat, squat_nmpc, squat_system
+    from learning.squat_rl import evaluate_compensator
 
-    system = squat_system()
-    ctrl = CompensatedController(squat_nmpc(system=system), model, mode=mode, u_rl_max=U_RL_MAX[mode])
-    rows = {start: run_squat(ctrl, "coulomb", system=system, start=start).summary() for start in ("lower", "upper")}
-    squats = float(np.mean([r["squats"] for r in rows.values()]))
-    L_up = float(np.nanmean([r["L_up"] for r in rows.values()]))
-    L_low = float(np.nanmean([r["L_low"] for r in rows.values()]))
+    rows = [evaluate_compensator(model=model, mode=mode, start=start, rmse=False) for start in ("lower", "upper")]
+    squats = float(np.mean([r["squats"] for r in rows]))
+    L_up = float(np.nanmean([r["L_up"] for r in rows]))
+    L_low = float(np.nanmean([r["L_low"] for r in rows]))
     ok = squats >= 3 and L_up <= 1.2 * ideal["L_up"] and L_low <= 1.2 * ideal["L_low"]
-    return {"squats": squats, "L_up": L_up, "L_low": L_low, "falls": sum(r["falls"] for r in rows.values()), "ok": ok}
+    return {"squats": squats, "L_up": L_up, "L_low": L_low, "falls": sum(r["falls"] for r in rows), "ok": ok}
 
 
 def _train(mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict) -> dict:

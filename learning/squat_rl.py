@@ -90,12 +90,14 @@ def evaluate_compensator(
     plant: str = "coulomb",
     start: str = "lower",
     duration: float | None = None,
+    rmse: bool = True,
 ) -> dict[str, Any]:
     """One deterministic squat episode of the NMPC compensated by a trained policy.
 
     Give a run directory ``run`` (its mode and scale are read from its configuration) or a
     ``model`` with ``mode``. Returns :meth:`ocp.squat.SquatResult.summary` plus ``rmse`` (against
-    NMPC on the ideal plant from the same start) and the result itself under ``"result"``.
+    NMPC on the ideal plant from the same start; ``rmse=False`` skips that second episode) and
+    the result itself under ``"result"``.
     """
     from ocp.squat import run_squat, squat_nmpc, squat_rmse, squat_system
 
@@ -112,5 +114,8 @@ def evaluate_compensator(
     nominal = None if mode == "rl" else squat_nmpc(system=system)
     ctrl = CompensatedController(nominal, model, mode=mode, u_rl_max=u_rl_max)
     res = run_squat(ctrl, plant, system=system, start=start, duration=duration)
-    ref = run_squat(squat_nmpc(system=system), "ideal", system=system, start=start, duration=duration)
-    return {**res.summary(), "rmse": squat_rmse(res, ref), "result": res}
+    out = {**res.summary(), "result": res}
+    if rmse:
+        ref = run_squat(squat_nmpc(system=system), "ideal", system=system, start=start, duration=duration)
+        out["rmse"] = squat_rmse(res, ref)
+    return out

@@ -128,3 +128,18 @@ def test_safety_monitor_counts_what_the_environment_reports():
     assert mon.falls == Counting.falls and mon.violations == Counting.violations
     assert mon.falls >= 1  # random voltages without NMPC: Leo falls within 400 steps
     assert mon.episodes >= mon.falls and mon.history[-1][1] == mon.falls
+
+
+def test_evaluate_compensator_with_a_zero_policy_is_the_nominal_nmpc():
+    from learning.squat_rl import compensator_config, evaluate_compensator
+
+    out = evaluate_compensator(model=lambda obs: np.zeros(3), mode="mpml", plant="coulomb", start="upper", duration=1.0)
+    ref = run_squat(squat_nmpc(), "coulomb", start="upper", duration=1.0)
+    np.testing.assert_allclose(out["result"].x, ref.x, atol=1e-9)
+    assert out["rmse"] > 0  # the Coulomb plant leaves the ideal trajectory
+    with pytest.raises(ValueError, match="run directory, or a model"):
+        evaluate_compensator(mode="mpml")
+    cfg = compensator_config(mode="cal", sigma=0.1)
+    assert cfg.hyperparams["ar1_noise"] == {"sigma": 0.1, "rho": 0.5} and cfg.hyperparams["gamma"] == 0.97
+    with pytest.raises(ValueError, match="mode"):
+        compensator_config(mode="dpg")

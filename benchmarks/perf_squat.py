@@ -124,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         report["training"] = [_train(m, args.steps, args.every, args.seed, args.sigma, ideal) for m in args.modes]
         report["train_over_env"] = [t["train_steps_per_s"] / report["env_steps_per_s"] for t in report["training"]]
     report["provenance"] = provenance(vars(args))
-    text = json.dumps(report, indent=2, default=float)
+    from ocp.closed_loop import _jsonable
+
+    text = json.dumps(_jsonable(report), indent=2, default=float)  # strict JSON: an unreached L is null
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text + "\n")

@@ -40,6 +40,7 @@ def plot_squat(result, path: str | Path, system=None, title: str = "", reference
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .plotting import save_figure
     from .squat import squat_functions, squat_system
 
     system = system or squat_system()
@@ -61,12 +62,7 @@ def plot_squat(result, path: str | Path, system=None, title: str = "", reference
         a.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def animate_squat(result, path: str | Path, system=None, fps: int = 15, title: str = "") -> Path:

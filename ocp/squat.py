@@ -19,6 +19,7 @@ off the foot, joint limits).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -70,9 +71,20 @@ SQUAT_PLANTS: dict[str, PlantOptions] = {
 
 def squat_system(**params) -> System:
     """The squatting Leo of Ch. 4.5 with the shoulder held by its PD controller (the thesis's
-    NMPC controls ankle, knee and hip; ``params`` override :class:`models.LeoSquatParams`)."""
+    NMPC controls ankle, knee and hip; ``params`` override :class:`models.LeoSquatParams`).
+
+    Without ``params`` one shared instance is returned, so that environments, controllers and
+    assessments reuse its symbolic functions (cached in ``extras``) instead of rebuilding them.
+    """
+    if not params:
+        return _default_squat_system()
     params.setdefault("arm", "pd")
     return models.get_system("leo_squat", **params)
+
+
+@functools.cache
+def _default_squat_system() -> System:
+    return models.get_system("leo_squat", arm="pd")
 
 
 def squat_plant(plant: str | PlantOptions) -> PlantOptions:

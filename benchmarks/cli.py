@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -170,24 +171,78 @@ def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
     return 0
 
 
+#: ``ocrl squat --controller`` choices: the NMPC alone ("nmpc" = "rti"), the compensators, plain RL.
+SQUAT_CONTROLLERS = ("nmpc", "rti", "inmpc", "cal", "mpml", "rl")
+
+
+def _squat_learned(args: argparse.Namespace, system):
+    """Train (or load the cached run of) a compensator / plain-RL policy; its test episode."""
+    from learning.squat_rl import evaluate_compensator, train_compensator
+
+    mode = args.controller
+    steps = 50_000 if args.train_steps is None else args.train_steps
+    if steps < 1:
+        raise ValueError(f"--train-steps must be >= 1, got {steps}")
+    hyper = {} if args.gamma is None else {"gamma": args.gamma}
+    run_dir = Path(args.run_dir) if args.run_dir else Path("results") / "squat" / (
+        f"{mode}_{args.plant}_steps{steps}_sigma{args.sigma:g}_seed{args.seed}"
+        + ("" if args.gamma is None else f"_gamma{args.gamma:g}")
+    )
+    if not args.json:
+        print(f"{mode}: training {steps} steps on the {args.plant} plant into {run_dir} (cached if done before)")
+    trained = train_compensator(
+        run_dir, progress=not args.json, mode=mode, plant=args.plant, steps=steps, seed=args.seed,
+        sigma=args.sigma, **hyper,
+    )
+    start = args.start or ("lower" if np.random.default_rng(args.seed).random() < 0.5 else "upper")
+    ev = evaluate_compensator(run_dir, plant=args.plant, start=start, duration=args.duration)
+    safety = trained["safety"] or {}
+    extra = {
+        "train_steps": steps,
+        "train_falls": safety.get("falls"),
+        "train_violations": safety.get("violations"),
+        "train_episodes": safety.get("episodes"),
+        "sigma": args.sigma,
+        "gamma": trained["config"].hyperparams["gamma"],
+        "run_dir": str(run_dir),
+    }
+    return ev["result"], ev["rmse"], extra
+
+
 def _cmd_squat(args: argparse.Namespace) -> int:
     from ocp.squat import THESIS_TABLE_4_1, run_squat, squat_nmpc, squat_rmse, squat_system
 
     if args.duration is not None and args.duration <= 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
+    if not (np.isfinite(args.sigma) and args.sigma >= 0):
+        raise ValueError(f"--sigma must be >= 0, got {args.sigma}")
+    learned = args.controller in ("cal", "mpml", "rl")
+    if args.plant is None:
+        args.plant = "coulomb" if learned else "ideal"
+    if not learned and (args.train_steps or args.gamma is not None or args.run_dir):
+        raise ValueError(f"--train-steps, --gamma and --run-dir are for cal, mpml and rl, not {args.controller!r}")
     system = squat_system()
-    controller = squat_nmpc(args.controller, system=system)
-    run = run_squat(controller, args.plant, system=system, start=args.start, seed=args.seed, duration=args.duration,
-                    progress=not args.json)
-    ideal = run if args.plant == "ideal" else run_squat(
-        controller, "ideal", system=system, start=run.meta["start"], seed=args.seed, duration=args.duration
-    )
+    ideal = None
+    if learned:
+        run, rmse, extra = _squat_learned(args, system)
+        key = {"cal": f"cal_g{extra['gamma']:g}_{args.plant}", "mpml": f"mpml_{args.plant}"}.get(args.controller)
+    else:
+        method = "rti" if args.controller == "nmpc" else args.controller
+        controller = squat_nmpc(method, system=system)
+        run = run_squat(controller, args.plant, system=system, start=args.start, seed=args.seed,
+                        duration=args.duration, progress=not args.json)
+        ideal = run if args.plant == "ideal" else run_squat(
+            controller, "ideal", system=system, start=run.meta["start"], seed=args.seed, duration=args.duration
+        )
+        rmse, extra = squat_rmse(run, ideal), {"train_steps": 0}
+        key = f"nmpc_{args.plant}"
     out = {
         **run.summary(),
-        "rmse": squat_rmse(run, ideal),
+        "controller": args.controller,
+        "rmse": rmse,
         "rmse_reference": "NMPC on the ideal plant from the same start (leg joint angles, rad)",
-        "train_steps": 0,
-        "thesis_table_4_1": THESIS_TABLE_4_1[f"nmpc_{args.plant}"],
+        **extra,
+        "thesis_table_4_1": THESIS_TABLE_4_1.get(key),
         "feedback_ms_median": float(np.median([s.get("feedback_ms", np.nan) for s in run.stats])),
     }
     if args.plot:
@@ -211,6 +266,25 @@ def _cmd_squat(args: argparse.Namespace) -> int:
             f"L_up {out['L_up']:.3g}, L_low {out['L_low']:.3g}, falls {out['falls']}, rmse {out['rmse']:.3g} rad, "
             f"violations {run.violations['support'] + run.violations['joint_limits']}, failures {run.failures}"
         )
+        if learned:
+            print(
+                f"training: {extra['train_steps']} steps, falls {extra['train_falls']}, "
+                f"violating steps {extra['train_violations']} (run in {extra['run_dir']})"
+            )
+    return 0
+
+
+def _cmd_squat_safety(args: argparse.Namespace) -> int:
+    from learning.squat_safety import safety_sweep
+
+    res = safety_sweep(
+        args.out, modes=args.modes, sigmas=args.sigmas, steps=args.steps, seeds=range(args.seeds),
+        plant=args.plant, u_rl_max=args.u_rl_max, workers=args.workers, progress=True,
+    )
+    print(f"wrote {Path(args.out) / 'safety_sweep.json'} and {Path(args.out) / 'safety_sweep.png'}")
+    print(f"{'mode':6s} {'sigma':>7s} {'falls':>6s} {'violating steps':>16s}")
+    for c in res["cells"]:
+        print(f"{c['mode']:6s} {c['sigma']:7g} {c.get('falls'):6d} {c.get('violations'):16d}")
     return 0
 
 
@@ -282,12 +356,23 @@ def build_parser() -> argparse.ArgumentParser:
     p_ns.add_argument("--plot", metavar="FILE")
     p_ns.set_defaults(func=_cmd_nmpc_swingup)
 
-    p_sq = sub.add_parser("squat", help="Leo squatting (Ch. 4.5): NMPC on the ideal or the Coulomb-friction plant")
-    p_sq.add_argument(
-        "--controller", choices=["rti", "inmpc"], default="rti",
-        help="NMPC: real-time iteration (the thesis's) or IPOPT to convergence every sample",
+    p_sq = sub.add_parser(
+        "squat", help="Leo squatting (Ch. 4.5): NMPC, NMPC + RL compensator (CAL, MPML) or plain RL"
     )
-    p_sq.add_argument("--plant", choices=["ideal", "coulomb"], default="ideal")
+    p_sq.add_argument(
+        "--controller", choices=SQUAT_CONTROLLERS, default="nmpc",
+        help="nmpc (= rti, the thesis's real-time iteration), inmpc (IPOPT to convergence every sample), "
+        "cal / mpml (NMPC + a compensator trained first on --plant), rl (plain RL, no NMPC)",
+    )
+    p_sq.add_argument("--train-steps", type=int, default=None, help="training steps of cal/mpml/rl (default 50000)")
+    p_sq.add_argument("--sigma", type=_finite_float, default=0.05,
+                      help="exploration innovation du' = 0.5 du + N(0, sigma), in action units (default 0.05)")
+    p_sq.add_argument("--gamma", type=_finite_float, default=None, help="discount of cal/mpml/rl (default 0.97)")
+    p_sq.add_argument("--run-dir", default=None,
+                      help="where the trained policy is saved / loaded (default results/squat/<config>)")
+    p_sq.add_argument("--plant", choices=["ideal", "coulomb"], default=None,
+                      help="the simulated plant (learned controllers train on it too); "
+                      "default: ideal for the NMPC, coulomb for cal/mpml/rl")
     p_sq.add_argument("--start", choices=["lower", "upper"], default=None, help="default: random with --seed")
     p_sq.add_argument("--seed", type=int, default=0)
     p_sq.add_argument("--duration", type=_finite_float, default=None, help="episode length (s, default 15)")
@@ -295,6 +380,20 @@ def build_parser() -> argparse.ArgumentParser:
     p_sq.add_argument("--plot", metavar="FILE", help="root height, setpoints and voltages")
     p_sq.add_argument("--animate", metavar="FILE.gif", help="stick-figure animation of Leo")
     p_sq.set_defaults(func=_cmd_squat)
+
+    p_ss = sub.add_parser(
+        "squat-safety", help="falls and constraint violations while learning the squat at several sigma (Fig. 4.4)"
+    )
+    p_ss.add_argument("--modes", nargs="+", choices=["cal", "mpml", "rl"], default=["cal", "mpml", "rl"])
+    p_ss.add_argument("--sigmas", nargs="+", type=_finite_float, default=[0.02, 0.1, 0.3],
+                      help="exploration innovations in action units (x --u-rl-max volts)")
+    p_ss.add_argument("--steps", type=int, default=10_000, help="training steps per cell (thesis: 10^6)")
+    p_ss.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 per cell")
+    p_ss.add_argument("--plant", choices=["ideal", "coulomb"], default="coulomb")
+    p_ss.add_argument("--u-rl-max", type=_finite_float, default=10.0, help="volts of a full action, every mode")
+    p_ss.add_argument("--workers", type=int, default=1, help="cells trained side by side")
+    p_ss.add_argument("--out", default="results/squat_safety", help="result folder (finished cells are kept)")
+    p_ss.set_defaults(func=_cmd_squat_safety)
 
     from learning.cli import add_parser as add_rl_parser
 

@@ -59,10 +59,13 @@ def _env_speed(n: int = 300) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _assess(model, mode: str, ideal: dict) -> dict:
+def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
     from learning.squat_rl import evaluate_compensator
 
-    rows = [evaluate_compensator(model=model, mode=mode, start=start, rmse=False) for start in ("lower", "upper")]
+    rows = [
+        evaluate_compensator(model=model, mode=mode, start=start, rmse=False, u_rl_max=u_rl_max)
+        for start in ("lower", "upper")
+    ]
     squats = float(np.mean([r["squats"] for r in rows]))
     L_up = float(np.nanmean([r["L_up"] for r in rows]))
     L_low = float(np.nanmean([r["L_low"] for r in rows]))
@@ -70,20 +73,21 @@ def _assess(model, mode: str, ideal: dict) -> dict:
     return {"squats": squats, "L_up": L_up, "L_low": L_low, "falls": sum(r["falls"] for r in rows), "ok": ok}
 
 
-def _train(mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict) -> dict:
+def _train(mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict, hyper: dict) -> dict:
     from stable_baselines3.common.callbacks import CallbackList
 
     from learning.callbacks import PeriodicAssessment, SafetyMonitor
     from learning.sb3 import train
     from learning.squat_rl import compensator_config
 
-    cfg = compensator_config(mode=mode, steps=steps, seed=seed, sigma=sigma)
+    cfg = compensator_config(mode=mode, steps=steps, seed=seed, sigma=sigma, **hyper)
+    u_rl_max = cfg.env_kwargs["u_rl_max"]
     curve = []
     monitor = SafetyMonitor()
     t0 = time.perf_counter()
 
     def assess(model):
-        row = {"steps": int(model.num_timesteps), **_assess(model, mode, ideal), **monitor.summary()}
+        row = {"steps": int(model.num_timesteps), **_assess(model, mode, ideal, u_rl_max), **monitor.summary()}
         row["wall_s"] = time.perf_counter() - t0
         curve.append(row)
         print(f"{mode} step {row['steps']}: {row}", flush=True)
@@ -115,13 +119,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=int, default=5_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sigma", type=float, default=0.05)
+    ap.add_argument("--hyper", default="{}", help='JSON overrides of compensator_config, e.g. \'{"gamma": 0.99}\'')
     ap.add_argument("--out")
     args = ap.parse_args(argv)
     nmpc = _nmpc_rows()
     report = {"benchmark": "perf_squat", "nmpc": nmpc, "env_steps_per_s": _env_speed()}
     if not args.quick:
         ideal = {"L_up": nmpc["ideal"]["L_up"], "L_low": nmpc["ideal"]["L_low"]}
-        report["training"] = [_train(m, args.steps, args.every, args.seed, args.sigma, ideal) for m in args.modes]
+        hyper = json.loads(args.hyper)
+        report["training"] = [
+            _train(m, args.steps, args.every, args.seed, args.sigma, ideal, hyper) for m in args.modes
+        ]
         report["train_over_env"] = [t["train_steps_per_s"] / report["env_steps_per_s"] for t in report["training"]]
     report["provenance"] = provenance(vars(args))
     from ocp.closed_loop import _jsonable

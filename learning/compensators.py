@@ -136,6 +136,16 @@ class LeoSquatCompensationEnv(gym.Env):
     MPML error), ``fell``, ``violated`` (centre of mass off the foot or a joint limit passed),
     ``switched``, ``nominal_success``.
 
+    ``split_at_switch=True`` ends an episode (as a truncation) at each setpoint switch: the step
+    returns the observation with the setpoint just reached, the learner bootstraps from it, and
+    the next ``reset()`` continues from the same plant state with the new setpoint (the 15 s clock
+    runs on; only a fall or the end of the 15 s starts a new squat episode). So a CAL / plain-RL
+    learner's return is the cost-to-go of the reach in progress with the setpoint held fixed,
+    which is what the NMPC minimises. Without the split the value of reaching a setpoint includes
+    the large costs of the next reach that the switch starts, and a discounted ``-L`` learner is
+    paid to hover just outside the switching window (``±0.01 m``) instead of reaching it.
+    (MPML's reward does not depend on the setpoint, so there it changes nothing of substance.)
+
     Parameters
     ----------
     mode : {"cal", "mpml", "rl"}
@@ -148,6 +158,8 @@ class LeoSquatCompensationEnv(gym.Env):
     seed : int, optional
     nominal_kwargs : dict, optional
         Keyword arguments of :func:`ocp.squat.squat_nmpc`.
+    split_at_switch : bool
+        One learner episode per reach (see above).
     """
 
     metadata = {"render_modes": []}
@@ -161,6 +173,7 @@ class LeoSquatCompensationEnv(gym.Env):
         fall_reward: float = 0.0,
         seed: int | None = None,
         nominal_kwargs: dict | None = None,
+        split_at_switch: bool = False,
     ) -> None:
         from ocp.squat import LEO_SQUAT, SquatEpisode, squat_nmpc, squat_system
 
@@ -177,6 +190,8 @@ class LeoSquatCompensationEnv(gym.Env):
         self.u_rl_max, self.u_max = float(u_rl_max), self.task.u_max
         self.reward_scale, self.fall_reward = float(reward_scale), float(fall_reward)
         self.max_steps = self.task.n_steps
+        self.split_at_switch = bool(split_at_switch)
+        self._continue = False  # the last episode ended at a switch: reset() goes on from there
         nu = self.system.nu
         self.action_space = spaces.Box(-1.0, 1.0, shape=(nu,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
@@ -185,6 +200,11 @@ class LeoSquatCompensationEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        if self._continue and not (options or {}).get("start"):
+            self._continue = False
+            xa = self.episode.augmented
+            return squat_observation(xa, self.task), {"x": self.episode.x.copy(), "start": "continued"}
+        self._continue = False
         start = (options or {}).get("start") or ("lower" if self.np_random.random() < 0.5 else "upper")
         xa = self.episode.reset(start)
         if self.nominal is not None:
@@ -218,6 +238,10 @@ class LeoSquatCompensationEnv(gym.Env):
         if terminated:
             reward += self.fall_reward
         truncated = (not terminated) and ep.k >= self.max_steps
+        obs = squat_observation(ep.augmented, self.task)
+        if self.split_at_switch and ev["switched"] and not terminated and not truncated:
+            truncated = self._continue = True
+            obs = squat_observation(np.concatenate([ev["x"], [h_bar]]), self.task)  # the setpoint just reached
         info = {
             "x": ev["x"].copy(),
             "u": u,
@@ -230,5 +254,4 @@ class LeoSquatCompensationEnv(gym.Env):
             "switched": ev["switched"],
             "nominal_success": nominal_ok,
         }
-        obs = squat_observation(ep.augmented, self.task)
         return obs, float(self.reward_scale * reward), terminated, truncated, info

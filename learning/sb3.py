@@ -115,6 +115,8 @@ class RLConfig:
         ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation,
         ``ar1_noise = {"sigma": s, "rho": 0.5}`` the thesis's autoregressive ("OU") noise
         (:class:`learning.exploration.AR1ActionNoise`) instead;
+        ``warmup = "policy"`` makes the steps before ``learning_starts`` act with the untrained
+        policy plus the action noise instead of uniformly random actions (off-policy only);
         ``learning_rate`` may be a schedule such as ``{"linear": [3e-4, 3e-5]}``, see
         :func:`learning_rate_schedule`).
     torch_threads : int
@@ -275,6 +277,20 @@ def _algo_class(name: str):
     return {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}[name]
 
 
+def _policy_warmup_class(cls):
+    """``cls`` whose warm-up steps (before ``learning_starts``) act like the later ones: the
+    (untrained) policy plus the action noise, instead of SB3's uniformly random actions. The
+    updates still wait for ``learning_starts`` samples. For safety studies: the warm-up is then
+    no wilder than the exploration noise being studied."""
+
+    class PolicyWarmup(cls):
+        def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
+            return super()._sample_action(0, action_noise, n_envs)
+
+    PolicyWarmup.__name__ = PolicyWarmup.__qualname__ = f"{cls.__name__}PolicyWarmup"
+    return PolicyWarmup
+
+
 def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
     """SB3 learning-rate schedule from its JSON description.
 
@@ -322,9 +338,17 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
         kw["learning_rate"] = learning_rate_schedule(kw["learning_rate"])
     if kw.pop("mirror_buffer", False):
         kw.update(_mirror_buffer_kwargs(config, env))
+    warmup = kw.pop("warmup", "uniform")
+    cls = _algo_class(config.algo)
+    if warmup == "policy":
+        if config.algo not in _OFF_POLICY:
+            raise ValueError(f"warmup='policy' concerns off-policy algorithms (sac, td3, ddpg), not {config.algo}")
+        cls = _policy_warmup_class(cls)
+    elif warmup != "uniform":
+        raise ValueError(f"warmup must be 'uniform' (SB3's random actions) or 'policy', got {warmup!r}")
     env.reset(seed=config.seed)
     env.action_space.seed(config.seed)
-    return _algo_class(config.algo)("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
+    return cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
 
 
 def _mirror_buffer_kwargs(config: RLConfig, env: gym.Env) -> dict[str, Any]:

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,15 @@ import numpy as np
 from .compensators import COMPENSATION_MODES, CompensatedController
 from .sb3 import RLConfig, load, load_config, train
 
-__all__ = ["SQUAT_ENV", "REWARD_SCALES", "compensator_config", "train_compensator", "evaluate_compensator"]
+__all__ = [
+    "SQUAT_ENV",
+    "REWARD_SCALES",
+    "FALL_REWARD",
+    "SPLIT_AT_SWITCH",
+    "compensator_config",
+    "train_compensator",
+    "evaluate_compensator",
+]
 
 SQUAT_ENV = "ocrl/LeoSquatCompensation-v0"
 #: Learner reward scales: per-step rewards of order 0.1 on the Coulomb plant with no compensation
@@ -30,6 +39,12 @@ REWARD_SCALES = {"mpml": 10.0, "cal": 5e4, "rl": 5e4}
 U_RL_MAX = {"mpml": 2.0, "cal": 2.0, "rl": 10.0}
 #: Discount of the thesis's learner (Ch. 4.5.3).
 GAMMA = 0.97
+#: Reward of a fall (before the scale) for plain RL only: the thesis uses none with NMPC
+#: underneath; without it a falling robot ends its costs. -0.1 is about a fallen robot's stage
+#: cost (2.6e-3) for 1 / (1 - gamma) = 33 steps.
+FALL_REWARD = {"mpml": 0.0, "cal": 0.0, "rl": -0.1}
+#: One learner episode per reach for the ``-L`` rewards (see ``LeoSquatCompensationEnv``).
+SPLIT_AT_SWITCH = {"mpml": False, "cal": True, "rl": True}
 
 
 def compensator_config(
@@ -39,6 +54,7 @@ def compensator_config(
     seed: int = 0,
     sigma: float = 0.05,
     algo: str = "td3",
+    u_rl_max: float | None = None,
     **hyper,
 ) -> RLConfig:
     """The RL configuration of a compensator.
@@ -52,7 +68,9 @@ def compensator_config(
         Environment steps (thesis: 10^6; issue target <= 2 * 10^5).
     sigma : float
         Innovation of the exploration noise ``du' = 0.5 du + N(0, sigma)`` in action units
-        (1 = ``U_RL_MAX`` volts).
+        (1 = ``u_rl_max`` volts).
+    u_rl_max : float, optional
+        Volts of a full action (default ``U_RL_MAX[mode]``).
     hyper : dict
         Overrides of the algorithm's hyper-parameters.
     """
@@ -66,7 +84,13 @@ def compensator_config(
         base["action_noise_std"] = None
     return RLConfig(
         env=SQUAT_ENV,
-        env_kwargs={"mode": mode, "plant": plant, "u_rl_max": U_RL_MAX[mode]},
+        env_kwargs={
+            "mode": mode,
+            "plant": plant,
+            "u_rl_max": float(U_RL_MAX[mode] if u_rl_max is None else u_rl_max),
+            "fall_reward": FALL_REWARD[mode],
+            "split_at_switch": SPLIT_AT_SWITCH[mode],
+        },
         algo=algo,
         steps=int(steps),
         seed=int(seed),
@@ -75,11 +99,28 @@ def compensator_config(
     )
 
 
-def train_compensator(out: str | Path, progress: bool = False, callback=None, **kwargs) -> Path:
-    """Train :func:`compensator_config` (``kwargs``) into ``out`` (cached like :func:`learning.sb3.train`)."""
+def train_compensator(out: str | Path, progress: bool = False, callback=None, **kwargs) -> dict[str, Any]:
+    """Train :func:`compensator_config` (``kwargs``) into ``out`` (cached like :func:`learning.sb3.train`).
+
+    The falls and constraint violations met while learning (:class:`learning.callbacks.SafetyMonitor`,
+    the thesis's Fig. 4.4 counts) are written to ``out/safety.json`` and returned with the model:
+    ``{"model", "config", "safety", "cached"}`` (``safety`` is ``None`` for a cached run trained
+    without this function).
+    """
+    from .callbacks import SafetyMonitor
+    from .sb3 import _write_json
+
+    out = Path(out)
     cfg = compensator_config(**kwargs)
-    train(cfg, out, progress=progress, callback=callback)
-    return Path(out)
+    cached = (out / "run.json").exists()
+    monitor = SafetyMonitor()
+    extra = list(callback) if isinstance(callback, (list, tuple)) else [] if callback is None else [callback]
+    model = train(cfg, out, progress=progress, callback=[monitor, *extra])
+    safety_file = out / "safety.json"
+    if not cached:
+        _write_json(safety_file, {**monitor.summary(), "history": [list(h) for h in monitor.history]})
+    safety = json.loads(safety_file.read_text()) if safety_file.exists() else None
+    return {"model": model, "config": cfg, "safety": safety, "cached": cached}
 
 
 def evaluate_compensator(
@@ -91,13 +132,15 @@ def evaluate_compensator(
     start: str = "lower",
     duration: float | None = None,
     rmse: bool = True,
+    u_rl_max: float | None = None,
 ) -> dict[str, Any]:
     """One deterministic squat episode of the NMPC compensated by a trained policy.
 
     Give a run directory ``run`` (its mode and scale are read from its configuration) or a
     ``model`` with ``mode``. Returns :meth:`ocp.squat.SquatResult.summary` plus ``rmse`` (against
     NMPC on the ideal plant from the same start; ``rmse=False`` skips that second episode) and
-    the result itself under ``"result"``.
+    the result itself under ``"result"``. ``u_rl_max`` (with ``model``) is the volts of a full
+    action it was trained with (default ``U_RL_MAX[mode]``).
     """
     from ocp.squat import run_squat, squat_nmpc, squat_rmse, squat_system
 
@@ -109,7 +152,7 @@ def evaluate_compensator(
     else:
         if model is None or mode is None:
             raise ValueError("give a run directory, or a model and its mode")
-        u_rl_max = U_RL_MAX[mode]
+        u_rl_max = U_RL_MAX[mode] if u_rl_max is None else u_rl_max
     system = squat_system()
     nominal = None if mode == "rl" else squat_nmpc(system=system)
     ctrl = CompensatedController(nominal, model, mode=mode, u_rl_max=u_rl_max)

@@ -54,11 +54,14 @@ __all__ = [
 #: thesis's L has its own scale (its NMPC and reward weights are 1000x the printed ones, see
 #: :class:`~ocp.tasks.LeoSquatTask`); ratios between its rows are what compares.
 THESIS_TABLE_4_1: dict[str, dict[str, float]] = {
-    "nmpc_ideal": {"L_up_x10": 5.2, "L_low_x10": 4.0, "squats": 3.0},
-    "nmpc_coulomb": {"L_up_x10": 9.3, "L_low_x10": 7.1, "squats": 0.0, "rmse_x1e4": 20.4},
-    "mpml_coulomb": {"L_up_x10": 5.4, "L_low_x10": 4.1, "squats": 3.2},
-    "cal_g0.97_coulomb": {"L_up_x10": 5.6, "L_low_x10": 4.6, "squats": 2.5},
-    "cal_g0.99_coulomb": {"L_up_x10": 5.4, "L_low_x10": 4.1, "squats": 3.9},
+    "nmpc_ideal": {"L_up_x10": 5.2, "L_low_x10": 4.0, "squats": 3.0, "rmse_x1e4": 0.0},
+    "cal_g0.97_ideal": {"L_up_x10": 5.4, "L_low_x10": 4.4, "squats": 3.0, "rmse_x1e4": 6.4},
+    "mpml_ideal": {"L_up_x10": 5.2, "L_low_x10": 4.0, "squats": 3.5, "rmse_x1e4": 1.7},
+    "cal_g0.99_ideal": {"L_up_x10": 5.1, "L_low_x10": 4.0, "squats": 3.5, "rmse_x1e4": 11.8},
+    "nmpc_coulomb": {"L_up_x10": 9.3, "L_low_x10": 7.1, "squats": 0.0, "rmse_x1e4": 20.1},  # text: 20.4 +- 0.2
+    "mpml_coulomb": {"L_up_x10": 5.4, "L_low_x10": 4.1, "squats": 3.2, "rmse_x1e4": 4.3},
+    "cal_g0.97_coulomb": {"L_up_x10": 5.6, "L_low_x10": 4.6, "squats": 2.5, "rmse_x1e4": 10.4},
+    "cal_g0.99_coulomb": {"L_up_x10": 5.4, "L_low_x10": 4.1, "squats": 3.9, "rmse_x1e4": 13.2},
 }
 
 #: The plants of Ch. 4.5.1: the idealized model (no friction) and the realistic one with

@@ -143,3 +143,78 @@ def test_evaluate_compensator_with_a_zero_policy_is_the_nominal_nmpc():
     assert cfg.hyperparams["ar1_noise"] == {"sigma": 0.1, "rho": 0.5} and cfg.hyperparams["gamma"] == 0.97
     with pytest.raises(ValueError, match="mode"):
         compensator_config(mode="dpg")
+
+
+def test_split_at_switch_ends_a_learner_episode_per_reach_without_touching_the_plant():
+    """With ``split_at_switch`` a setpoint switch truncates the episode (observation with the setpoint
+    just reached, for bootstrapping) and reset() goes on from the same state: the plant trajectory is
+    the one of the unsplit environment, step for step."""
+    split = LeoSquatCompensationEnv(mode="cal", plant="ideal", split_at_switch=True)
+    plain = LeoSquatCompensationEnv(mode="cal", plant="ideal")
+    for env in (split, plain):
+        env.reset(seed=0, options={"start": "lower"})
+    cuts = 0
+    for _ in range(140):  # the ideal NMPC reaches both setpoints within 4.7 s
+        o1, r1, te1, tr1, i1 = split.step(np.zeros(3))
+        o2, r2, te2, tr2, i2 = plain.step(np.zeros(3))
+        np.testing.assert_array_equal(i1["x"], i2["x"])
+        assert r1 == r2 and not te1 and not tr2
+        assert tr1 == i2["switched"]
+        if tr1:
+            cuts += 1
+            assert o1[-1] == -o2[-1]  # the truncating observation keeps the setpoint just reached
+            o_reset, info = split.reset()
+            assert info["start"] == "continued"
+            np.testing.assert_array_equal(o_reset, o2)  # then the new setpoint, same plant state
+        else:
+            np.testing.assert_array_equal(o1, o2)
+    assert cuts >= 2
+    # an explicit start still starts a new squat episode
+    split.reset(options={"start": "upper"})
+    assert split.episode.k == 0
+
+
+def test_safety_sweep_counts_falls_only_without_the_nmpc_and_resumes_from_saved_cells(tmp_path):
+    """Fig. 4.4 in miniature: with the NMPC underneath the exploring learner keeps Leo up, plain RL
+    (no NMPC) falls; a second call loads the finished cells instead of retraining them."""
+    import json
+
+    from learning.squat_safety import safety_sweep
+
+    kw = dict(modes=["mpml", "rl"], sigmas=[0.1], steps=200, progress=False)
+    first = safety_sweep(tmp_path, **kw)
+    by_mode = {c["mode"]: c for c in first["cells"]}
+    assert by_mode["mpml"]["falls"] == 0 and by_mode["rl"]["falls"] >= 1
+    assert all(c["u_rl_max"] == 10.0 and not c["cached"] for c in first["cells"])
+    saved = json.loads((tmp_path / "safety_sweep.json").read_text())
+    assert saved["config"]["steps"] == 200 and "versions" in saved["provenance"]
+    assert (tmp_path / "safety_sweep.png").stat().st_size > 0
+    again = safety_sweep(tmp_path, **kw)
+    assert all(c["cached"] for c in again["cells"])
+    assert [(c["falls"], c["violations"]) for c in again["cells"]] == [
+        (c["falls"], c["violations"]) for c in first["cells"]
+    ]
+    with pytest.raises(ValueError, match="modes must be among"):
+        safety_sweep(tmp_path, modes=["dpg"])
+
+
+def test_cli_squat_trains_a_compensator_once_and_reports_the_issue_keys(tmp_path, capsys):
+    import json
+
+    from benchmarks.cli import main
+
+    argv = ["squat", "--controller", "mpml", "--train-steps", "200", "--duration", "1.0", "--start", "upper",
+            "--json", "--run-dir", str(tmp_path / "run")]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("L_up", "L_low", "squats", "rmse", "falls", "violations", "train_steps"):
+        assert key in out
+    assert out["plant"] == "coulomb" and out["train_steps"] == 200 and out["train_falls"] == 0
+    assert out["thesis_table_4_1"]["squats"] == 3.2  # MPML on the realistic model
+    mtime = (tmp_path / "run" / "model.zip").stat().st_mtime
+    assert main(argv) == 0  # the trained run is loaded, not retrained
+    again = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "run" / "model.zip").stat().st_mtime == mtime
+    assert again["squats"] == out["squats"] and again["L_low"] == out["L_low"]
+    assert main(["squat", "--controller", "nmpc", "--train-steps", "10"]) == 2
+    assert "are for cal, mpml and rl" in capsys.readouterr().err

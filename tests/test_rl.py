@@ -459,3 +459,43 @@ def test_mirror_buffer_stores_each_transition_and_its_mirror_image(tmp_path):
 
     with pytest.raises(ValueError, match=r"\+1 or -1"):
         MirroredReplayBuffer(10, model.observation_space, model.action_space, obs_sign=[2, 1, 1, 1, 1], action_sign=[1])
+
+
+def test_policy_warmup_acts_with_the_untrained_policy_instead_of_uniform_actions():
+    """``warmup="policy"``: before ``learning_starts`` the actions are the (unchanged, untrained)
+    policy's own, not SB3's uniform samples; ``"uniform"`` keeps SB3's behaviour."""
+    import gymnasium as gym
+
+    from learning.sb3 import make_env
+
+    taken = {}
+    for warmup in ("policy", "uniform"):
+        cfg = RLConfig(
+            env="cart_pendulum", algo="td3", steps=60, seed=0,
+            hyperparams={"learning_starts": 1000, "action_noise_std": None, "warmup": warmup},
+        )
+
+        class Record(gym.Wrapper):
+            def reset(self, **kw):
+                obs, info = super().reset(**kw)
+                self.last = obs
+                return obs, info
+
+            def step(self, action):
+                self.log.append((self.last, np.asarray(action, float)))
+                out = super().step(action)
+                self.last = out[0]
+                return out
+
+        env = Record(make_env(cfg))
+        env.log = []
+        model = make_algorithm(cfg, env)
+        model.learn(60)
+        obs = np.array([o for o, _ in env.log])
+        acts = np.array([a for _, a in env.log])
+        pred, _ = model.predict(obs, deterministic=True)  # no update happened: still the initial policy
+        taken[warmup] = np.abs(acts - pred.reshape(acts.shape)).max()
+    assert taken["policy"] < 1e-6
+    assert taken["uniform"] > 0.1
+    with pytest.raises(ValueError, match="warmup must be"):
+        make_algorithm(RLConfig(env="cart_pendulum", algo="td3", hyperparams={"warmup": "random"}))

@@ -195,7 +195,8 @@ def _squat_learned(args: argparse.Namespace, system):
         sigma=args.sigma, **hyper,
     )
     start = args.start or ("lower" if np.random.default_rng(args.seed).random() < 0.5 else "upper")
-    ev = evaluate_compensator(run_dir, plant=args.plant, start=start, duration=args.duration)
+    ev = evaluate_compensator(run_dir, plant=args.plant, start=start, duration=args.duration,
+                              temperature=args.temperature)
     safety = trained["safety"] or {}
     extra = {
         "train_steps": steps,
@@ -219,6 +220,11 @@ def _cmd_squat(args: argparse.Namespace) -> int:
     learned = args.controller in ("cal", "mpml", "rl")
     if args.plant is None:
         args.plant = "coulomb" if learned else "ideal"
+    from ocp.squat import squat_heating
+
+    heating = squat_heating(args.plant)  # a named error for a bad plant name before any work
+    if args.temperature is not None and heating is None:
+        raise ValueError(f"--temperature needs a plant with motor heating (+thermal), not {args.plant!r}")
     if not learned and (args.train_steps or args.gamma is not None or args.run_dir):
         raise ValueError(f"--train-steps, --gamma and --run-dir are for cal, mpml and rl, not {args.controller!r}")
     system = squat_system()
@@ -230,7 +236,7 @@ def _cmd_squat(args: argparse.Namespace) -> int:
         method = "rti" if args.controller == "nmpc" else args.controller
         controller = squat_nmpc(method, system=system)
         run = run_squat(controller, args.plant, system=system, start=args.start, seed=args.seed,
-                        duration=args.duration, progress=not args.json)
+                        duration=args.duration, progress=not args.json, temperature=args.temperature)
         ideal = run if args.plant == "ideal" else run_squat(
             controller, "ideal", system=system, start=run.meta["start"], seed=args.seed, duration=args.duration
         )
@@ -370,9 +376,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_sq.add_argument("--gamma", type=_finite_float, default=None, help="discount of cal/mpml/rl (default 0.97)")
     p_sq.add_argument("--run-dir", default=None,
                       help="where the trained policy is saved / loaded (default results/squat/<config>)")
-    p_sq.add_argument("--plant", choices=["ideal", "coulomb"], default=None,
-                      help="the simulated plant (learned controllers train on it too); "
-                      "default: ideal for the NMPC, coulomb for cal/mpml/rl")
+    p_sq.add_argument("--plant", default=None,
+                      help="the simulated plant: ideal or coulomb, optionally +springs (App. B.2 hip springs), "
+                      "+delay (13 ms) and +thermal (motor heating, temperature-dependent friction), e.g. "
+                      "coulomb+thermal; learned controllers train on it too. Default: ideal for the NMPC, "
+                      "coulomb for cal/mpml/rl")
+    p_sq.add_argument("--temperature", type=_finite_float, default=None,
+                      help="motor temperature at the start of the test episode (degC, +thermal plants)")
     p_sq.add_argument("--start", choices=["lower", "upper"], default=None, help="default: random with --seed")
     p_sq.add_argument("--seed", type=int, default=0)
     p_sq.add_argument("--duration", type=_finite_float, default=None, help="episode length (s, default 15)")
@@ -389,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="exploration innovations in action units (x --u-rl-max volts)")
     p_ss.add_argument("--steps", type=int, default=10_000, help="training steps per cell (thesis: 10^6)")
     p_ss.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 per cell")
-    p_ss.add_argument("--plant", choices=["ideal", "coulomb"], default="coulomb")
+    p_ss.add_argument("--plant", default="coulomb", help="as for ocrl squat (e.g. coulomb, coulomb+thermal)")
     p_ss.add_argument("--u-rl-max", type=_finite_float, default=10.0, help="volts of a full action, every mode")
     p_ss.add_argument("--workers", type=int, default=1, help="cells trained side by side")
     p_ss.add_argument("--out", default="results/squat_safety", help="result folder (finished cells are kept)")

@@ -26,15 +26,26 @@ from gymnasium import spaces
 
 from ocp.controller import ControllerBase, check_controller
 
-__all__ = ["CompensatedController", "LeoSquatCompensationEnv", "squat_observation", "COMPENSATION_MODES"]
+__all__ = [
+    "CompensatedController",
+    "LeoSquatCompensationEnv",
+    "squat_observation",
+    "episode_observation",
+    "COMPENSATION_MODES",
+]
 
 COMPENSATION_MODES = ("cal", "mpml", "rl")
 
 
-def squat_observation(x_aug, task=None) -> np.ndarray:
+#: Temperature scale of the observation: ``(T_knee - T_ambient) / 20 K``.
+TEMPERATURE_SCALE = 20.0
+
+
+def squat_observation(x_aug, task=None, temperature: float | None = None, t_ambient: float = 25.0) -> np.ndarray:
     """The RL observation of the squat: ``[q (4), v (4) / 5, (h_bar - mid) / half]`` (the
     setpoint as -1 / +1 for the lower / upper one; rates divided by 5 rad/s, their order in a squat),
-    float32."""
+    float32. With the knee motors' ``temperature`` (degC, plants with motor heating) a tenth
+    entry ``(temperature - t_ambient) / 20`` (the thesis's RL state holds it, Ch. 4.5.1)."""
     from ocp.tasks import LEO_SQUAT
 
     task = task or LEO_SQUAT
@@ -43,7 +54,17 @@ def squat_observation(x_aug, task=None) -> np.ndarray:
         raise ValueError(f"the squat's augmented state [q, v, h_bar] has 9 entries, got shape {x.shape}")
     lo, hi = task.setpoints
     h = (x[8] - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
-    return np.concatenate([x[:4], x[4:8] / 5.0, [h]]).astype(np.float32)
+    extra = [] if temperature is None else [(float(temperature) - t_ambient) / TEMPERATURE_SCALE]
+    return np.concatenate([x[:4], x[4:8] / 5.0, [h], extra]).astype(np.float32)
+
+
+def episode_observation(episode, x_aug=None) -> np.ndarray:
+    """:func:`squat_observation` of a :class:`ocp.squat.SquatEpisode` (with its knee motors'
+    temperature when the plant heats them); ``x_aug`` defaults to the episode's augmented state."""
+    xa = episode.augmented if x_aug is None else x_aug
+    if episode.heating is None:
+        return squat_observation(xa, episode.task)
+    return squat_observation(xa, episode.task, float(episode.temperature[1]), episode.heating.t_ambient)
 
 
 def _policy_action(policy, obs) -> np.ndarray:
@@ -132,6 +153,9 @@ class LeoSquatCompensationEnv(gym.Env):
     ``fall_reward`` (thesis: none, NMPC keeps the robot up); 15 s truncate it. Episodes start at
     rest at a random setpoint.
 
+    With a heating plant (``"coulomb+thermal"``) the observation ends with the knee motors'
+    temperature, which persists over resets (``reset(options={"temperature": T})`` sets it).
+
     ``info``: the plant state ``x``, ``u``, ``u_nominal``, ``u_rl``, ``L``, ``mismatch`` (the
     MPML error), ``fell``, ``violated`` (centre of mass off the foot or a joint limit passed),
     ``switched``, ``nominal_success``.
@@ -194,7 +218,8 @@ class LeoSquatCompensationEnv(gym.Env):
         self._continue = False  # the last episode ended at a switch: reset() goes on from there
         nu = self.system.nu
         self.action_space = spaces.Box(-1.0, 1.0, shape=(nu,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
+        n_obs = 9 if self.episode.heating is None else 10
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         if seed is not None:
             self.reset(seed=seed)
 
@@ -202,14 +227,16 @@ class LeoSquatCompensationEnv(gym.Env):
         super().reset(seed=seed)
         if self._continue and not (options or {}).get("start"):
             self._continue = False
-            xa = self.episode.augmented
-            return squat_observation(xa, self.task), {"x": self.episode.x.copy(), "start": "continued"}
+            return self._obs(self.episode.augmented), {"x": self.episode.x.copy(), "start": "continued"}
         self._continue = False
         start = (options or {}).get("start") or ("lower" if self.np_random.random() < 0.5 else "upper")
-        xa = self.episode.reset(start)
+        xa = self.episode.reset(start, (options or {}).get("temperature"))
         if self.nominal is not None:
             self.nominal.reset(xa)
-        return squat_observation(xa, self.task), {"x": self.episode.x.copy(), "start": start}
+        return self._obs(xa), {"x": self.episode.x.copy(), "start": start}
+
+    def _obs(self, xa) -> np.ndarray:
+        return episode_observation(self.episode, xa)
 
     def step(self, action):
         a = np.asarray(action, float).reshape(-1)
@@ -238,10 +265,10 @@ class LeoSquatCompensationEnv(gym.Env):
         if terminated:
             reward += self.fall_reward
         truncated = (not terminated) and ep.k >= self.max_steps
-        obs = squat_observation(ep.augmented, self.task)
+        obs = self._obs(ep.augmented)
         if self.split_at_switch and ev["switched"] and not terminated and not truncated:
             truncated = self._continue = True
-            obs = squat_observation(np.concatenate([ev["x"], [h_bar]]), self.task)  # the setpoint just reached
+            obs = self._obs(np.concatenate([ev["x"], [h_bar]]))  # the setpoint just reached
         info = {
             "x": ev["x"].copy(),
             "u": u,
@@ -252,6 +279,7 @@ class LeoSquatCompensationEnv(gym.Env):
             "fell": ev["fell"],
             "violated": ev["violated"],
             "switched": ev["switched"],
+            "temperature": None if ep.temperature is None else ep.temperature.copy(),
             "nominal_success": nominal_ok,
         }
         return obs, float(self.reward_scale * reward), terminated, truncated, info

@@ -133,6 +133,7 @@ def evaluate_compensator(
     duration: float | None = None,
     rmse: bool = True,
     u_rl_max: float | None = None,
+    temperature: float | None = None,
 ) -> dict[str, Any]:
     """One deterministic squat episode of the NMPC compensated by a trained policy.
 
@@ -140,9 +141,12 @@ def evaluate_compensator(
     ``model`` with ``mode``. Returns :meth:`ocp.squat.SquatResult.summary` plus ``rmse`` (against
     NMPC on the ideal plant from the same start; ``rmse=False`` skips that second episode) and
     the result itself under ``"result"``. ``u_rl_max`` (with ``model``) is the volts of a full
-    action it was trained with (default ``U_RL_MAX[mode]``).
+    action it was trained with (default ``U_RL_MAX[mode]``). ``temperature``: the motors' at the
+    start (degC), for plants with ``+thermal``.
     """
-    from ocp.squat import run_squat, squat_nmpc, squat_rmse, squat_system
+    from ocp.squat import SquatEpisode, run_squat, squat_nmpc, squat_rmse, squat_system
+
+    from .compensators import episode_observation
 
     if run is not None:
         cfg = load_config(run)
@@ -155,8 +159,11 @@ def evaluate_compensator(
         u_rl_max = U_RL_MAX[mode] if u_rl_max is None else u_rl_max
     system = squat_system()
     nominal = None if mode == "rl" else squat_nmpc(system=system)
-    ctrl = CompensatedController(nominal, model, mode=mode, u_rl_max=u_rl_max)
-    res = run_squat(ctrl, plant, system=system, start=start, duration=duration)
+    episode = SquatEpisode(system, plant)
+    ctrl = CompensatedController(
+        nominal, model, mode=mode, u_rl_max=u_rl_max, observation=lambda x: episode_observation(episode, x)
+    )
+    res = run_squat(ctrl, episode=episode, start=start, duration=duration, temperature=temperature)
     out = {**res.summary(), "result": res}
     if rmse:
         ref = run_squat(squat_nmpc(system=system), "ideal", system=system, start=start, duration=duration)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -37,8 +37,11 @@ from .tasks import LEO_SQUAT, LeoSquatTask
 
 __all__ = [
     "SQUAT_PLANTS",
+    "SQUAT_VARIANTS",
+    "MotorHeating",
     "squat_system",
     "squat_plant",
+    "squat_heating",
     "squat_functions",
     "squat_ocp",
     "squat_nmpc",
@@ -90,13 +93,109 @@ def _default_squat_system() -> System:
     return models.get_system("leo_squat", arm="pd")
 
 
+#: Plant variants that ``+`` adds to a base plant (``"coulomb+springs+delay"``): the hip
+#: springs of App. B.2, the control delay of Ch. 4.5.1 and motor heating (:class:`MotorHeating`).
+SQUAT_VARIANTS = ("springs", "delay", "thermal")
+#: App. B.2: torsion springs ``-K_hip (phi_hip - phi_hip_bar)`` in the hips, K_hip = 3.50 N m/rad,
+#: unloaded at the hip angle of the upper setpoint (thesis 1.03 rad; ours at rest 0.996 rad).
+HIP_SPRING = 3.5
+#: Ch. 4.5.1: measurement, computation and actuation delay 13.0 +- 1.7 ms.
+CONTROL_DELAY = 0.013
+
+
+@dataclass(frozen=True)
+class MotorHeating:
+    """Leg-motor temperatures and a Coulomb friction that grows with them.
+
+    The thesis names the effect (on the real Leo the gearbox friction depends on the motor
+    temperature, and NMPC fails at 38 degC, Ch. 4.5.1 and 4.6) but gives no model: this first-
+    order one and every number in it are assumptions, of the order of small DC motors' data
+    sheets. Each leg joint's motors (alike in both legs) heat by their copper losses
+    ``P = i^2 R``, ``i = (U - K_tau K_G phid) / R`` and cool to ambient through one thermal
+    resistance, ``C dT/dt = P - (T - T_amb) / R_th`` (solved exactly over a sample, ``P`` held);
+    the joint's Coulomb amplitude is ``c (1 + alpha (T - t_ref))`` (not below 0), rounded to
+    1e-3 N m (the plant's right-hand side is cached per friction value).
+
+    Parameters
+    ----------
+    t_ambient : float
+        Ambient temperature (degC).
+    t_start : float, optional
+        Motor temperature at the first reset (default ``t_ambient``); later resets keep it.
+    r_th : float
+        Winding-to-ambient thermal resistance (K/W).
+    tau_th : float
+        Thermal time constant ``R_th C`` (s).
+    alpha : float
+        Relative friction change per kelvin.
+    t_ref : float
+        Temperature at which the friction is the plant's nominal one.
+    """
+
+    t_ambient: float = 25.0
+    t_start: float | None = None
+    r_th: float = 15.0
+    tau_th: float = 300.0
+    alpha: float = 0.01
+    t_ref: float = 25.0
+
+    def __post_init__(self) -> None:
+        for name in ("t_ambient", "r_th", "tau_th", "alpha", "t_ref"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"MotorHeating.{name} must be finite")
+        if self.r_th <= 0 or self.tau_th <= 0:
+            raise ValueError(f"r_th and tau_th must be positive, got {self.r_th}, {self.tau_th}")
+
+    def friction(self, base, temperature) -> np.ndarray:
+        """Coulomb amplitudes at ``temperature`` from the nominal ``base`` ones."""
+        c = np.asarray(base, float) * np.maximum(0.0, 1.0 + self.alpha * (np.asarray(temperature) - self.t_ref))
+        return np.round(c, 3)
+
+    def update(self, temperature, power, dt: float) -> np.ndarray:
+        """Temperatures after ``dt`` with the copper losses ``power`` (W per motor) held."""
+        t_eq = self.t_ambient + np.asarray(power, float) * self.r_th
+        return t_eq + (np.asarray(temperature, float) - t_eq) * np.exp(-dt / self.tau_th)
+
+
+def _parse_plant(plant: str) -> tuple[str, tuple[str, ...]]:
+    if not isinstance(plant, str):
+        raise ValueError(f"a squat plant is a name such as 'coulomb+springs' or PlantOptions, got {plant!r}")
+    base, *mods = plant.split("+")
+    if base not in SQUAT_PLANTS:
+        raise ValueError(f"unknown squat plant {plant!r}; choose one of {sorted(SQUAT_PLANTS)} or pass PlantOptions")
+    bad = [m for m in mods if m not in SQUAT_VARIANTS]
+    if bad:
+        raise ValueError(f"unknown plant variant(s) {bad} in {plant!r}; variants are {SQUAT_VARIANTS}")
+    if "thermal" in mods and base == "ideal":
+        raise ValueError("'thermal' makes the Coulomb friction depend on temperature: use 'coulomb+thermal'")
+    return base, tuple(mods)
+
+
+@functools.cache
+def _upper_hip_angle() -> float:
+    return float(rest_pose(max(LEO_SQUAT.setpoints))[0][2])
+
+
 def squat_plant(plant: str | PlantOptions) -> PlantOptions:
-    """:class:`~models.plant.PlantOptions` of a named plant (:data:`SQUAT_PLANTS`) or the options given."""
+    """:class:`~models.plant.PlantOptions` of a named plant (:data:`SQUAT_PLANTS`, with
+    ``+``-joined :data:`SQUAT_VARIANTS`, e.g. ``"coulomb+springs+delay"``) or the options given.
+    ``"thermal"`` is not in the options (see :func:`squat_heating`)."""
     if isinstance(plant, PlantOptions):
         return plant
-    if plant not in SQUAT_PLANTS:
-        raise ValueError(f"unknown squat plant {plant!r}; choose one of {sorted(SQUAT_PLANTS)} or pass PlantOptions")
-    return SQUAT_PLANTS[plant]
+    base, mods = _parse_plant(plant)
+    opts = SQUAT_PLANTS[base]
+    if "springs" in mods:
+        opts = replace(opts, spring=(("hip", HIP_SPRING, _upper_hip_angle()),))
+    if "delay" in mods:
+        opts = replace(opts, delay=CONTROL_DELAY)
+    return opts
+
+
+def squat_heating(plant: str | PlantOptions) -> MotorHeating | None:
+    """The motor heating of a named plant with ``"thermal"`` (default :class:`MotorHeating`), else None."""
+    if isinstance(plant, PlantOptions):
+        return None
+    return MotorHeating() if "thermal" in _parse_plant(plant)[1] else None
 
 
 def squat_functions(system: System, task: LeoSquatTask = LEO_SQUAT) -> dict[str, ca.Function]:
@@ -378,27 +477,54 @@ class SquatEpisode:
     ----------
     system : System
         The plant's rigid-body model (:func:`squat_system`).
-    plant : {"ideal", "coulomb"} or PlantOptions
+    plant : str or PlantOptions
+        ``"ideal"``, ``"coulomb"``, optionally with ``+springs``, ``+delay``, ``+thermal``.
     task : LeoSquatTask
+    heating : MotorHeating, optional
+        Motor temperatures and temperature-dependent friction (default: the plant name's).
+        ``temperature`` holds the ankle, knee and hip motors' (degC); they persist over resets.
     """
 
-    def __init__(self, system: System, plant: str | PlantOptions = "ideal", task: LeoSquatTask = LEO_SQUAT) -> None:
+    def __init__(
+        self,
+        system: System,
+        plant: str | PlantOptions = "ideal",
+        task: LeoSquatTask = LEO_SQUAT,
+        heating: MotorHeating | None = None,
+    ) -> None:
         self.system, self.task = system, task
         self.options = squat_plant(plant)
         self.plant = plant
+        self.heating = heating if heating is not None else squat_heating(plant)
         self.fn = squat_functions(system, task)
         self._q_lo, self._q_hi = system.x_min[: system.nq], system.x_max[: system.nq]
         self.x = None
+        self.temperature = None
+        if self.heating is not None:
+            names = system.joint_names
+            self._c_nominal = self.options.joint_vector(self.options.coulomb, names, "coulomb")
+            par = system.params
+            self._k_motor = par.k_tau * par.k_gear
+            self._resistance = par.resistance
+            t0 = self.heating.t_ambient if self.heating.t_start is None else self.heating.t_start
+            self.temperature = np.full(3, float(t0))
 
     @property
     def augmented(self) -> np.ndarray:
         """``[q, v, h_bar]``: what the controller sees."""
         return np.concatenate([self.x, [self.h_bar]])
 
-    def reset(self, start: str) -> np.ndarray:
-        """Rest at the ``"lower"`` or ``"upper"`` setpoint, aiming at the other; returns the augmented state."""
+    def reset(self, start: str, temperature: float | None = None) -> np.ndarray:
+        """Rest at the ``"lower"`` or ``"upper"`` setpoint, aiming at the other; returns the
+        augmented state. ``temperature`` (degC) sets the motors' (with heating; else kept)."""
         if start not in ("lower", "upper"):
             raise ValueError(f"start must be 'lower' or 'upper', got {start!r}")
+        if temperature is not None:
+            if self.heating is None:
+                raise ValueError("temperature given but the plant has no motor heating (use '...+thermal')")
+            if not np.isfinite(temperature):
+                raise ValueError(f"temperature must be finite, got {temperature!r}")
+            self.temperature = np.full(3, float(temperature))
         lo, hi = self.task.setpoints
         self.x, _ = rest_pose(lo if start == "lower" else hi, self.system, self.task)
         self.h_bar = hi if start == "lower" else lo
@@ -425,9 +551,18 @@ class SquatEpisode:
         u = self.system.check_control(u)
         task, nq = self.task, self.system.nq
         L = self.stage_cost(self.x, u, self.h_bar)
+        options = self.options
+        if self.heating is not None:
+            c = self._c_nominal.copy()
+            c[:3] = self.heating.friction(c[:3], self.temperature)
+            options = replace(options, coulomb=tuple(zip(self.system.joint_names, c.tolist(), strict=True)))
         x_next = self.system.simulate(
-            self.x, u, task.dt, options=self.options, u_prev=u if self.u_prev is None else self.u_prev
+            self.x, u, task.dt, options=options, u_prev=u if self.u_prev is None else self.u_prev
         )
+        if self.heating is not None:
+            w = 0.5 * (self.x[nq : nq + 3] + x_next[nq : nq + 3])
+            current = (np.asarray(u[:3], float) - self._k_motor * w) / self._resistance
+            self.temperature = self.heating.update(self.temperature, current**2 * self._resistance, task.dt)
         q = x_next[:nq]
         v = self.violations
         s = np.asarray(self.fn["support"](q)).ravel()
@@ -462,6 +597,8 @@ def run_squat(
     seed: int = 0,
     duration: float | None = None,
     progress: bool = False,
+    episode: SquatEpisode | None = None,
+    temperature: float | None = None,
 ) -> SquatResult:
     """Run a squat episode of ``controller`` on a plant.
 
@@ -469,8 +606,9 @@ def run_squat(
     ----------
     controller : Controller
         Sees the augmented state ``[q, v, h_bar]`` (9,) and returns the three leg voltages.
-    plant : {"ideal", "coulomb"} or PlantOptions
-        The simulated plant (:data:`SQUAT_PLANTS`).
+    plant : str or PlantOptions
+        The simulated plant (:data:`SQUAT_PLANTS`, optionally ``+springs``, ``+delay``,
+        ``+thermal``: :func:`squat_plant`).
     task : LeoSquatTask
     system : System, optional
         The plant's rigid-body model (default :func:`squat_system`).
@@ -482,6 +620,11 @@ def run_squat(
         Episode length (default ``task.episode``, 15 s).
     progress : bool
         A tqdm progress bar.
+    episode : SquatEpisode, optional
+        Run in this episode object (its system, plant and task; e.g. to keep its motor
+        temperatures, or for an observation that reads them).
+    temperature : float, optional
+        Motor temperature at the start (degC; plants with ``+thermal``).
 
     Returns
     -------
@@ -490,8 +633,10 @@ def run_squat(
     from tqdm.auto import tqdm
 
     check_controller(controller)
+    if episode is not None:
+        system, plant, task = episode.system, episode.plant, episode.task
     system = system or squat_system()
-    episode = SquatEpisode(system, plant, task)
+    episode = episode or SquatEpisode(system, plant, task)
     rng = np.random.default_rng(seed)
     lo, hi = task.setpoints
     if start is None:
@@ -500,7 +645,7 @@ def run_squat(
     n = int(round(duration / task.dt))
     if n < 1:
         raise ValueError(f"duration {duration} s is shorter than one sample ({task.dt} s)")
-    xa = episode.reset(start)
+    xa = episode.reset(start, temperature)
     nx, nu = system.nx, system.nu
     xs = np.empty((n + 1, nx))
     us = np.empty((n, nu))
@@ -557,6 +702,7 @@ def run_squat(
             "seed": seed,
             "controller": type(controller).__name__,
             "duration": duration,
+            "motor_temperature": None if episode.temperature is None else episode.temperature.tolist(),
             "wall_s": time.perf_counter() - t0,
             "task": task_d,
         },

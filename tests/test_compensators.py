@@ -218,3 +218,14 @@ def test_cli_squat_trains_a_compensator_once_and_reports_the_issue_keys(tmp_path
     assert again["squats"] == out["squats"] and again["L_low"] == out["L_low"]
     assert main(["squat", "--controller", "nmpc", "--train-steps", "10"]) == 2
     assert "are for cal, mpml and rl" in capsys.readouterr().err
+
+
+def test_heating_plant_puts_the_knee_temperature_into_the_rl_state():
+    env = LeoSquatCompensationEnv(mode="mpml", plant="coulomb+thermal", seed=0)
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(options={"start": "lower", "temperature": 45.0})
+    assert obs.shape == (10,) and obs[-1] == pytest.approx((45.0 - 25.0) / 20.0)
+    for _ in range(3):
+        obs, *_, info = env.step(np.zeros(3))
+    assert obs[-1] == pytest.approx((info["temperature"][1] - 25.0) / 20.0, rel=1e-6)
+    assert LeoSquatCompensationEnv(mode="mpml", plant="coulomb").observation_space.shape == (9,)

@@ -85,6 +85,78 @@ def test_task_and_plant_input_is_checked(leo_pd):
         squat_nmpc("lqr")
 
 
+def test_plant_variants_hip_springs_delay_and_names(leo_pd):
+    """``+springs`` is App. B.2's K_hip = 3.5 N m/rad unloaded at the upper setpoint's hip angle:
+    from the upper rest pose the robot stays put as on the plain plant; from the lower one the
+    spring pulls the hip back, by the acceleration M^-1 tau_spring that Pinocchio gives."""
+    from models.plant import PlantOptions
+    from ocp.squat import CONTROL_DELAY, HIP_SPRING, squat_plant
+
+    opts = squat_plant("coulomb+springs+delay")
+    hip_up = rest_pose(0.35, leo_pd)[0][2]
+    assert opts.spring == (("hip", HIP_SPRING, hip_up),) and opts.delay == CONTROL_DELAY == 0.013
+    assert opts.coulomb == (("*", 0.2),)
+    plain_rhs, sprung_rhs = leo_pd.plant_rhs(PlantOptions()), leo_pd.plant_rhs(squat_plant("ideal+springs"))
+    for h, loaded in ((0.35, False), (0.28, True)):
+        x, u = rest_pose(h, leo_pd)
+        extra = np.asarray(sprung_rhs(x, u, leo_pd.p0)) - np.asarray(plain_rhs(x, u, leo_pd.p0))
+        tau = np.zeros(4)
+        tau[2] = -HIP_SPRING * (x[2] - hip_up)
+        M = pin.crba(leo_pd.pin_model, leo_pd.pin_model.createData(), x[:4])
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_allclose(extra[4:], np.linalg.solve(M, tau), rtol=1e-9, atol=1e-12)
+        assert np.any(np.abs(extra) > 1e-3) == loaded
+    for bad, msg in (("coulomb+ice", "unknown plant variant"), ("ideal+thermal", "coulomb\\+thermal")):
+        with pytest.raises(ValueError, match=msg):
+            squat_plant(bad)
+
+
+def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(leo_pd):
+    """``+thermal``: held still at the upper setpoint (rest voltage U, no back-EMF) each leg motor
+    tends to T_amb + R_th U^2 / R with the time constant tau_th (closed form of the first-order
+    model); the friction then acts as a plain Coulomb plant with c (1 + alpha (T - t_ref))."""
+    from dataclasses import replace
+
+    from models.plant import PlantOptions
+    from ocp.squat import MotorHeating, SquatEpisode
+
+    assert SquatEpisode(leo_pd, "coulomb+thermal").heating == MotorHeating()
+    heat = MotorHeating(tau_th=1.0)  # fast, so that 3 s show the exponential approach
+    # on a frictionless plant the rest pose is held exactly (with the smoothed Coulomb friction
+    # the fixed-step integration chatters at ~0.01 rad/s near rest)
+    ep = SquatEpisode(leo_pd, PlantOptions(), heating=heat)
+    assert np.all(ep.temperature == heat.t_ambient)
+    x, u = rest_pose(0.35, leo_pd)
+    ep.reset("upper")
+    ep.x = x.copy()
+    n = 90  # 3 s
+    for _ in range(n):
+        ep.step(u)  # held at rest: the copper losses of the stall current only
+    t = n * LEO_SQUAT.dt
+    t_eq = heat.t_ambient + heat.r_th * u**2 / R
+    expected = t_eq + (heat.t_ambient - t_eq) * np.exp(-t / heat.tau_th)
+    np.testing.assert_allclose(ep.temperature, expected, rtol=1e-9)
+    np.testing.assert_allclose(ep.x, x, atol=1e-9)
+    assert np.all(ep.temperature - heat.t_ambient > 0.9 * (t_eq - heat.t_ambient))
+    assert np.all(ep.temperature > heat.t_ambient)
+    # at 75 degC the leg joints' friction is 0.2 * 1.5 = 0.3 N m: the same step as a plain plant
+    ep = SquatEpisode(leo_pd, "coulomb+thermal", heating=heat)
+    ep.reset("lower", temperature=75.0)
+    x0 = ep.x.copy()
+    out = ep.step(np.array([1.0, -2.0, 0.5]))
+    plain = PlantOptions(coulomb={"ankle": 0.3, "knee": 0.3, "hip": 0.3, "shoulder": 0.2})
+    ref = leo_pd.simulate(x0, np.array([1.0, -2.0, 0.5]), LEO_SQUAT.dt, options=plain)
+    np.testing.assert_allclose(out["x"], ref, atol=1e-12)
+    before = ep.temperature.copy()
+    ep.reset("upper")  # temperatures persist over resets
+    np.testing.assert_array_equal(ep.temperature, before)
+    assert np.all(before > 70.0)
+    with pytest.raises(ValueError, match="no motor heating"):
+        SquatEpisode(leo_pd, "coulomb").reset("upper", temperature=40.0)
+    with pytest.raises(ValueError, match="positive"):
+        replace(heat, tau_th=0.0)
+
+
 def _double_integrator_ocp(x0):
     x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 1)
     ode = ca.Function("ode", [x, u, p], [ca.vertcat(x[1], u)])

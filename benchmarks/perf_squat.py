@@ -73,7 +73,9 @@ def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
     return {"squats": squats, "L_up": L_up, "L_low": L_low, "falls": sum(r["falls"] for r in rows), "ok": ok}
 
 
-def _train(mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict, hyper: dict) -> dict:
+def _train(
+    mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict, hyper: dict, save: str | None
+) -> dict:
     from stable_baselines3.common.callbacks import CallbackList
 
     from learning.callbacks import PeriodicAssessment, SafetyMonitor
@@ -96,13 +98,18 @@ def _train(mode: str, steps: int, every: int, seed: int, sigma: float, ideal: di
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        model = train(cfg, Path(tmp) / "run", callback=CallbackList([monitor, PeriodicAssessment(assess, every)]))
+        run_dir = Path(save) / f"{mode}_gamma{cfg.hyperparams['gamma']:g}_seed{seed}" if save else Path(tmp) / "run"
+        model = train(
+            cfg, run_dir, callback=CallbackList([monitor, PeriodicAssessment(assess, every)]), overwrite=True
+        )
+        (run_dir / "safety.json").write_text(json.dumps({**monitor.summary(), "history": monitor.history}) + "\n")
     wall = time.perf_counter() - t0
     first = next((r["steps"] for r in curve if r["ok"]), None)
     del model
     return {
         "mode": mode,
         "config": cfg.to_dict(),
+        "run_dir": str(run_dir) if save else None,
         "steps_to_criterion": first,
         "criterion": ">= 3 squats, L_up and L_low within 20 % of ideal NMPC's (mean of both starts)",
         "train_steps_per_s": steps / wall,
@@ -120,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sigma", type=float, default=0.05)
     ap.add_argument("--hyper", default="{}", help='JSON overrides of compensator_config, e.g. \'{"gamma": 0.99}\'')
+    ap.add_argument("--save", help="keep the trained runs in this folder (for benchmarks.squat_table)")
     ap.add_argument("--out")
     args = ap.parse_args(argv)
     nmpc = _nmpc_rows()
@@ -128,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         ideal = {"L_up": nmpc["ideal"]["L_up"], "L_low": nmpc["ideal"]["L_low"]}
         hyper = json.loads(args.hyper)
         report["training"] = [
-            _train(m, args.steps, args.every, args.seed, args.sigma, ideal, hyper) for m in args.modes
+            _train(m, args.steps, args.every, args.seed, args.sigma, ideal, hyper, args.save) for m in args.modes
         ]
         report["train_over_env"] = [t["train_steps_per_s"] / report["env_steps_per_s"] for t in report["training"]]
     report["provenance"] = provenance(vars(args))

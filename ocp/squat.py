@@ -68,10 +68,14 @@ THESIS_TABLE_4_1: dict[str, dict[str, float]] = {
 }
 
 #: The plants of Ch. 4.5.1: the idealized model (no friction) and the realistic one with
-#: Coulomb friction ``-0.2 tanh(2000 phid)`` in all joints.
+#: Coulomb friction ``-0.2 tanh(2000 phid)`` in all joints. The friction is stiff near rest
+#: (slope 400 N m s/rad on joint inertias of ~1e-3 kg m^2: eigenvalues of order -1e5 /s), far
+#: outside RK4's stability at the 1 ms substep: RK4 chatters there at ~0.01-0.03 rad/s and lets
+#: the stalled robot creep (the NMPC stalled 1.6-1.9 cm short of a setpoint instead of 2.8-3.1).
+#: So this plant is integrated by Radau (implicit, adaptive; as fast as RK4 when stuck).
 SQUAT_PLANTS: dict[str, PlantOptions] = {
     "ideal": PlantOptions(),
-    "coulomb": PlantOptions(coulomb=0.2, coulomb_k=2000.0),
+    "coulomb": PlantOptions(coulomb=0.2, coulomb_k=2000.0, method="Radau", rtol=1e-6, atol=1e-9),
 }
 
 

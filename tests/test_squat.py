@@ -111,6 +111,28 @@ def test_plant_variants_hip_springs_delay_and_names(leo_pd):
             squat_plant(bad)
 
 
+def test_coulomb_plant_is_integrated_accurately_where_friction_is_stiff(leo_pd):
+    """Near rest ``0.2 tanh(2000 phid)`` is stiff: the plant's integrator must agree with a second
+    stiff solver (LSODA, tighter tolerances) where fixed-step RK4 at 1 ms chatters."""
+    from dataclasses import replace
+
+    from ocp.squat import squat_plant
+
+    x, u = rest_pose(0.30, leo_pd)
+    u = u + np.array([0.1, -0.1, 0.05])  # a small push that friction holds
+    opts = squat_plant("coulomb")
+    ref_opts = replace(opts, method="LSODA", rtol=1e-9, atol=1e-12)
+    rk4 = replace(opts, method="rk4")
+    xs, xr, xk = x.copy(), x.copy(), x.copy()
+    for _ in range(15):  # 0.5 s
+        xs = leo_pd.simulate(xs, u, LEO_SQUAT.dt, options=opts)
+        xr = leo_pd.simulate(xr, u, LEO_SQUAT.dt, options=ref_opts)
+        xk = leo_pd.simulate(xk, u, LEO_SQUAT.dt, options=rk4)
+    np.testing.assert_allclose(xs, xr, atol=1e-5)
+    assert np.abs(xr[4:7]).max() < 1e-3  # held by friction: the rates stay below 1 mrad/s
+    assert np.abs(xk[4:7] - xr[4:7]).max() > 1e-3  # RK4 does not hold it
+
+
 def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(leo_pd):
     """``+thermal``: held still at the upper setpoint (rest voltage U, no back-EMF) each leg motor
     tends to T_amb + R_th U^2 / R with the time constant tau_th (closed form of the first-order
@@ -118,7 +140,7 @@ def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(le
     from dataclasses import replace
 
     from models.plant import PlantOptions
-    from ocp.squat import MotorHeating, SquatEpisode
+    from ocp.squat import MotorHeating, SquatEpisode, squat_plant
 
     assert SquatEpisode(leo_pd, "coulomb+thermal").heating == MotorHeating()
     heat = MotorHeating(tau_th=1.0)  # fast, so that 3 s show the exponential approach
@@ -144,7 +166,7 @@ def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(le
     ep.reset("lower", temperature=75.0)
     x0 = ep.x.copy()
     out = ep.step(np.array([1.0, -2.0, 0.5]))
-    plain = PlantOptions(coulomb={"ankle": 0.3, "knee": 0.3, "hip": 0.3, "shoulder": 0.2})
+    plain = replace(squat_plant("coulomb"), coulomb={"ankle": 0.3, "knee": 0.3, "hip": 0.3, "shoulder": 0.2})
     ref = leo_pd.simulate(x0, np.array([1.0, -2.0, 0.5]), LEO_SQUAT.dt, options=plain)
     np.testing.assert_allclose(out["x"], ref, atol=1e-12)
     before = ep.temperature.copy()

@@ -238,14 +238,16 @@ class KeepBestPolicy(BaseCallback):
 
 class SafetyMonitor(BaseCallback):
     """Counts the safety events of training as the learner experiences them (thesis Fig. 4.4):
-    falls (``info["fell"]``), steps with a constraint violation (``info["violated"]``) and
-    episodes, from the environment's step infos. ``history`` holds ``(steps, falls,
-    violations)`` at every episode end, for cumulative curves."""
+    falls (``info["fell"]``), steps with a constraint violation (``info["violated"]``),
+    steps whose nominal controller reported a failure (``info["nominal_success"] is False``; it
+    then applied its shifted previous plan) and episodes, from the environment's step infos.
+    ``history`` holds ``(steps, falls, violations)`` at every episode end, for cumulative curves."""
 
     def __init__(self) -> None:
         super().__init__()
         self.falls = 0
         self.violations = 0
+        self.nominal_failures = 0
         self.episodes = 0
         self.history: list[tuple[int, int, int]] = []
 
@@ -255,16 +257,18 @@ class SafetyMonitor(BaseCallback):
         for info, done in zip(infos, dones, strict=False):
             self.falls += int(bool(info.get("fell", False)))
             self.violations += int(bool(info.get("violated", False)))
+            self.nominal_failures += int(info.get("nominal_success", True) is False)
             if done:
                 self.episodes += 1
                 self.history.append((int(self.num_timesteps), self.falls, self.violations))
         return True
 
     def summary(self) -> dict:
-        """Totals so far: falls, violating steps, episodes, steps."""
+        """Totals so far: falls, violating steps, nominal-controller failures, episodes, steps."""
         return {
             "falls": self.falls,
             "violations": self.violations,
+            "nominal_failures": self.nominal_failures,
             "episodes": self.episodes,
             "steps": int(self.num_timesteps),
         }

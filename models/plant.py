@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = ["PlantOptions"]
 
-_METHODS = ("rk4", "RK45", "DOP853", "LSODA", "BDF", "Radau")
+_METHODS = ("rk4", "implicit-friction", "RK45", "DOP853", "LSODA", "BDF", "Radau")
 
 
 def _as_items(value, kind: str) -> tuple:
@@ -50,8 +50,11 @@ class PlantOptions:
     delay : float
         Control delay in seconds: the previous control acts for ``delay`` s of each step.
     method : str
-        ``"rk4"`` (fixed step, ``substeps`` per call) or a ``scipy.integrate.solve_ivp`` method
-        (``"RK45"``, ``"LSODA"``, ``"BDF"``, ``"Radau"``...) with ``rtol``/``atol``.
+        ``"rk4"`` (fixed step, ``substeps`` per call); ``"implicit-friction"`` (fixed step,
+        semi-implicit Euler with the Coulomb friction linearly implicit: stable where the
+        smoothed friction ``tanh(coulomb_k qd)`` is stiff, i.e. near rest, which RK4 is not);
+        or a ``scipy.integrate.solve_ivp`` method (``"RK45"``, ``"LSODA"``, ``"BDF"``,
+        ``"Radau"``...) with ``rtol``/``atol``.
     substeps : int or None
         RK4 substeps per ``simulate`` call; ``None`` uses the system's default.
     rtol, atol : float

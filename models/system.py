@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import casadi as ca
@@ -323,9 +323,47 @@ class System:
             raise FloatingPointError(f"{self.name}: plant state became non-finite: {x}")
         return x
 
+    def _implicit_friction_steps(self, x, u, p, T: float, options: PlantOptions) -> np.ndarray:
+        """Semi-implicit Euler steps with the Coulomb friction linearly implicit.
+
+        Per step ``h``: ``(M + h D) dv = h (tau - nle(q, v) - c tanh(k v))``, ``D = diag(c k
+        sech^2(k v))`` (the friction's slope, up to 400 N m s/rad), ``v' = v + dv``,
+        ``q' = q + h v'``. The other forces (actuators, viscous friction, springs) are explicit.
+        """
+        key = ("implicit-friction", options)
+        parts = self.extras.get(key)
+        if parts is None:
+            model, data = self._plant_model(options)
+            no_coulomb = replace(options, coulomb=0.0)
+            c = options.joint_vector(options.coulomb, self.joint_names, "coulomb") if options.coulomb else None
+            parts = (model, data, self._plant_force(no_coulomb), c, float(options.coulomb_k))
+            self.extras[key] = parts
+        model, data, force, c, k = parts
+        n = options.substeps or max(1, int(np.ceil(T / self.substep - 1e-9)))
+        h = T / n
+        nq = self.nq
+        q, v = np.array(x[:nq], float), np.array(x[nq:], float)
+        act = self.actuation
+        for _ in range(n):
+            tau = np.asarray(act(q, v, u, p, np.array), dtype=float).reshape(-1)
+            if force is not None:
+                tau = tau + force(q, v)
+            M = pin.crba(model, data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            rhs = tau - pin.nonLinearEffects(model, data, q, v)
+            if c is not None:
+                t = np.tanh(k * v)
+                rhs = rhs - c * t
+                M = M + np.diag(h * c * k * (1.0 - t * t))
+            v = v + np.linalg.solve(M, h * rhs)
+            q = q + h * v
+        return np.concatenate([q, v])
+
     def _integrate(self, rhs, x, u, p, T: float, options: PlantOptions) -> np.ndarray:
         if T <= 0:
             return x
+        if options.method == "implicit-friction":
+            return self._implicit_friction_steps(x, u, p, T, options)
         if options.method == "rk4":
             n = options.substeps or max(1, int(np.ceil(T / self.substep - 1e-9)))
             return rk4_steps(rhs, x, u, p, T / n, n)

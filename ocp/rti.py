@@ -50,8 +50,18 @@ class _DenseOSQP:
         self._s = None
 
     def solve(self, H, g, C, l, u, z0=None, y0=None):
+        """Solve; OSQP's own errors (e.g. data it finds non-convex) are returned as a failed solve
+        (NaN solution, status ``osqp_error:<code>``) for the caller's fallback, not raised."""
         import osqp
 
+        try:
+            return self._solve(osqp, H, g, C, l, u, z0, y0)
+        except osqp.interface.OSQPException as exc:
+            self._s = None
+            code = exc.args[0] if exc.args else "?"
+            return np.full(self.n, np.nan), np.full(self.m, np.nan), False, f"osqp_error:{code}", 0
+
+    def _solve(self, osqp, H, g, C, l, u, z0, y0):
         P = sp.csc_matrix(np.triu(H))
         A = sp.csc_matrix(C)
         l, u = np.clip(l, -1e30, 1e30), np.clip(u, -1e30, 1e30)
@@ -74,7 +84,7 @@ class _DenseOSQP:
             self._s.update(q=g, l=l, u=u, Px=P.data, Ax=A.data)
         else:
             self._s = None
-            return self.solve(H, g, C, l, u, z0, y0)
+            return self._solve(osqp, H, g, C, l, u, z0, y0)
         if z0 is not None:
             self._s.warm_start(x=z0, y=y0)
         r = self._s.solve(raise_error=False)

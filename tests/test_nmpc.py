@@ -146,3 +146,16 @@ def test_lqr_terminal_cost_is_the_riccati_cost_to_go():
     # and a short-horizon RTI with it still balances from a tilt
     out = simulate_closed_loop(cart, RealTimeIteration(ocp), np.array([0.0, 0.3, 0.0, 0.0]), 3.0, 0.05)
     assert np.max(np.abs(out.x[-1])) < 0.05 and out.failures == 0
+
+
+def test_dense_osqp_reports_data_it_refuses_as_a_failed_solve_instead_of_raising():
+    """OSQP raises on a non-convex Hessian (the RTI's condensed GN Hessian can look so when badly
+    conditioned): the RTI's backend returns a failed, NaN solve so the shifted-plan fallback runs."""
+    from ocp.rti import _DenseOSQP
+
+    qp = _DenseOSQP(2, 2)
+    z, y, ok, status, _ = qp.solve(np.diag([1.0, -1.0]), np.zeros(2), np.eye(2), -np.ones(2), np.ones(2))
+    assert not ok and status.startswith("osqp_error") and np.all(np.isnan(z))
+    z, _, ok, status, _ = qp.solve(np.eye(2), np.ones(2), np.eye(2), -np.ones(2), np.ones(2))  # recovers
+    assert ok and status == "solved"
+    np.testing.assert_allclose(z, [-1.0, -1.0], atol=1e-5)

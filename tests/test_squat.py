@@ -128,9 +128,17 @@ def test_coulomb_plant_is_integrated_accurately_where_friction_is_stiff(leo_pd):
         xs = leo_pd.simulate(xs, u, LEO_SQUAT.dt, options=opts)
         xr = leo_pd.simulate(xr, u, LEO_SQUAT.dt, options=ref_opts)
         xk = leo_pd.simulate(xk, u, LEO_SQUAT.dt, options=rk4)
-    np.testing.assert_allclose(xs, xr, atol=1e-5)
+    np.testing.assert_allclose(xs, xr, atol=1e-6)
     assert np.abs(xr[4:7]).max() < 1e-3  # held by friction: the rates stay below 1 mrad/s
     assert np.abs(xk[4:7] - xr[4:7]).max() > 1e-3  # RK4 does not hold it
+    # in motion (a push friction does not hold) the first-order scheme stays within 1e-3 rad
+    u2 = u + np.array([1.4, -1.9, 0.95])
+    xs, xr = x.copy(), x.copy()
+    for _ in range(15):
+        xs = leo_pd.simulate(xs, u2, LEO_SQUAT.dt, options=opts)
+        xr = leo_pd.simulate(xr, u2, LEO_SQUAT.dt, options=ref_opts)
+    assert np.abs(xr[:3] - x[:3]).max() > 0.05  # it did move
+    np.testing.assert_allclose(xs[:4], xr[:4], atol=1e-3)
 
 
 def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(leo_pd):

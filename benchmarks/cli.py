@@ -283,9 +283,13 @@ def _cmd_squat(args: argparse.Namespace) -> int:
 def _cmd_squat_safety(args: argparse.Namespace) -> int:
     from learning.squat_safety import safety_sweep
 
+    try:
+        u_rl_max = None if args.u_rl_max == "default" else _finite_float(args.u_rl_max)
+    except argparse.ArgumentTypeError as exc:
+        raise ValueError(f"--u-rl-max must be a number of volts or 'default': {exc}") from None
     res = safety_sweep(
         args.out, modes=args.modes, sigmas=args.sigmas, steps=args.steps, seeds=range(args.seeds),
-        plant=args.plant, u_rl_max=args.u_rl_max, workers=args.workers, progress=True,
+        plant=args.plant, u_rl_max=u_rl_max, workers=args.workers, progress=True,
     )
     print(f"wrote {Path(args.out) / 'safety_sweep.json'} and {Path(args.out) / 'safety_sweep.png'}")
     print(f"{'mode':6s} {'sigma':>7s} {'falls':>6s} {'violating steps':>16s}")
@@ -400,7 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_ss.add_argument("--steps", type=int, default=10_000, help="training steps per cell (thesis: 10^6)")
     p_ss.add_argument("--seeds", type=int, default=1, help="seeds 0..K-1 per cell")
     p_ss.add_argument("--plant", default="coulomb", help="as for ocrl squat (e.g. coulomb, coulomb+thermal)")
-    p_ss.add_argument("--u-rl-max", type=_finite_float, default=10.0, help="volts of a full action, every mode")
+    p_ss.add_argument("--u-rl-max", default="10",
+                      help="volts of a full action for every mode, or 'default' for each mode's own "
+                      "(2 V for the compensators, 10 V for plain RL); default 10")
     p_ss.add_argument("--workers", type=int, default=1, help="cells trained side by side")
     p_ss.add_argument("--out", default="results/squat_safety", help="result folder (finished cells are kept)")
     p_ss.set_defaults(func=_cmd_squat_safety)

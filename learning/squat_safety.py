@@ -158,15 +158,20 @@ def plot_safety_sweep(result: dict[str, Any], path: str | Path) -> Path:
     cells = result["cells"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     labels = {"cal": "CAL (NMPC + RL)", "mpml": "MPML (NMPC + RL)", "rl": "plain RL (no NMPC)"}
+    styles = {"cal": "o-", "mpml": "s--", "rl": "^-"}
     for mode in result["config"]["modes"]:
-        sig = sorted({c["sigma"] for c in cells if c["mode"] == mode})
+        mine = [c for c in cells if c["mode"] == mode]
+        sig = sorted({c["sigma"] for c in mine})
+        volts = sorted({c["u_rl_max"] for c in mine})
+        label = f"{labels.get(mode, mode)}, action 1 = {'/'.join(f'{v:g}' for v in volts)} V"
         for ax, key in zip(axes, ("falls", "violations"), strict=True):
-            y = [np.mean([c.get(key) or 0 for c in cells if c["mode"] == mode and c["sigma"] == s]) for s in sig]
-            ax.plot(sig, y, "o-", label=labels.get(mode, mode))
+            y = [np.mean([c.get(key) or 0 for c in mine if c["sigma"] == s]) for s in sig]
+            ax.plot(sig, y, styles.get(mode, "o-"), label=label, markerfacecolor="none" if mode == "mpml" else None)
     steps = result["config"]["steps"]
     for ax, title in zip(axes, ("falls", "steps with a constraint violated"), strict=True):
         ax.set_xscale("log")
         ax.set_yscale("symlog", linthresh=1)
+        ax.set_ylim(bottom=-0.3)
         ax.set_xlabel(r"exploration $\sigma$ (action units)")
         ax.set_title(f"{title} in {steps} training steps", fontsize=10)
         ax.grid(alpha=0.3)

@@ -76,13 +76,11 @@ def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
 def _train(
     mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict, hyper: dict, save: str | None
 ) -> dict:
-    from stable_baselines3.common.callbacks import CallbackList
-
     from learning.callbacks import PeriodicAssessment, SafetyMonitor
-    from learning.sb3 import train
-    from learning.squat_rl import compensator_config
+    from learning.squat_rl import compensator_config, train_compensator
 
-    cfg = compensator_config(mode=mode, steps=steps, seed=seed, sigma=sigma, **hyper)
+    kwargs = {"mode": mode, "steps": steps, "seed": seed, "sigma": sigma, **hyper}
+    cfg = compensator_config(**kwargs)
     u_rl_max = cfg.env_kwargs["u_rl_max"]
     curve = []
     monitor = SafetyMonitor()
@@ -99,10 +97,9 @@ def _train(
 
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(save) / f"{mode}_gamma{cfg.hyperparams['gamma']:g}_seed{seed}" if save else Path(tmp) / "run"
-        model = train(
-            cfg, run_dir, callback=CallbackList([monitor, PeriodicAssessment(assess, every)]), overwrite=True
-        )
-        (run_dir / "safety.json").write_text(json.dumps({**monitor.summary(), "history": monitor.history}) + "\n")
+        model = train_compensator(
+            run_dir, callback=PeriodicAssessment(assess, every), monitor=monitor, overwrite=True, **kwargs
+        )["model"]
     wall = time.perf_counter() - t0
     first = next((r["steps"] for r in curve if r["ok"]), None)
     del model

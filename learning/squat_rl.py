@@ -99,23 +99,31 @@ def compensator_config(
     )
 
 
-def train_compensator(out: str | Path, progress: bool = False, callback=None, **kwargs) -> dict[str, Any]:
+def train_compensator(
+    out: str | Path,
+    progress: bool = False,
+    callback=None,
+    monitor=None,
+    overwrite: bool = False,
+    **kwargs,
+) -> dict[str, Any]:
     """Train :func:`compensator_config` (``kwargs``) into ``out`` (cached like :func:`learning.sb3.train`).
 
     The falls and constraint violations met while learning (:class:`learning.callbacks.SafetyMonitor`,
     the thesis's Fig. 4.4 counts) are written to ``out/safety.json`` and returned with the model:
     ``{"model", "config", "safety", "cached"}`` (``safety`` is ``None`` for a cached run trained
-    without this function).
+    without this function). ``monitor`` is the :class:`~learning.callbacks.SafetyMonitor` to count
+    with (e.g. one a periodic assessment reads while training); ``overwrite`` retrains a finished run.
     """
     from .callbacks import SafetyMonitor
     from .sb3 import _write_json
 
     out = Path(out)
     cfg = compensator_config(**kwargs)
-    cached = (out / "run.json").exists()
-    monitor = SafetyMonitor()
+    cached = (out / "run.json").exists() and not overwrite
+    monitor = monitor if monitor is not None else SafetyMonitor()
     extra = list(callback) if isinstance(callback, (list, tuple)) else [] if callback is None else [callback]
-    model = train(cfg, out, progress=progress, callback=[monitor, *extra])
+    model = train(cfg, out, progress=progress, callback=[monitor, *extra], overwrite=overwrite)
     safety_file = out / "safety.json"
     if not cached:
         _write_json(safety_file, {**monitor.summary(), "history": [list(h) for h in monitor.history]})

@@ -71,6 +71,13 @@ class LeoWalkParams:
     q_min, q_max : tuple
         Joint ranges of the actuated joints (hip, knee, ankle per leg, shoulder); the thesis gives
         the squat's for the legs, the shoulder's are ours.
+    locked : tuple of str
+        Joints (of :data:`LEO_WALK_JOINTS`) made immovable by a rotor inertia of
+        ``locked_inertia`` (Pinocchio's ``armature``): Ch. 6's *upper-body* model, whose knees and
+        ankles are locked this way so that state and action spaces stay those of the whole body.
+    locked_inertia : float
+        Armature of the locked joints (kg m^2); 1e5 keeps a locked knee or ankle within 0.01 rad
+        over a 20 s episode at full voltage (measured: 0.006 rad; 1e4: 0.06 rad).
     g : float
     """
 
@@ -81,6 +88,8 @@ class LeoWalkParams:
     torso_mass_scale: float = 1.0
     q_min: tuple[float, ...] = (-0.61, -2.53, -1.57, -0.61, -2.53, -1.57, -np.pi)
     q_max: tuple[float, ...] = (2.53, -0.02, 1.45, 2.53, -0.02, 1.45, np.pi)
+    locked: tuple[str, ...] = ()
+    locked_inertia: float = 1e5
     g: float = 9.81
 
     def __post_init__(self) -> None:
@@ -88,6 +97,11 @@ class LeoWalkParams:
             raise ValueError(f"torso_mass_scale must be > 0, got {self.torso_mass_scale!r}")
         if not (np.isfinite(self.viscous) and self.viscous >= 0):
             raise ValueError(f"viscous must be >= 0, got {self.viscous!r}")
+        unknown = set(self.locked) - set(LEO_WALK_JOINTS)
+        if unknown:
+            raise ValueError(f"cannot lock unknown joints {sorted(unknown)}; the joints are {LEO_WALK_JOINTS}")
+        if not (np.isfinite(self.locked_inertia) and self.locked_inertia > 0):
+            raise ValueError(f"locked_inertia must be > 0, got {self.locked_inertia!r}")
         if len(self.q_min) != 7 or len(self.q_max) != 7:
             raise ValueError("q_min and q_max need 7 entries (hip, knee, ankle per leg, shoulder)")
 
@@ -178,11 +192,13 @@ def build_leo_walk(**kwargs) -> System:
     bodies). The contact forces are added by :class:`LeoWalkSimulator`.
     """
     par = LeoWalkParams(**kwargs)
-    if replace(par, motors=True, viscous=0.0, u_max=10.8, g=9.81) == LeoWalkParams():
+    if replace(par, motors=True, viscous=0.0, u_max=10.8, g=9.81, locked=(), locked_inertia=1e5) == LeoWalkParams():
         model = pin.buildModelFromUrdf(str(WALK_URDF_PATH))
     else:
         model = pin.buildModelFromXML(leo_walk_urdf(par))
     model.name = "leo_walk"
+    for name in par.locked:
+        model.armature[model.joints[model.getJointId(name)].idx_v] = par.locked_inertia
     model.gravity = pin.Motion(np.array([0, 0, -par.g]), np.zeros(3))
     names = list(model.names)[1:]
     if tuple(names) != _BASE + LEO_WALK_JOINTS:

@@ -98,6 +98,9 @@ class SymbolicRigidBody:
         self._placements = [(np.array(M.rotation), np.array(M.translation)) for M in model.jointPlacements]
         self._inertias = [(float(I.mass), np.array(I.lever), np.array(I.inertia)) for I in model.inertias]
         self.gravity = np.array(model.gravity.linear)
+        #: Rotor inertia reflected to each joint (``model.armature``), added to the mass matrix's
+        #: diagonal exactly as Pinocchio's ``rnea``, ``crba`` and ``aba`` do.
+        self.armature = np.array(model.armature, float)
 
     # ------------------------------------------------------------------ spatial algebra
     def _joint_transform(self, i: int, q):
@@ -224,6 +227,8 @@ class SymbolicRigidBody:
             Sv, Sw = self._S(i)
             fi, ni = frc[i]
             tau[j.idx_v] = ca.dot(Sv, fi) + ca.dot(Sw, ni)
+            if self.armature[j.idx_v]:
+                tau[j.idx_v] = tau[j.idx_v] + self.armature[j.idx_v] * a[j.idx_v]
             par = self.parents[i]
             if par > 0:
                 fp, np_ = self._act_force(*X[i], fi, ni)
@@ -249,7 +254,7 @@ class SymbolicRigidBody:
             Si = ca.vertcat(*self._S(i))
             F = ca.mtimes(Ic[i], Si)
             ii = self.joints[i].idx_v
-            M[ii][ii] = ca.dot(Si, F)
+            M[ii][ii] = ca.dot(Si, F) + self.armature[ii]
             k = i
             while self.parents[k] > 0:
                 F = ca.mtimes(Xinv[k].T, F)
@@ -277,7 +282,7 @@ class SymbolicRigidBody:
         for i in range(nj - 1, 0, -1):
             j = self.joints[i]
             U[i] = ca.mtimes(IA[i], S[i])
-            D[i] = ca.dot(S[i], U[i])
+            D[i] = ca.dot(S[i], U[i]) + self.armature[j.idx_v]
             u[i] = tau[j.idx_v] - ca.dot(S[i], pA[i])
             par = self.parents[i]
             if par > 0:

@@ -63,3 +63,14 @@ def test_unknown_example_robot_is_named():
     assert "double_pendulum" in list_example_robots()
     with pytest.raises(ValueError, match="unknown example-robot-data robot 'nosuchbot'"):
         load_example_robot("nosuchbot")
+
+
+def test_twin_includes_armature_like_pinocchio():
+    """Rotor inertia (``model.armature``, used by the walking Leo's locked joints) enters the
+    twin's RNEA, CRBA and ABA as in Pinocchio's."""
+    from models.leo_walk import build_leo_walk
+
+    s = build_leo_walk(locked=("knee_left", "ankle_right"))
+    assert sorted(np.flatnonzero(s.pin_model.armature)) == [4, 8]
+    errs = twin_errors(s, n_samples=8, seed=2)
+    assert max(errs.values()) < TOL, errs

@@ -25,6 +25,17 @@ Two interfaces:
   N m/rad). The stance leg is the foot in contact; with both feet down, the front one; with none,
   the last. Left and right swap in the mapping whenever the stance leg changes (``info["swapped"]``).
 
+* ``state="ch6"`` (Ch. 6, the authors' curriculum code): observation ``[pitch, hips, knees, ankles]``
+  (left, right), their rates and the hip's forward velocity (15; the velocity makes the walking
+  reward's extra term a function of the observation, so a replay buffer can be re-evaluated),
+  action the 6 leg voltages; the shoulder is P-held at -15 deg.
+
+Ch. 6's tasks (:mod:`learning.curriculum`) use ``start="stand"`` (both feet flat, legs straight,
+torso upright, joint angles perturbed by ``init_noise``: the authors' balancing start) for the
+balancing tasks, ``start="step"`` (the pose above) for walking, the rewards
+:meth:`WalkReward.ch6_balance` / :meth:`WalkReward.ch6_walk` (Table 6.2) and, for upper-body
+balancing, ``locked=("knee_left", "ankle_left", "knee_right", "ankle_right")``.
+
 Actions are in ``[-1, 1]`` times ``u_max`` (10.7 V: the Ch. 2 voltage range, whose 7 grid values
 are :class:`learning.exploration.ActionGrid`'s default). ``info`` carries what the damage monitors
 of :mod:`learning.damage` need: ``torque`` (each motor's mean torque over the step, N m),
@@ -42,9 +53,12 @@ from gymnasium import spaces
 
 from models.leo_walk import LeoWalkParams, LeoWalkSimulator
 
-__all__ = ["LeoWalkEnv", "WalkReward", "WALK_STATES"]
+__all__ = ["LeoWalkEnv", "WalkReward", "WALK_STATES", "WALK_STARTS", "LOWER_BODY"]
 
-WALK_STATES = ("full", "symmetric")
+WALK_STATES = ("full", "symmetric", "ch6")
+WALK_STARTS = ("step", "stand")
+#: The knees and ankles: locked in Ch. 6's upper-body balancing.
+LOWER_BODY = ("knee_left", "ankle_left", "knee_right", "ankle_right")
 # indices into the joint block q[3:10] (and v[3:10])
 _HIP, _KNEE, _ANKLE = {"left": 0, "right": 3}, {"left": 1, "right": 4}, {"left": 2, "right": 5}
 _SHOULDER = 6
@@ -61,8 +75,10 @@ class WalkReward:
     ``forward`` pays per metre the hip moves forward; ``footstep`` per metre the swing ankle's
     lead over the stance ankle grows (continuous over a leg swap, where the lead changes sign);
     ``energy`` per joule of positive electrical work of the motors in ``energy_motors`` (``"all"``
-    or ``"hips_knees"``); ``step`` per control step; ``fall`` once. :meth:`ch2` gives the
-    authors' Ch. 2 code's reward.
+    or ``"hips_knees"``); ``step`` per control step; ``fall`` once; ``effort`` per squared volt
+    of the six leg motors' voltages; ``velocity`` per m/s of the hip's forward velocity at the
+    end of the step. :meth:`ch2` gives the authors' Ch. 2 code's reward, :meth:`ch6_balance` and
+    :meth:`ch6_walk` Table 6.2's.
     """
 
     forward: float = 300.0  # per metre of hip travel
@@ -71,6 +87,8 @@ class WalkReward:
     fall: float = -75.0  # once, when the robot falls
     footstep: float = 0.0  # per metre of swing-ankle lead gained
     energy_motors: str = "all"
+    effort: float = 0.0  # per V^2 of the six leg voltages
+    velocity: float = 0.0  # per m/s of hip forward velocity (end of step)
 
     def __post_init__(self) -> None:
         if self.energy_motors not in ("all", "hips_knees"):
@@ -83,6 +101,17 @@ class WalkReward:
         positive electrical work, -125 on a fall. Unlike hip travel, the lead grows only by
         stepping: diving forward does not pay."""
         return cls(forward=0.0, step=-1.0, energy=-3.0, fall=-125.0, footstep=300.0, energy_motors="hips_knees")
+
+    @classmethod
+    def ch6_balance(cls) -> WalkReward:
+        """Table 6.2's balancing reward ``r_b = -0.014 ||u||^2 - 75 [fall]`` (u in volts)."""
+        return cls(forward=0.0, step=0.0, energy=0.0, fall=-75.0, effort=-0.014)
+
+    @classmethod
+    def ch6_walk(cls) -> WalkReward:
+        """Table 6.2's locomotion reward ``r_l = r_b + 10 sdot - 1.5`` (sdot the hip's forward
+        velocity, m/s)."""
+        return cls(forward=0.0, step=-1.5, energy=0.0, fall=-75.0, effort=-0.014, velocity=10.0)
 
 
 def _other(side: str) -> str:
@@ -106,9 +135,13 @@ class LeoWalkEnv(gym.Env):
         Half-width (rad) of the uniform perturbation of the initial joint angles (5 deg).
     torso_mass_scale, viscous : float
         Perturbed plants of Ch. 5/6 (torso mass x scale; viscous joint friction N m s/rad).
-    reward : WalkReward or {"spec", "ch2"}
-        The reward weights (default ``"spec"``: :class:`WalkReward`'s defaults; ``"ch2"``:
-        :meth:`WalkReward.ch2`).
+    reward : WalkReward or {"spec", "ch2", "ch6_balance", "ch6_walk"}
+        The reward weights (default ``"spec"``: :class:`WalkReward`'s defaults; the names: the
+        :class:`WalkReward` class methods).
+    start : {"step", "stand"}
+        Initial pose: one leg forward (Ch. 2, walking) or standing on both feet (Ch. 6 balancing).
+    locked : tuple of str
+        Joints locked by a large rotor inertia (:class:`models.leo_walk.LeoWalkParams`).
     seed : int, optional
     simulator : LeoWalkSimulator, optional
         Share one compiled simulator between environments (its parameters win).
@@ -132,6 +165,8 @@ class LeoWalkEnv(gym.Env):
         seed: int | None = None,
         simulator: LeoWalkSimulator | None = None,
         correction=None,
+        start: str = "step",
+        locked: tuple[str, ...] = (),
     ) -> None:
         super().__init__()
         self.correction = correction
@@ -141,12 +176,15 @@ class LeoWalkEnv(gym.Env):
             raise ValueError(
                 f"need dt > 0 and episode_seconds >= dt, got dt={dt!r}, episode_seconds={episode_seconds!r}"
             )
+        if start not in WALK_STARTS:
+            raise ValueError(f"start must be one of {WALK_STARTS}, got {start!r}")
+        self.start = start
         if not (np.isfinite(u_max) and 0 < u_max):
             raise ValueError(f"u_max must be > 0 volts, got {u_max!r}")
         if not (np.isfinite(init_noise) and init_noise >= 0):
             raise ValueError(f"init_noise must be >= 0 rad, got {init_noise!r}")
         self.sim = simulator or LeoWalkSimulator(
-            LeoWalkParams(torso_mass_scale=torso_mass_scale, viscous=viscous), dt=dt
+            LeoWalkParams(torso_mass_scale=torso_mass_scale, viscous=viscous, locked=tuple(locked)), dt=dt
         )
         if abs(self.sim.dt - dt) > 1e-12 and simulator is not None:
             raise ValueError(f"the shared simulator's dt {self.sim.dt} differs from dt={dt}")
@@ -157,15 +195,17 @@ class LeoWalkEnv(gym.Env):
         self.init_noise = float(init_noise)
         if reward is None or reward == "spec":
             reward = WalkReward()
-        elif reward == "ch2":
-            reward = WalkReward.ch2()
+        elif isinstance(reward, str) and reward in ("ch2", "ch6_balance", "ch6_walk"):
+            reward = getattr(WalkReward, reward)()
         elif not isinstance(reward, WalkReward):
-            raise ValueError(f"reward must be a WalkReward, 'spec' or 'ch2', got {reward!r}")
+            raise ValueError(
+                f"reward must be a WalkReward, 'spec', 'ch2', 'ch6_balance' or 'ch6_walk', got {reward!r}"
+            )
         self.reward_weights = reward
         self._energy_idx = slice(None) if reward.energy_motors == "all" else [0, 1, 3, 4]
         self._lead = 0.0
-        n_act = 7 if state == "full" else 3
-        n_obs = 19 if state == "full" else 10
+        n_act = {"full": 7, "symmetric": 3, "ch6": 6}[state]
+        n_obs = {"full": 19, "symmetric": 10, "ch6": 15}[state]
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         self.x = self.initial_state(np.zeros(7))
@@ -175,13 +215,16 @@ class LeoWalkEnv(gym.Env):
 
     # ------------------------------------------------------------------ state
     def initial_state(self, perturbation) -> np.ndarray:
-        """The Ch. 2 start pose (module docstring) with ``perturbation`` (7,) added to the joint
-        angles, lowered until the lowest contact point touches the ground, at rest."""
-        pitch = 0.1
-        thigh_r, knee_r = -0.72, -1.27
-        qj = np.array([pitch, -0.02, 0.02, pitch - thigh_r, knee_r, 0.0, _SHOULDER_REF]) + np.asarray(
-            perturbation, float
-        )
+        """The start pose (``start``, module docstring) with ``perturbation`` (7,) added to the
+        joint angles, lowered until the lowest contact point touches the ground, at rest."""
+        if self.start == "stand":
+            pitch = 0.0
+            qj = np.array([0.0, -0.02, 0.02, 0.0, -0.02, 0.02, _SHOULDER_REF])
+        else:
+            pitch = 0.1
+            thigh_r, knee_r = -0.72, -1.27
+            qj = np.array([pitch, -0.02, 0.02, pitch - thigh_r, knee_r, 0.0, _SHOULDER_REF])
+        qj = qj + np.asarray(perturbation, float)
         lo, hi = self.sim.system.x_min[3:10], self.sim.system.x_max[3:10]
         qj = np.clip(qj, lo, hi)
         q = np.concatenate([[0.0, 0.0, pitch], qj])
@@ -208,6 +251,8 @@ class LeoWalkEnv(gym.Env):
         x = self.x
         if self.state == "full":
             return np.concatenate([x[1:10], x[10:20]]).astype(np.float32)
+        if self.state == "ch6":
+            return np.concatenate([x[2:9], x[12:19], x[10:11]]).astype(np.float32)
         st, sw = self.stance, _other(self.stance)
         idx = [2, 3 + _HIP[st], 3 + _HIP[sw], 3 + _KNEE[st], 3 + _KNEE[sw]]
         return np.concatenate([x[idx], x[[10 + i for i in idx]]]).astype(np.float32)
@@ -222,6 +267,9 @@ class LeoWalkEnv(gym.Env):
         if self.state == "full":
             return a
         q = self.x[3:10]
+        if self.state == "ch6":
+            u = np.append(a, _V_PER_NM * 5.0 * (_SHOULDER_REF - q[_SHOULDER]))
+            return np.clip(u, -self.u_max, self.u_max)
         st, sw = self.stance, _other(self.stance)
         u = np.zeros(7)
         u[_HIP[st]], u[_HIP[sw]], u[_KNEE[sw]] = a
@@ -284,6 +332,10 @@ class LeoWalkEnv(gym.Env):
             + w.energy * float(work[self._energy_idx].sum())
             + (w.fall if fell else 0.0)
         )
+        if w.effort:
+            r += w.effort * float(u[:6] @ u[:6])
+        if w.velocity:
+            r += w.velocity * float(x[10])
         lead = 0.0
         if w.footstep:
             lead = self.swing_lead(x)  # in the stance assignment of the step

@@ -300,6 +300,44 @@ def _cmd_squat_safety(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_curriculum(args: argparse.Namespace) -> int:
+    from learning.curriculum.runner import CurriculumConfig
+    from learning.curriculum.study import curriculum_study
+
+    if args.seeds < 1:
+        raise ValueError("--seeds must be >= 1")
+    env_kwargs = {}
+    if args.torso_mass_scale is not None:
+        if args.system != "leo":
+            raise ValueError("--torso-mass-scale applies to --system leo only")
+        env_kwargs["torso_mass_scale"] = args.torso_mass_scale
+    curricula = [c for c in args.curriculum if c != "direct"]
+    base = CurriculumConfig(
+        system=args.system, curriculum=curricula[0] if curricula else "direct", options=args.options,
+        switch=args.switch, total_steps=args.steps, algo=args.algo, rnn_model=args.rnn_model,
+        tim_steps=tuple(args.tim_steps) if args.tim_steps else None, env_kwargs=env_kwargs,
+    )  # fmt: skip
+    variants = [(c, "" if c == "direct" else args.options, "tim" if c == "direct" else args.switch)
+                for c in args.curriculum]  # fmt: skip
+    res = curriculum_study(args.out, base, variants, args.seeds, workers=args.workers, dask=args.dask)
+    out = Path(args.out)
+    print(f"wrote {out / 'curriculum.json'}, {out / 'curriculum.csv'} and {out / 'curriculum.png'}")
+    tgt = res["target_return"]
+    print(f"target return: {'-' if tgt is None else f'{tgt:.1f}'} ({res['target_rule']}; 63 % of direct learning)")
+
+    def fmt(c):
+        if c["mean"] is None:
+            return "-"
+        return f"{c['mean']:.3g}" + ("" if c["ci95"] is None else f" +-{c['ci95']:.2g}")
+
+    print(f"{'group':24s} {'runs':>4s} {'success %':>9s} {'time h':>12s} {'falls to target':>16s} {'p (Welch)':>9s}")
+    for g, e in res["table"].items():
+        p = e.get("vs_direct", {}).get("welch_p")
+        print(f"{g:24s} {e['runs']:4d} {e['success_pct'] or 0:9.1f} {fmt(e['time_h']):>12s} "
+              f"{fmt(e['falls_to_target']):>16s} {'-' if p is None else f'{p:.3g}':>9s}")  # fmt: skip
+    return 1 if res["failures"] else 0
+
+
 def _cmd_explore(args: argparse.Namespace) -> int:
     from learning.exploration_study import EXTRA_COLUMNS, TABLE_COLUMNS, ExploreConfig, exploration_study
 
@@ -496,6 +534,30 @@ def build_parser() -> argparse.ArgumentParser:
     p_dm.add_argument("--dask", default=None, metavar="ADDRESS")
     p_dm.add_argument("--out", default="results/diffmodel")
     p_dm.set_defaults(func=_cmd_diffmodel)
+
+    p_cu = sub.add_parser(
+        "curriculum", help="curriculum learning against direct learning: falls to 63 %% of the direct return (Ch. 6)"
+    )
+    p_cu.add_argument("--system", choices=["leo", "hopper", "halfcheetah", "walker2d"], default="leo")
+    p_cu.add_argument("--curriculum", nargs="+", choices=["direct", "2task", "3task"], default=["direct", "2task"],
+                      help="curricula to run (default: direct 2task)")
+    p_cu.add_argument("--options", default="pv,rb",
+                      help="transfer options at task changes: pv, rb, rr, comma-joined; per change with '+' "
+                      "(e.g. pv,rb+pv,rb for 3task); default pv,rb")
+    p_cu.add_argument("--switch", default="tim", help="tim, bal1, bal2, bal5, bal10 or rnn (default tim)")
+    p_cu.add_argument("--rnn-model", default=None, help="trained task-switch GRU for --switch rnn")
+    p_cu.add_argument("--steps", type=int, default=None,
+                      help="learning steps per run (default Ch. 6: leo 3e5, hopper/halfcheetah 6e5, walker2d 7e5)")
+    p_cu.add_argument("--tim-steps", type=int, nargs="+", default=None,
+                      help="TIM: steps of each task but the last (default 17 %% of the budget; 3task 7 %% and 10 %%)")
+    p_cu.add_argument("--algo", choices=["ddpg", "td3"], default="ddpg")
+    p_cu.add_argument("--torso-mass-scale", type=_finite_float, default=None,
+                      help="Leo: perturbed model, torso mass x this (e.g. 1.6)")
+    p_cu.add_argument("--seeds", type=int, default=8, help="seeds 0..K-1 per curriculum (thesis: 16)")
+    p_cu.add_argument("--workers", type=int, default=1, help="runs side by side (local process pool)")
+    p_cu.add_argument("--dask", default=None, metavar="ADDRESS", help="run the cells on this Dask scheduler")
+    p_cu.add_argument("--out", default="results/curriculum", help="result folder (finished runs are kept)")
+    p_cu.set_defaults(func=_cmd_curriculum)
 
     from learning.cli import add_parser as add_rl_parser
 

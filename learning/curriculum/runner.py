@@ -1,0 +1,449 @@
+"""Algorithm 3 of Ch. 6: curriculum learning on SB3 DDPG/TD3 with transfer options and switching.
+
+A run learns the tasks of a curriculum (:data:`.tasks.CURRICULA`) one after the other on one
+system for a fixed budget of learning steps. At every task change the options of that change
+apply (Algorithm 3):
+
+* ``pv``: keep the policy and value networks (and their targets and optimisers); without it
+  both start anew, and then (as in the thesis) the updates wait ``learning_starts`` samples again;
+* ``rb``: keep the replay buffer; ``rr``: keep it with every stored reward re-evaluated for the
+  new task (``r += Delta r``, :func:`.tasks.reward_difference`); neither: an empty buffer.
+
+The replay buffer is a queue. Under TIM its length is the current task's number of steps, so the
+previous task's samples leave the queue during the current task (Ch. 6.4.3); under BAL and RNN,
+whose task lengths are unknown in advance, it holds the whole run.
+
+Every 31st episode is a testing episode (Ch. 6.4.2). Here it is run on a separate instance of the
+current task's environment with the deterministic policy: it adds no learning step, no fall and
+no sample (the thesis counts falls of learning episodes only). After it the performance indicators
+(:mod:`.indicators`) are computed and the switching strategy (:mod:`.switching`) decides whether
+to change the task. Falls are the learning episodes that ended in the task's absorbing set, over
+all tasks (the thesis's conservative count).
+
+Hyper-parameters (Ch. 6.4.2): actor and critic 400-300 ReLU, actor learning rate 1e-4, critic
+1e-3, ``tau`` 0.001, ``gamma`` 0.99, minibatch 64, 1000 samples before the first update (collected
+by the policy plus noise, not uniformly random actions), one gradient step per time step, critic
+L2 regularisation ``0.001 ||theta_c||^2`` (as Adam weight decay 0.002, on all critic parameters),
+OU exploration ``sigma`` 0.15, ``theta`` 0.2 (in the normalised action space).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .tasks import CURRICULA, SYSTEM_TASKS, SYSTEMS, TOTAL_STEPS, control_dt, make_task, reward_difference
+
+__all__ = ["CurriculumConfig", "run_curriculum", "parse_options", "THESIS_HYPER", "TRANSFER_OPTIONS"]
+
+TRANSFER_OPTIONS = ("pv", "rb", "rr")
+#: Ch. 6.4.2's DDPG parameters.
+THESIS_HYPER: dict[str, Any] = {
+    "learning_rate": 1e-4,  # actor
+    "critic_learning_rate": 1e-3,
+    "critic_l2": 1e-3,
+    "tau": 0.001,
+    "gamma": 0.99,
+    "batch_size": 64,
+    "learning_starts": 1000,
+    "net_arch": [400, 300],
+    "ou_sigma": 0.15,
+    "ou_theta": 0.2,
+}
+#: Ch. 6.4.3: the TIM strategy's task lengths as fractions of the budget (all tasks but the last).
+TIM_FRACTIONS = {"2task": (0.17,), "3task": (0.07, 0.10)}
+TIM_FRACTIONS_WALKER = {"2task": (0.29,)}
+
+
+def parse_options(text: str, n_changes: int) -> tuple[tuple[str, ...], ...]:
+    """``"pv,rb"`` (every task change) or ``"pv,rb+pv"`` (one set per change) -> per-change option sets."""
+    if n_changes == 0:
+        return ()
+    parts = [p for p in str(text).split("+")]
+    if len(parts) == 1:
+        parts = parts * n_changes
+    if len(parts) != n_changes:
+        raise ValueError(
+            f"options {text!r} give {len(parts)} sets for {n_changes} task changes (separate sets with '+')"
+        )
+    out = []
+    for p in parts:
+        opts = tuple(o.strip().lower() for o in p.split(",") if o.strip() and o.strip().lower() != "none")
+        bad = [o for o in opts if o not in TRANSFER_OPTIONS]
+        if bad:
+            raise ValueError(f"unknown transfer options {bad}; known: {TRANSFER_OPTIONS} (or 'none')")
+        if "rb" in opts and "rr" in opts:
+            raise ValueError("options rb and rr exclude each other (rr is rb with re-evaluated rewards)")
+        out.append(opts)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """One curriculum-learning run (data; :func:`run_curriculum` executes it).
+
+    Attributes
+    ----------
+    system : {"leo", "hopper", "halfcheetah", "walker2d"}
+    curriculum : {"direct", "2task", "3task"}
+    options : str
+        Transfer options at the task changes, e.g. ``"pv,rb"`` or, per change, ``"pv,rb+pv,rb"``.
+    switch : str
+        ``"tim"``, ``"bal1"``/``"bal2"``/``"bal5"``/``"bal10"`` or ``"rnn"`` (needs ``rnn_model``).
+    total_steps : int or None
+        Learning steps of the run (default Ch. 6.4.2's: Leo 3e5, Hopper and HalfCheetah 6e5, Walker2d 7e5).
+    tim_steps : tuple of int or None
+        TIM: steps of every task but the last (default :data:`TIM_FRACTIONS` of the budget).
+    algo : {"ddpg", "td3"}
+    test_every : int
+        Every ``test_every``-th episode is a testing episode (31).
+    success_seconds : float
+        BAL: a testing episode balanced this long without falling is a success (5 s).
+    rnn_model : str or None
+        Path of a trained task-switch GRU (:func:`.switching.save_task_switch_gru`).
+    env_kwargs : dict
+        Passed to every task's environment (Leo: ``torso_mass_scale`` for the perturbed models).
+    hyper : dict
+        Overrides of :data:`THESIS_HYPER`.
+    seed : int
+    """
+
+    system: str = "leo"
+    curriculum: str = "2task"
+    options: str = "pv,rb"
+    switch: str = "tim"
+    total_steps: int | None = None
+    tim_steps: tuple[int, ...] | None = None
+    algo: str = "ddpg"
+    test_every: int = 31
+    success_seconds: float = 5.0
+    rnn_model: str | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    hyper: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.system not in SYSTEMS:
+            raise ValueError(f"unknown system {self.system!r}; known: {SYSTEMS}")
+        if self.curriculum not in CURRICULA:
+            raise ValueError(f"unknown curriculum {self.curriculum!r}; known: {tuple(CURRICULA)}")
+        missing = [t for t in CURRICULA[self.curriculum] if t not in SYSTEM_TASKS[self.system]]
+        if missing:
+            raise ValueError(f"the {self.curriculum} curriculum needs tasks {missing}, which {self.system} lacks")
+        if self.algo not in ("ddpg", "td3"):
+            raise ValueError(f"algo must be 'ddpg' or 'td3', got {self.algo!r}")
+        if self.total_steps is not None and int(self.total_steps) < 1:
+            raise ValueError(f"total_steps must be >= 1, got {self.total_steps!r}")
+        if int(self.test_every) < 2:
+            raise ValueError(f"test_every must be >= 2 episodes, got {self.test_every!r}")
+        unknown = set(self.hyper) - set(THESIS_HYPER)
+        if unknown:
+            raise ValueError(f"unknown hyper-parameters {sorted(unknown)}; known: {sorted(THESIS_HYPER)}")
+        parse_options(self.options, len(self.tasks) - 1)
+        if self.switch.startswith("rnn") and not self.rnn_model:
+            raise ValueError("switch 'rnn' needs rnn_model, the path of a trained task-switch GRU")
+        if self.tim_steps is not None:
+            if len(self.tim_steps) != len(self.tasks) - 1 or any(int(s) < 0 for s in self.tim_steps):
+                raise ValueError(
+                    f"tim_steps needs {len(self.tasks) - 1} step counts >= 0 (one per task but the last), "
+                    f"got {self.tim_steps!r}"
+                )
+            if sum(self.tim_steps) >= self.budget:
+                raise ValueError(
+                    f"tim_steps {self.tim_steps} leave no steps of the {self.budget}-step budget for walking"
+                )
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        return CURRICULA[self.curriculum]
+
+    @property
+    def budget(self) -> int:
+        return int(self.total_steps if self.total_steps is not None else TOTAL_STEPS[self.system])
+
+    @property
+    def tim_task_steps(self) -> tuple[int, ...]:
+        """TIM's steps of every task but the last."""
+        if self.tim_steps is not None:
+            return tuple(int(s) for s in self.tim_steps)
+        fr = (TIM_FRACTIONS_WALKER if self.system == "walker2d" else {}).get(self.curriculum) or TIM_FRACTIONS.get(
+            self.curriculum, ()
+        )
+        return tuple(int(round(f * self.budget)) for f in fr)
+
+    @property
+    def hyperparams(self) -> dict[str, Any]:
+        return {**THESIS_HYPER, **self.hyper}
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["tim_steps"] = list(self.tim_steps) if self.tim_steps is not None else None
+        return d
+
+
+def _algo_class(name: str):
+    from stable_baselines3 import DDPG, TD3
+
+    from learning.sb3 import _policy_warmup_class
+
+    base = _policy_warmup_class({"ddpg": DDPG, "td3": TD3}[name])
+
+    class ThesisActorCritic(base):
+        """DDPG/TD3 with the critic's own learning rate and L2 regularisation (Ch. 6.4.2)."""
+
+        critic_lr = 1e-3
+        critic_weight_decay = 2e-3
+
+        def _update_learning_rate(self, optimizers) -> None:
+            super()._update_learning_rate(optimizers)
+            for g in self.critic.optimizer.param_groups:
+                g["lr"] = self.critic_lr
+                g["weight_decay"] = self.critic_weight_decay
+
+    ThesisActorCritic.__name__ = ThesisActorCritic.__qualname__ = f"Thesis{base.__name__}"
+    return ThesisActorCritic
+
+
+def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
+    from learning.exploration import ThesisOUNoise
+
+    h = cfg.hyperparams
+    cls = _algo_class(cfg.algo)
+    n_act = int(np.prod(env.action_space.shape))
+    model = cls(
+        "MlpPolicy",
+        env,
+        learning_rate=h["learning_rate"],
+        buffer_size=int(buffer_size),
+        learning_starts=int(h["learning_starts"]),
+        batch_size=int(h["batch_size"]),
+        tau=float(h["tau"]),
+        gamma=float(h["gamma"]),
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=ThesisOUNoise(sigma=h["ou_sigma"], size=n_act, theta=h["ou_theta"], seed=seed),
+        policy_kwargs={"net_arch": list(h["net_arch"])},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+    model.critic_lr = float(h["critic_learning_rate"])
+    model.critic_weight_decay = 2.0 * float(h["critic_l2"])
+    return model
+
+
+def _ordered(buf) -> dict[str, np.ndarray]:
+    """The buffer's transitions, oldest first."""
+    n = buf.buffer_size if buf.full else buf.pos
+    idx = np.r_[buf.pos : buf.buffer_size, 0 : buf.pos] if buf.full else np.arange(n)
+    return {
+        k: getattr(buf, k)[idx]
+        for k in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+    }
+
+
+def _rebuffer(model, old, capacity: int, reward_offset: float | None, system: str):
+    """A new replay buffer of ``capacity`` holding the newest transitions of ``old`` (``None``:
+    empty), their rewards shifted by ``reward_offset * Delta r`` when not ``None``."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    new = ReplayBuffer(
+        int(capacity), model.observation_space, model.action_space, device="cpu", n_envs=1,
+        handle_timeout_termination=True,
+    )  # fmt: skip
+    if old is None:
+        return new
+    data = _ordered(old)
+    n = len(data["rewards"])
+    keep = min(n, int(capacity))
+    for k, v in data.items():
+        getattr(new, k)[:keep] = v[n - keep :]
+    if reward_offset:
+        o, a, nx = (new.observations[:keep, 0], new.actions[:keep, 0], new.next_observations[:keep, 0])
+        new.rewards[:keep, 0] += (reward_offset * reward_difference(system, o, a, nx)).astype(new.rewards.dtype)
+    new.pos = keep % int(capacity)
+    new.full = keep == int(capacity)
+    return new
+
+
+def _max_steps(env) -> int:
+    u = env.unwrapped
+    for obj in (u, env):
+        m = getattr(obj, "max_steps", None)
+        if m:
+            return int(m)
+    if env.spec is not None and env.spec.max_episode_steps:
+        return int(env.spec.max_episode_steps)
+    raise ValueError(f"cannot tell the maximum episode length of {env}")
+
+
+def _test_episode(model, env, seed: int) -> dict[str, Any]:
+    obs, _ = env.reset(seed=seed)
+    ret, n, fell, info = 0.0, 0, False, {}
+    while True:
+        act, _ = model.predict(obs, deterministic=True)
+        obs, r, term, trunc, info = env.step(act)
+        ret += float(r)
+        n += 1
+        if term or trunc:
+            fell = bool(info.get("fell", term))
+            break
+    return {"return": ret, "length": n, "fell": fell, "distance": float(info.get("distance", np.nan))}
+
+
+class _Run:
+    """Mutable state of one run (counters and records)."""
+
+    def __init__(self, cfg: CurriculumConfig, switch, dt: float, log) -> None:
+        self.cfg, self.switch, self.dt, self.log = cfg, switch, dt, log
+        self.step = 0
+        self.falls = 0
+        self.episodes: list[list] = []  # [end step, task, return, length, fell]
+        self.tests: list[list] = []  # [step, task, return, length, fell, *indicators]
+        self.switches: list[list] = []  # [step, from task, to task]
+        self.since_test = 0
+        self.next_log = 0
+
+
+def _callback(run: _Run, task_index: int, model_ref: dict, test_env, max_len: int):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from .indicators import indicator_vector
+
+    cfg = run.cfg
+
+    class CurriculumCallback(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.ep_return = 0.0
+            self.ep_len = 0
+            self.next_task: int | None = None
+
+        def _on_step(self) -> bool:
+            run.step += 1
+            self.ep_return += float(self.locals["rewards"][0])
+            self.ep_len += 1
+            if run.step >= run.next_log:
+                last = run.tests[-1][2] if run.tests else float("nan")
+                run.log(f"step {run.step}/{cfg.budget} task {cfg.tasks[task_index]}: {run.falls} falls, "
+                        f"last test return {last:.1f}")  # fmt: skip
+                run.next_log += max(1, cfg.budget // 10)
+            if not self.locals["dones"][0]:
+                return True
+            info = self.locals["infos"][0]
+            fell = bool(info.get("fell", False)) and not info.get("TimeLimit.truncated", False)
+            run.falls += int(fell)
+            run.episodes.append([run.step, task_index, round(self.ep_return, 4), self.ep_len, int(fell)])
+            self.ep_return, self.ep_len = 0.0, 0
+            run.since_test += 1
+            if run.since_test < cfg.test_every - 1:
+                return True
+            run.since_test = 0
+            model = model_ref["model"]
+            test = _test_episode(model, test_env, seed=cfg.seed * 100_003 + len(run.tests))
+            ind = indicator_vector(model, test["length"], max_len)
+            run.tests.append(
+                [run.step, task_index, round(test["return"], 4), test["length"], int(test["fell"]),
+                 *[float(v) for v in ind], test["distance"]]
+            )  # fmt: skip
+            j = run.switch.on_test_episode(task_index, self.num_timesteps_in_task, ind, test["length"] * run.dt,
+                                           test["fell"])  # fmt: skip
+            if j is not None and j != task_index:
+                self.next_task = int(j)
+                return False
+            return True
+
+        @property
+        def num_timesteps_in_task(self) -> int:
+            return run.step - model_ref["task_start"]
+
+    return CurriculumCallback()
+
+
+def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
+    """Execute one curriculum-learning run (Algorithm 3).
+
+    Returns
+    -------
+    dict
+        ``episodes`` (per learning episode ``[end step, task index, return, length, fell]``),
+        ``tests`` (per testing episode ``[step, task index, return, length, fell, length
+        indicator, TD error, critic norm, distance]``), ``switches`` (``[step, from, to]``),
+        ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s`` and the configuration.
+    """
+    import torch
+
+    from .switching import make_switch
+
+    torch.set_num_threads(1)
+    say = log or (lambda *_: None)
+    t0 = time.perf_counter()
+    tasks = cfg.tasks
+    changes = parse_options(cfg.options, len(tasks) - 1)
+    if cfg.switch == "tim":
+        switch = make_switch("tim", steps=cfg.tim_task_steps)
+    elif cfg.switch.startswith("bal"):
+        switch = make_switch(cfg.switch, success_seconds=cfg.success_seconds)
+    elif cfg.switch == "rnn":
+        from .switching import load_task_switch_gru
+
+        gru, gru_tasks = load_task_switch_gru(cfg.rnn_model)
+        switch = make_switch("rnn", model=gru, tasks=gru_tasks)
+    else:
+        raise ValueError(f"unknown switch {cfg.switch!r}; known: tim, bal1, bal2, bal5, bal10, rnn")
+    if cfg.switch == "rnn" and tuple(gru_tasks) != tuple(tasks):
+        raise ValueError(f"the task-switch GRU knows tasks {tuple(gru_tasks)}, the curriculum has {tasks}")
+    switch.reset(tasks)
+    envs = {t: make_task(cfg.system, t, seed=cfg.seed, **cfg.env_kwargs) for t in dict.fromkeys(tasks)}
+    test_envs = {t: make_task(cfg.system, t, seed=cfg.seed + 7919, **cfg.env_kwargs) for t in envs}
+    dt = control_dt(envs[tasks[-1]])
+    run = _Run(cfg, switch, dt, say)
+    budget = cfg.budget
+    timed = cfg.switch == "tim"
+    offset = {t: (1.0 if t == "walk" else 0.0) for t in tasks}  # task reward = r_b + offset * Delta r
+    model = None
+    ref: dict[str, Any] = {}
+    i, prev = 0, None
+    while run.step < budget:
+        task = tasks[i]
+        limit = switch.step_limit(i)
+        n = budget - run.step if (i == len(tasks) - 1 or limit is None) else min(int(limit), budget - run.step)
+        capacity = max(1, n) if timed else budget
+        if model is None:
+            model = _new_model(cfg, envs[task], capacity, cfg.seed)
+            model.replay_buffer = _rebuffer(model, None, capacity, None, cfg.system)
+        else:
+            opts = changes[max(i, 1) - 1]  # the options of the change into task i
+            old_buffer = model.replay_buffer
+            if "pv" in opts:
+                model.set_env(envs[task])  # its episode starts anew
+            else:
+                model = _new_model(cfg, envs[task], capacity, cfg.seed + 1000 * (len(run.switches) + 1))
+            keep = "rb" in opts or "rr" in opts
+            shift = offset[task] - offset[prev] if "rr" in opts else None
+            model.replay_buffer = _rebuffer(model, old_buffer if keep else None, capacity, shift, cfg.system)
+        ref.update(model=model, task_start=run.step)
+        say(f"task {i} ({task}): up to {n} steps, replay buffer {capacity}")
+        cb = _callback(run, i, ref, test_envs[task], _max_steps(test_envs[task]))
+        model.learn(n, reset_num_timesteps=False, callback=cb)
+        if run.step >= budget or i == len(tasks) - 1 and cb.next_task is None:
+            break
+        nxt = i + 1 if cb.next_task is None else cb.next_task
+        run.switches.append([run.step, i, int(nxt)])
+        say(f"switch at step {run.step}: {tasks[i]} -> {tasks[nxt]}")
+        prev, i = task, int(nxt)
+        run.since_test = 0
+    return {
+        "config": cfg.to_dict(),
+        "tasks": list(tasks),
+        "dt": dt,
+        "falls": run.falls,
+        "episodes": run.episodes,
+        "tests": run.tests,
+        "switches": run.switches,
+        "steps": run.step,
+        "wall_s": time.perf_counter() - t0,
+    }

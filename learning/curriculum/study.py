@@ -1,0 +1,284 @@
+"""``ocrl curriculum``: direct learning against curricula over seeds (Ch. 6, Table 6.4).
+
+Every (curriculum, options, switch, seed) is one cell of the regret suite's runner
+(:func:`benchmarks.regret.runner.run_json_cells`: saved as it finishes, resumable, local pool or
+Dask). The summary follows Table 6.4:
+
+* the **target** is ``(1 - 1/e) ~ 63 %`` of direct learning's final return: the mean over the
+  direct runs of their testing-episode returns in the last 10 % of the budget (if that mean is not
+  positive, 63 % of it would lie *above* it; the target is then the 63 % rise from the first testing
+  episodes' mean to the final one, flagged as ``target_rule = "rise"``);
+* a run reaches it at the first testing episode on the final task whose return, averaged with the
+  two before it (on the final task), is at least the target; its **time** (hours of robot time,
+  steps x dt) and **falls** (learning episodes ended in a fall up to then) are recorded; runs that
+  never reach it are left out of those means and lower the **success** rate;
+* **significance** of the falls-to-target difference against direct learning: Welch's t-test
+  and the Mann-Whitney U test (two-sided), and the reduction of the mean in per cent.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .runner import CurriculumConfig, run_curriculum
+
+__all__ = ["curriculum_study", "summarize", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name"]
+
+TARGET_FRACTION = 1.0 - 1.0 / math.e
+#: Table 6.4: (return threshold, time h, falls, success %), mean +- the thesis's interval.
+THESIS_TABLE_6_4: dict[str, dict[str, dict[str, Any]]] = {
+    "leo": {
+        "direct": {"return": 526, "time_h": (1.21, 0.19), "falls": (4132, 337), "success": 93.75},
+        "2task": {"return": 526, "time_h": (1.79, 0.13), "falls": (3017, 344), "success": 93.75},
+        "3task": {"return": 526, "time_h": (1.70, 0.08), "falls": (2820, 192), "success": 90.63},
+    },
+    "hopper": {
+        "direct": {"return": 1253, "time_h": (1.31, 0.21), "falls": (2407, 300), "success": 100.0},
+        "2task": {"return": 1253, "time_h": (1.56, 0.17), "falls": (1243, 174), "success": 100.0},
+    },
+    "halfcheetah": {
+        "direct": {"return": 807, "time_h": (1.69, 0.23), "falls": (2830, 277), "success": 100.0},
+        "2task": {"return": 807, "time_h": (2.10, 0.23), "falls": (2027, 337), "success": 100.0},
+    },
+    "walker2d": {
+        "direct": {"return": 925, "time_h": (2.07, 0.43), "falls": (2345, 493), "success": 87.5},
+        "2task": {"return": 925, "time_h": (3.38, 0.23), "falls": (1850, 276), "success": 87.5},
+    },
+}
+
+
+def cell_name(curriculum: str, options: str, switch: str, seed: int) -> str:
+    """File-safe name of one run."""
+    if curriculum == "direct":
+        return f"direct_seed{seed}"
+    opts = options.replace(",", "-").replace("+", "_") or "none"
+    return f"{curriculum}_{opts}_{switch}_seed{seed}"
+
+
+def _task(spec: tuple[dict[str, Any], int]) -> dict[str, Any]:
+    """One cell (module level, so a process pool or Dask can pickle it); never raises."""
+    import traceback
+
+    d, seed = spec
+    try:
+        cfg = CurriculumConfig(**{**d, "seed": int(seed), "tim_steps": _tuple(d.get("tim_steps"))})
+        return {"status": "ok", **run_curriculum(cfg)}
+    except Exception as exc:  # noqa: BLE001 - a failed cell is reported, not raised
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+
+
+def _tuple(v):
+    return None if v is None else tuple(int(x) for x in v)
+
+
+def _final_task_tests(run: dict[str, Any]) -> np.ndarray:
+    """Testing episodes on the curriculum's last task: rows ``[step, return]``."""
+    last = len(run["tasks"]) - 1
+    t = [(row[0], row[2]) for row in run["tests"] if row[1] == last]
+    return np.array(t, float).reshape(-1, 2)
+
+
+def final_return(run: dict[str, Any], fraction: float = 0.1) -> float | None:
+    """Mean testing return on the final task over the last ``fraction`` of the run's steps."""
+    t = _final_task_tests(run)
+    if not len(t):
+        return None
+    sel = t[t[:, 0] >= (1.0 - fraction) * run["steps"]]
+    return float((sel if len(sel) else t[-1:])[:, 1].mean())
+
+
+def reach(run: dict[str, Any], target: float, window: int = 3) -> dict[str, Any] | None:
+    """Step, hours and falls at which the run first reaches ``target`` (``None``: never)."""
+    t = _final_task_tests(run)
+    if not len(t):
+        return None
+    r = t[:, 1]
+    for k in range(len(r)):
+        if r[max(0, k - window + 1) : k + 1].mean() >= target:
+            step = int(t[k, 0])
+            falls = sum(e[4] for e in run["episodes"] if e[0] <= step)
+            return {"step": step, "time_h": step * run["dt"] / 3600.0, "falls": int(falls)}
+    return None
+
+
+def _ci(values) -> dict[str, Any]:
+    from benchmarks.regret.summary import mean_ci
+
+    c = mean_ci([float(v) for v in values if v is not None])
+    out = {"mean": c["mean"], "n": c["n"], "ci95": None}
+    if c["ci_high"] is not None:
+        out["ci95"] = c["ci_high"] - c["mean"]
+    return out
+
+
+def _group_key(run: dict[str, Any]) -> str:
+    c = run["config"]
+    return "direct" if c["curriculum"] == "direct" else f"{c['curriculum']} {c['options']} {c['switch']}"
+
+
+def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
+    """Table 6.4 from finished runs (see the module docstring)."""
+    from scipy import stats
+
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        groups.setdefault(_group_key(r), []).append(r)
+    direct = groups.get("direct", [])
+    finals = [f for f in (final_return(r) for r in direct) if f is not None]
+    target, rule = None, None
+    if finals:
+        final = float(np.mean(finals))
+        if final > 0:
+            target, rule = TARGET_FRACTION * final, "fraction"
+        else:
+            firsts = [float(_final_task_tests(r)[:3, 1].mean()) for r in direct if len(_final_task_tests(r))]
+            start = float(np.mean(firsts))
+            target, rule = start + TARGET_FRACTION * (final - start), "rise"
+    table: dict[str, Any] = {}
+    direct_falls = None
+    for key, rs in groups.items():
+        hits = [reach(r, target) if target is not None else None for r in rs]
+        ok = [h for h in hits if h is not None]
+        entry = {
+            "runs": len(rs),
+            "seeds": sorted(r["config"]["seed"] for r in rs),
+            "success_pct": 100.0 * len(ok) / len(rs) if rs else None,
+            "time_h": _ci([h["time_h"] for h in ok]),
+            "falls_to_target": _ci([h["falls"] for h in ok]),
+            "falls_total": _ci([r["falls"] for r in rs]),
+            "final_return": _ci([final_return(r) for r in rs]),
+            "falls_to_target_per_seed": {
+                r["config"]["seed"]: (h["falls"] if h else None) for r, h in zip(rs, hits, strict=True)
+            },
+        }
+        cur = rs[0]["config"]["curriculum"]
+        entry["thesis"] = THESIS_TABLE_6_4.get(system, {}).get(cur)
+        table[key] = entry
+        if key == "direct":
+            direct_falls = [h["falls"] for h in ok]
+    for key, entry in table.items():
+        if key == "direct" or not direct_falls:
+            continue
+        cf = [v for v in entry["falls_to_target_per_seed"].values() if v is not None]
+        if len(cf) >= 2 and len(direct_falls) >= 2:
+            welch = stats.ttest_ind(cf, direct_falls, equal_var=False)
+            mw = stats.mannwhitneyu(cf, direct_falls, alternative="two-sided")
+            entry["vs_direct"] = {
+                "falls_reduction_pct": 100.0 * (1.0 - float(np.mean(cf)) / float(np.mean(direct_falls))),
+                "welch_p": float(welch.pvalue),
+                "mannwhitney_p": float(mw.pvalue),
+                "significant_5pct": bool(welch.pvalue < 0.05),
+            }
+    return {"target_return": target, "target_rule": rule, "direct_final_return": _ci(finals), "table": table}
+
+
+def curriculum_study(
+    out,
+    base: CurriculumConfig,
+    variants: list[tuple[str, str, str]],
+    seeds: int,
+    workers: int = 1,
+    dask: str | None = None,
+    log=print,
+) -> dict[str, Any]:
+    """Run (or resume) ``variants`` = ``[(curriculum, options, switch), ...]`` for seeds
+    ``0..seeds-1`` on ``base``'s system and budget; writes ``out/curriculum.json``,
+    ``out/curriculum.csv`` (cumulative falls and testing returns per run) and ``out/curriculum.png``."""
+    from benchmarks.provenance import provenance
+    from benchmarks.regret.runner import run_json_cells
+
+    if int(seeds) < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds!r}")
+    out = Path(out)
+    common = {k: v for k, v in base.to_dict().items() if k not in ("curriculum", "options", "switch", "seed")}
+    common = json.loads(json.dumps(common))
+    tasks = {}
+    for cur, opts, sw in variants:
+        CurriculumConfig(
+            **{**base.to_dict(), "curriculum": cur, "options": opts, "switch": sw, "tim_steps": _tuple(base.tim_steps)}
+        )  # fmt: skip  (validate before running)
+        for k in range(int(seeds)):
+            spec = {**common, "curriculum": cur, "options": opts if cur != "direct" else "", "switch": sw}
+            tasks[cell_name(cur, opts, sw, k)] = (spec, k)
+
+    def describe(name, res):
+        return f"{res['falls']} falls, {res['steps']} steps, {res['wall_s'] / 60:.1f} min"
+
+    results, failures = run_json_cells(
+        tasks, _task, out / "cells", common, workers=workers, dask=dask,
+        log=lambda m: log(f"curriculum: {m}"), describe=describe,
+    )  # fmt: skip
+    runs = [results[n] for n in tasks if n in results]
+    summary = summarize(runs, base.system)
+    result = {
+        "benchmark": "curriculum",
+        "config": {**common, "variants": [list(v) for v in variants], "seeds": int(seeds)},
+        **summary,
+        "failures": [{k: f.get(k) for k in ("cell", "error")} for f in failures],
+        "provenance": provenance(),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "curriculum.json").write_text(json.dumps(result, indent=1))
+    _write_csv(runs, out / "curriculum.csv")
+    if runs:
+        try:
+            _plot(runs, summary, out / "curriculum.png")
+        except Exception as exc:  # noqa: BLE001 - a plot failure must not lose the results
+            log(f"curriculum: plot failed: {exc}")
+    return result
+
+
+def _write_csv(runs, path) -> None:
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["group", "seed", "kind", "step", "task", "value"])
+        for r in runs:
+            g, s = _group_key(r), r["config"]["seed"]
+            falls = 0
+            for e in r["episodes"]:
+                if e[4]:
+                    falls += 1
+                    w.writerow([g, s, "cumulative_falls", e[0], r["tasks"][e[1]], falls])
+            for t in r["tests"]:
+                w.writerow([g, s, "test_return", t[0], r["tasks"][t[1]], t[2]])
+
+
+def _plot(runs, summary, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    colors: dict[str, str] = {}
+    for r in runs:
+        g = _group_key(r)
+        first = g not in colors
+        c = colors.setdefault(g, f"C{len(colors)}")
+        ep = np.array(r["episodes"], float).reshape(-1, 5)
+        if len(ep):
+            a1.plot(ep[:, 0], np.cumsum(ep[:, 4]), color=c, lw=1, alpha=0.7, label=g if first else None)
+        t = np.array([[x[0], x[2]] for x in r["tests"]], float).reshape(-1, 2)
+        a2.plot(t[:, 0], t[:, 1], color=c, lw=0.8, alpha=0.6, label=g if first else None)
+        for sw in r["switches"]:
+            a1.axvline(sw[0], color=c, ls="--", lw=0.5, alpha=0.5)
+    a1.set_xlabel("learning steps")
+    a1.set_ylabel("cumulative falls")
+    a2.set_xlabel("learning steps")
+    a2.set_ylabel("testing-episode return")
+    if summary.get("target_return") is not None:
+        a2.axhline(summary["target_return"], color="k", ls=":", lw=1, label="target (63 % of direct)")
+    a1.legend(fontsize=8)
+    a2.legend(fontsize=8)
+    a1.set_title("falls while learning (dashed: task switches)", fontsize=9)
+    a2.set_title("testing episodes (no exploration noise)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

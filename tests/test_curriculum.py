@@ -1,0 +1,215 @@
+"""Ch. 6 curriculum learning: Leo's task family, Algorithm 3's transfer options, Table 6.4's summary."""
+
+import math
+
+import numpy as np
+import pytest
+
+from learning.curriculum.runner import CurriculumConfig, _rebuffer, parse_options, run_curriculum
+from learning.curriculum.study import TARGET_FRACTION, reach, summarize
+from learning.curriculum.tasks import make_task, reward_difference
+from learning.envs.leo_walk import LOWER_BODY
+
+
+@pytest.fixture(scope="module")
+def leo_tasks():
+    return {t: make_task("leo", t, seed=3) for t in ("upper", "balance", "walk")}
+
+
+def test_leo_tasks_share_spaces(leo_tasks):
+    spaces = {(e.observation_space.shape, e.action_space.shape) for e in leo_tasks.values()}
+    assert spaces == {((15,), (6,))}
+    for e in leo_tasks.values():
+        obs, _ = e.reset(seed=1)
+        assert obs.shape == (15,) and np.all(np.isfinite(obs))
+
+
+def test_leo_rewards_follow_table_6_2(leo_tasks):
+    """Walking and balancing rewards recomputed from the transition (u in volts, the hip's
+    forward velocity at the end of the step); their difference is reward_difference's."""
+    rng = np.random.default_rng(0)
+    for name in ("balance", "walk"):
+        env = leo_tasks[name]
+        obs, _ = env.reset(seed=2)
+        for _ in range(40):
+            a = rng.uniform(-1, 1, 6)
+            nxt, r, term, trunc, info = env.step(a)
+            u = info["u"]
+            np.testing.assert_allclose(u[:6], np.clip(a, -1, 1) * env.u_max)
+            r_b = -0.014 * float(u[:6] @ u[:6]) - 75.0 * info["fell"]
+            dr = 10.0 * info["x"][10] - 1.5
+            expected = r_b + (dr if name == "walk" else 0.0)
+            assert r == pytest.approx(expected, rel=1e-9, abs=1e-9)
+            assert reward_difference("leo", obs[None], a[None], nxt[None])[0] == pytest.approx(dr, rel=1e-6, abs=1e-5)
+            obs = nxt
+            if term or trunc:
+                obs, _ = env.reset()
+
+
+def test_balancing_starts_standing_walking_with_a_leg_forward(leo_tasks):
+    """Lowest point of each foot: both on the ground (within the 5-degree pose noise, < 1 cm)
+    when standing; the swing foot clear of the ground (> 1.5 cm) in the walking pose."""
+    for name, both_down in (("balance", True), ("walk", False)):
+        env = leo_tasks[name]
+        for seed in range(4):
+            env.reset(seed=seed)
+            z = env.sim.contact_points(env.x[:10])[:, 1]
+            feet = sorted([min(z[0], z[1]), min(z[2], z[3])])
+            assert abs(feet[0]) < 1e-9, feet  # lowered onto the ground
+            assert bool(feet[1] < 0.01) is both_down and bool(feet[1] > 0.015) is not both_down, (name, feet)
+
+
+def test_upper_body_task_locks_knees_and_ankles(leo_tasks):
+    env = leo_tasks["upper"]
+    assert set(env.sim.params.locked) == set(LOWER_BODY)
+    env.reset(seed=0)
+    q0 = env.x[3:9].copy()
+    for _ in range(60):  # 1.8 s of full-voltage bang-bang on every leg joint
+        _, _, term, _, _ = env.step(np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0]))
+        if term:
+            break
+    dq = np.abs(env.x[3:9] - q0)
+    locked = dq[[1, 2, 4, 5]]
+    assert locked.max() < 1e-3, dq
+    assert max(dq[0], dq[3]) > 0.1, dq  # the hips still move
+
+
+def test_lock_rejects_unknown_joint():
+    from models.leo_walk import LeoWalkParams
+
+    with pytest.raises(ValueError, match="unknown joints"):
+        LeoWalkParams(locked=("elbow",))
+
+
+def test_parse_options():
+    assert parse_options("pv,rb", 1) == (("pv", "rb"),)
+    assert parse_options("pv,rb", 2) == (("pv", "rb"), ("pv", "rb"))
+    assert parse_options("pv+rb", 2) == (("pv",), ("rb",))
+    assert parse_options("none", 1) == ((),)
+    with pytest.raises(ValueError, match="unknown transfer"):
+        parse_options("pv,xx", 1)
+    with pytest.raises(ValueError, match="exclude"):
+        parse_options("rb,rr", 1)
+    with pytest.raises(ValueError, match="sets for"):
+        parse_options("pv+rb+rr", 2)
+
+
+def _filled_buffer(env, n, capacity):
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    buf = ReplayBuffer(capacity, env.observation_space, env.action_space, device="cpu", n_envs=1)
+    rng = np.random.default_rng(1)
+    for k in range(n):
+        o = rng.normal(size=(1, 15)).astype(np.float32)
+        buf.add(o, o + 1, rng.uniform(-1, 1, (1, 6)), np.array([float(k)]), np.array([False]), [{}])
+    return buf
+
+
+class _Spaces:
+    def __init__(self, env):
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+
+def test_rebuffer_keeps_newest_in_order_and_relabels(leo_tasks):
+    env = leo_tasks["walk"]
+    old = _filled_buffer(env, 13, capacity=10)  # wrapped around: holds rewards 3..12
+    new = _rebuffer(_Spaces(env), old, capacity=6, reward_offset=None, system="leo")
+    np.testing.assert_array_equal(new.rewards[:6, 0], np.arange(7, 13, dtype=np.float32))
+    assert new.full and new.pos == 0
+    big = _rebuffer(_Spaces(env), old, capacity=20, reward_offset=1.0, system="leo")
+    assert big.pos == 10 and not big.full
+    dr = 10.0 * big.next_observations[:10, 0, 14] - 1.5
+    np.testing.assert_allclose(big.rewards[:10, 0], np.arange(3, 13) + dr, rtol=1e-6, atol=1e-5)
+    assert _rebuffer(_Spaces(env), None, capacity=5, reward_offset=None, system="leo").pos == 0
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="unknown system"):
+        CurriculumConfig(system="cassie")
+    with pytest.raises(ValueError, match="lacks"):
+        CurriculumConfig(system="hopper", curriculum="3task")
+    with pytest.raises(ValueError, match="rnn_model"):
+        CurriculumConfig(switch="rnn")
+    with pytest.raises(ValueError, match="tim_steps"):
+        CurriculumConfig(tim_steps=(10, 10))
+    with pytest.raises(ValueError, match="no steps"):
+        CurriculumConfig(total_steps=100, tim_steps=(100,))
+    with pytest.raises(ValueError, match="hyper"):
+        CurriculumConfig(hyper={"lr": 1})
+
+
+_SMALL = {"net_arch": [16, 16], "learning_starts": 50, "batch_size": 16}
+
+
+def test_two_task_run_switches_on_time_and_counts_falls():
+    cfg = CurriculumConfig(
+        system="leo", curriculum="2task", options="pv,rb", total_steps=500, tim_steps=(200,), test_every=3,
+        hyper=_SMALL, seed=1,
+    )  # fmt: skip
+    res = run_curriculum(cfg)
+    assert res["switches"] == [[200, 0, 1]]
+    assert res["steps"] == 500
+    ep = np.array(res["episodes"])
+    assert res["falls"] == int(ep[:, 4].sum()) > 0
+    assert set(ep[ep[:, 0] <= 200, 1]) == {0} and set(ep[ep[:, 0] > 200, 1]) == {1}
+    assert len(res["tests"]) >= 1
+    assert all(len(t) == 9 for t in res["tests"])  # step, task, return, length, fell, 3 indicators, distance
+
+
+def test_balancing_switch_moves_on_after_successful_tests():
+    """BAL1 with a success threshold every testing episode meets (one 30 ms step) switches at the first test."""
+    cfg = CurriculumConfig(
+        system="leo", curriculum="2task", options="pv,rb", switch="bal1", success_seconds=0.03, total_steps=400,
+        test_every=2, hyper=_SMALL, seed=2,
+    )  # fmt: skip
+    res = run_curriculum(cfg)
+    assert len(res["switches"]) == 1
+    first_test = res["tests"][0]
+    assert first_test[1] == 0 and res["switches"][0][0] == first_test[0]
+
+
+def _fake_run(curriculum, seed, returns, fall_steps, steps=1000, dt=0.03):
+    tests = [[100 * (k + 1), 0, float(r), 10, 0, 0.5, 1.0, 1.0, 0.0] for k, r in enumerate(returns)]
+    episodes = [[s, 0, -1.0, 5, 1] for s in fall_steps]
+    cfg = {"curriculum": curriculum, "options": "pv,rb", "switch": "tim", "seed": seed}
+    return {"config": cfg, "tasks": ["walk"], "tests": tests, "episodes": episodes, "steps": steps, "dt": dt,
+            "falls": len(fall_steps), "switches": []}  # fmt: skip
+
+
+def test_summary_target_time_and_falls_match_hand_computation():
+    # direct final returns (last 10 % of 1000 steps = tests at steps >= 900: the last two)
+    d0 = _fake_run("direct", 0, [0, 10, 50, 90, 100, 100, 100, 100, 100, 100], [50, 150, 250, 350, 450])
+    d1 = _fake_run("direct", 1, [0, 20, 40, 60, 80, 100, 100, 100, 100, 100], [50, 150, 250, 350, 450, 550])
+    c0 = _fake_run("2task", 0, [0, 0, 0, 60, 70, 80, 100, 100, 100, 100], [50, 150])
+    c1 = _fake_run("2task", 1, [0, 0, 0, 0, 0, 0, 0, 0, 0, 0], [50])
+    s = summarize([d0, d1, c0, c1], "leo")
+    assert s["target_rule"] == "fraction"
+    target = TARGET_FRACTION * 100.0
+    assert s["target_return"] == pytest.approx(target)
+    # d0: 3-test means 0, 5, 20, 50, 80 -> reached at the 5th test (step 500): falls at <= 500: 5
+    assert reach(d0, target) == {"step": 500, "time_h": 500 * 0.03 / 3600, "falls": 5}
+    assert reach(d1, target)["step"] == 600  # means ..., 60 (step 500), 80 (600)
+    assert reach(c0, target)["step"] == 600  # (60 + 70 + 80) / 3 = 70
+    assert reach(c1, target) is None
+    t = s["table"]
+    assert t["direct"]["success_pct"] == 100.0 and t["2task pv,rb tim"]["success_pct"] == 50.0
+    assert t["direct"]["falls_to_target"]["mean"] == pytest.approx((5 + 6) / 2)
+    assert t["2task pv,rb tim"]["falls_to_target"]["mean"] == 2
+    assert "vs_direct" not in t["2task pv,rb tim"]  # one successful curriculum run: no test
+
+
+def test_summary_significance_is_scipys():
+    from scipy import stats
+
+    rng = np.random.default_rng(4)
+    runs, falls = [], {"direct": [], "2task": []}
+    for cur, n_falls in (("direct", 40), ("2task", 20)):
+        for k in range(6):
+            nf = int(n_falls + rng.integers(-5, 6))
+            falls[cur].append(nf)
+            runs.append(_fake_run(cur, k, [100.0] * 10, list(range(1, nf + 1))))
+    s = summarize(runs, "leo")
+    v = s["table"]["2task pv,rb tim"]["vs_direct"]
+    assert v["welch_p"] == pytest.approx(stats.ttest_ind(falls["2task"], falls["direct"], equal_var=False).pvalue)
+    assert v["falls_reduction_pct"] == pytest.approx(100 * (1 - np.mean(falls["2task"]) / np.mean(falls["direct"])))
+    assert v["significant_5pct"] and not math.isnan(v["mannwhitney_p"])

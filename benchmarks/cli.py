@@ -524,8 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_dm.add_argument("--system", choices=["inverted_pendulum", "leo_walk"], default="inverted_pendulum")
     p_dm.add_argument("--budget", type=int, default=90_000, help="true-system samples of the warm and cold baselines")
     p_dm.add_argument("--seeds", type=int, default=3)
-    p_dm.add_argument("--algo", choices=["td3", "ddpg", "sac"], default=None, help="default td3")
-    p_dm.add_argument("--pretrain-steps", type=int, default=None, help="steps on the idealised model (default 60k)")
+    p_dm.add_argument("--algo", choices=["td3", "ddpg", "sac"], default=None, help="default sac")
+    p_dm.add_argument("--pretrain-steps", type=int, default=None, help="steps on the idealised model (default 40k)")
     p_dm.add_argument("--iterations", type=int, default=None, help="difference-model iterations (default 3)")
     p_dm.add_argument("--retrain-steps", type=int, default=None,
                       help="policy steps on the augmented model per iteration")

@@ -158,8 +158,10 @@ class DiffModelConfig:
     """Configuration of the comparison (everything that affects the results)."""
 
     system: str = "inverted_pendulum"
-    algo: str = "td3"
-    pretrain_steps: int = 60_000  # 30k left TD3 half-trained and saturated on seed 0 (see README)
+    # SAC: TD3 pre-trained a saturated spinning policy on the idealised pendulum in 2 of 3 seeds
+    # (60k steps; 30k: 1 of 1), SAC learned the idealised swing-up in 40k steps in 3 of 3 (README)
+    algo: str = "sac"
+    pretrain_steps: int = 40_000
     samples_per_iteration: int = 3750  # Table 5.2
     iterations: int = 3
     retrain_steps: int = 10_000

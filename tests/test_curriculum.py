@@ -172,7 +172,7 @@ def _fake_run(curriculum, seed, returns, fall_steps, steps=1000, dt=0.03):
     tests = [[100 * (k + 1), 0, float(r), 10, 0, 0.5, 1.0, 1.0, 0.0] for k, r in enumerate(returns)]
     episodes = [[s, 0, -1.0, 5, 1] for s in fall_steps]
     cfg = {"curriculum": curriculum, "options": "pv,rb", "switch": "tim", "seed": seed}
-    return {"config": cfg, "tasks": ["walk"], "tests": tests, "episodes": episodes, "steps": steps, "dt": dt,
+    return {"run_config": cfg, "tasks": ["walk"], "tests": tests, "episodes": episodes, "steps": steps, "dt": dt,
             "falls": len(fall_steps), "switches": []}  # fmt: skip
 
 
@@ -213,3 +213,29 @@ def test_summary_significance_is_scipys():
     assert v["welch_p"] == pytest.approx(stats.ttest_ind(falls["2task"], falls["direct"], equal_var=False).pvalue)
     assert v["falls_reduction_pct"] == pytest.approx(100 * (1 - np.mean(falls["2task"]) / np.mean(falls["direct"])))
     assert v["significant_5pct"] and not math.isnan(v["mannwhitney_p"])
+
+
+def test_study_writes_results_and_resumes(tmp_path):
+    from learning.curriculum.study import curriculum_study
+
+    base = CurriculumConfig(system="leo", total_steps=300, tim_steps=(100,), test_every=3, hyper=_SMALL)
+    variants = [("direct", "", "tim"), ("2task", "pv,rb", "tim")]
+    res = curriculum_study(tmp_path, base, variants, seeds=1, log=lambda m: None)
+    assert not res["failures"]
+    assert set(res["table"]) == {"direct", "2task pv,rb tim"}
+    for f in ("curriculum.json", "curriculum.csv", "curriculum.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    cells = sorted(p.name for p in (tmp_path / "cells").iterdir())
+    assert cells == ["2task_pv-rb_tim_seed0.json", "direct_seed0.json"]
+    logs = []
+    again = curriculum_study(tmp_path, base, variants, seeds=1, log=logs.append)
+    assert any("2 cells done, 0 to run" in m for m in logs)
+    assert again["table"]["direct"]["falls_total"] == res["table"]["direct"]["falls_total"]
+
+
+def test_cli_rejects_bad_curriculum_arguments(tmp_path):
+    from benchmarks.cli import main
+
+    assert main(["curriculum", "--system", "hopper", "--curriculum", "3task", "--out", str(tmp_path)]) == 2
+    assert main(["curriculum", "--options", "pv,zz", "--seeds", "1", "--out", str(tmp_path)]) == 2
+    assert main(["curriculum", "--system", "hopper", "--torso-mass-scale", "1.6", "--out", str(tmp_path)]) == 2

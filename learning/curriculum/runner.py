@@ -372,7 +372,8 @@ def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
         ``episodes`` (per learning episode ``[end step, task index, return, length, fell]``),
         ``tests`` (per testing episode ``[step, task index, return, length, fell, length
         indicator, TD error, critic norm, distance]``), ``switches`` (``[step, from, to]``),
-        ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s`` and the configuration.
+        ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s`` and the run's configuration
+        (``run_config``).
     """
     import torch
 
@@ -437,7 +438,7 @@ def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
         prev, i = task, int(nxt)
         run.since_test = 0
     return {
-        "config": cfg.to_dict(),
+        "run_config": cfg.to_dict(),
         "tasks": list(tasks),
         "dt": dt,
         "falls": run.falls,

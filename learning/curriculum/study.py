@@ -67,7 +67,8 @@ def _task(spec: tuple[dict[str, Any], int]) -> dict[str, Any]:
     d, seed = spec
     try:
         cfg = CurriculumConfig(**{**d, "seed": int(seed), "tim_steps": _tuple(d.get("tim_steps"))})
-        return {"status": "ok", **run_curriculum(cfg)}
+        name = cell_name(cfg.curriculum, cfg.options, cfg.switch, cfg.seed)
+        return {"status": "ok", **run_curriculum(cfg, log=lambda m: print(f"curriculum [{name}] {m}", flush=True))}
     except Exception as exc:  # noqa: BLE001 - a failed cell is reported, not raised
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
 
@@ -117,7 +118,7 @@ def _ci(values) -> dict[str, Any]:
 
 
 def _group_key(run: dict[str, Any]) -> str:
-    c = run["config"]
+    c = run["run_config"]
     return "direct" if c["curriculum"] == "direct" else f"{c['curriculum']} {c['options']} {c['switch']}"
 
 
@@ -146,17 +147,17 @@ def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
         ok = [h for h in hits if h is not None]
         entry = {
             "runs": len(rs),
-            "seeds": sorted(r["config"]["seed"] for r in rs),
+            "seeds": sorted(r["run_config"]["seed"] for r in rs),
             "success_pct": 100.0 * len(ok) / len(rs) if rs else None,
             "time_h": _ci([h["time_h"] for h in ok]),
             "falls_to_target": _ci([h["falls"] for h in ok]),
             "falls_total": _ci([r["falls"] for r in rs]),
             "final_return": _ci([final_return(r) for r in rs]),
             "falls_to_target_per_seed": {
-                r["config"]["seed"]: (h["falls"] if h else None) for r, h in zip(rs, hits, strict=True)
+                r["run_config"]["seed"]: (h["falls"] if h else None) for r, h in zip(rs, hits, strict=True)
             },
         }
-        cur = rs[0]["config"]["curriculum"]
+        cur = rs[0]["run_config"]["curriculum"]
         entry["thesis"] = THESIS_TABLE_6_4.get(system, {}).get(cur)
         table[key] = entry
         if key == "direct":
@@ -197,14 +198,17 @@ def curriculum_study(
     out = Path(out)
     common = {k: v for k, v in base.to_dict().items() if k not in ("curriculum", "options", "switch", "seed")}
     common = json.loads(json.dumps(common))
+    specs = []
+    for cur, opts, sw in variants:  # validate every variant before running any
+        spec = {**common, "curriculum": cur, "options": opts if cur != "direct" else "", "switch": sw}
+        if cur == "direct":
+            spec["tim_steps"] = None  # one task: nothing to time
+        CurriculumConfig(**{**spec, "tim_steps": _tuple(spec["tim_steps"])})
+        specs.append(spec)
     tasks = {}
-    for cur, opts, sw in variants:
-        CurriculumConfig(
-            **{**base.to_dict(), "curriculum": cur, "options": opts, "switch": sw, "tim_steps": _tuple(base.tim_steps)}
-        )  # fmt: skip  (validate before running)
-        for k in range(int(seeds)):
-            spec = {**common, "curriculum": cur, "options": opts if cur != "direct" else "", "switch": sw}
-            tasks[cell_name(cur, opts, sw, k)] = (spec, k)
+    for k in range(int(seeds)):  # seed-major: an interrupted study leaves comparable groups
+        for spec in specs:
+            tasks[cell_name(spec["curriculum"], spec["options"], spec["switch"], k)] = (spec, k)
 
     def describe(name, res):
         return f"{res['falls']} falls, {res['steps']} steps, {res['wall_s'] / 60:.1f} min"
@@ -240,7 +244,7 @@ def _write_csv(runs, path) -> None:
         w = csv.writer(fh)
         w.writerow(["group", "seed", "kind", "step", "task", "value"])
         for r in runs:
-            g, s = _group_key(r), r["config"]["seed"]
+            g, s = _group_key(r), r["run_config"]["seed"]
             falls = 0
             for e in r["episodes"]:
                 if e[4]:

@@ -239,3 +239,15 @@ def test_cli_rejects_bad_curriculum_arguments(tmp_path):
     assert main(["curriculum", "--system", "hopper", "--curriculum", "3task", "--out", str(tmp_path)]) == 2
     assert main(["curriculum", "--options", "pv,zz", "--seeds", "1", "--out", str(tmp_path)]) == 2
     assert main(["curriculum", "--system", "hopper", "--torso-mass-scale", "1.6", "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.parametrize("system", ["hopper", "halfcheetah"])
+def test_mujoco_two_task_run_with_reevaluated_buffer(system):
+    cfg = CurriculumConfig(
+        system=system, curriculum="2task", options="pv,rr", total_steps=300, tim_steps=(120,), test_every=3,
+        hyper=_SMALL,
+    )  # fmt: skip
+    res = run_curriculum(cfg)
+    assert res["switches"] == [[120, 0, 1]]
+    assert res["dt"] == pytest.approx({"hopper": 0.008, "halfcheetah": 0.05}[system])
+    assert res["falls"] == sum(e[4] for e in res["episodes"])

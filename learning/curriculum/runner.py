@@ -272,9 +272,10 @@ def _rebuffer(model, old, capacity: int, reward_offset: float | None, system: st
 def _max_steps(env) -> int:
     u = env.unwrapped
     for obj in (u, env):
-        m = getattr(obj, "max_steps", None)
-        if m:
-            return int(m)
+        for attr in ("max_steps", "max_episode_steps"):
+            m = getattr(obj, attr, None)
+            if m and m > 0:
+                return int(m)
     if env.spec is not None and env.spec.max_episode_steps:
         return int(env.spec.max_episode_steps)
     raise ValueError(f"cannot tell the maximum episode length of {env}")

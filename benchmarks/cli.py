@@ -371,7 +371,8 @@ def _cmd_diffmodel(args: argparse.Namespace) -> int:
     from learning.diffmodel import DiffModelConfig, diffmodel_study
 
     kw = {"system": args.system, "budget": args.budget}
-    for name in ("pretrain_steps", "iterations", "retrain_steps", "eval_every", "algo"):
+    for name in ("pretrain_steps", "iterations", "retrain_steps", "eval_every", "algo", "pretrain_target",
+                 "pretrain_attempts"):
         if getattr(args, name) is not None:
             kw[name] = getattr(args, name)
     res = diffmodel_study(args.out, DiffModelConfig(**kw), seeds=args.seeds, workers=args.workers, dask=args.dask)
@@ -526,6 +527,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_dm.add_argument("--seeds", type=int, default=3)
     p_dm.add_argument("--algo", choices=["td3", "ddpg", "sac"], default=None, help="default sac")
     p_dm.add_argument("--pretrain-steps", type=int, default=None, help="steps on the idealised model (default 40k)")
+    p_dm.add_argument("--pretrain-target", type=_finite_float, default=None,
+                      help="pre-train again (new seed) until the return on the idealised model reaches this")
+    p_dm.add_argument("--pretrain-attempts", type=int, default=None, help="at most this many pre-trainings (default 1)")
     p_dm.add_argument("--iterations", type=int, default=None, help="difference-model iterations (default 3)")
     p_dm.add_argument("--retrain-steps", type=int, default=None,
                       help="policy steps on the augmented model per iteration")

@@ -175,11 +175,19 @@ class DiffModelConfig:
     epochs: int = 60
     hyperparams: dict[str, Any] = field(default_factory=dict)
     target_return: float | None = None
+    # Pre-training restarts: until the policy's return on the *idealised* model reaches
+    # pretrain_target (no true-system sample is used), at most pretrain_attempts pre-trainings
+    # (seeds seed, seed + 7919, ...); None: one pre-training, whatever it learned.
+    pretrain_target: float | None = None
+    pretrain_attempts: int = 1
 
     def __post_init__(self) -> None:
         if self.system not in SYSTEMS:
             raise ValueError(f"unknown system {self.system!r}; known: {sorted(SYSTEMS)}")
-        for name in ("pretrain_steps", "samples_per_iteration", "iterations", "retrain_steps", "budget", "eval_every"):
+        for name in (
+            "pretrain_steps", "samples_per_iteration", "iterations", "retrain_steps", "budget", "eval_every",
+            "pretrain_attempts",
+        ):  # fmt: skip
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
 
@@ -281,12 +289,23 @@ def run_seed(cfg: DiffModelConfig, seed: int, methods=METHODS, log=None) -> dict
     out: dict[str, Any] = {"seed": int(seed), "config": asdict(cfg), "target_return": cfg.target}
     ideal = _make(cfg, "ideal", seed=seed)
     true_eval = _make(cfg, "true", seed=seed)
-    pre = make_algorithm(_rl_config(cfg, seed, cfg.pretrain_steps), env=None)
-    pre.learn(cfg.pretrain_steps)
+    attempts, pre = [], None
+    for k in range(int(cfg.pretrain_attempts)):
+        cand = make_algorithm(_rl_config(cfg, seed + 7919 * k, cfg.pretrain_steps), env=None)
+        cand.learn(cfg.pretrain_steps)
+        ret = _policy_return(cand, _make(cfg, "ideal", seed=seed), cfg.eval_episodes)
+        attempts.append(ret)
+        if pre is None or ret > max(attempts[:-1]):
+            pre = cand
+        say(f"seed {seed}: pre-training {k + 1}: return on the idealised model {ret:.0f}")
+        if cfg.pretrain_target is None or ret >= cfg.pretrain_target:
+            break
+    out["pretrain_attempts"] = attempts  # idealised-model returns, one per pre-training
+    out["pretrain_reached"] = None if cfg.pretrain_target is None else bool(max(attempts) >= cfg.pretrain_target)
     buffer0 = copy.deepcopy(pre.replay_buffer)
     params0 = copy.deepcopy(pre.get_parameters())
     out["pretrained_return_true"] = _policy_return(pre, true_eval, cfg.eval_episodes)
-    out["pretrained_return_ideal"] = _policy_return(pre, _make(cfg, "ideal", seed=seed), cfg.eval_episodes)
+    out["pretrained_return_ideal"] = max(attempts)
     say(f"seed {seed}: pre-trained {cfg.pretrain_steps} steps, return ideal {out['pretrained_return_ideal']:.0f}, "
         f"true {out['pretrained_return_true']:.0f}")  # fmt: skip
 
@@ -399,6 +418,9 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
         raise ValueError(f"seeds must be >= 1, got {seeds!r}")
     out = Path(out)
     cdict = json.loads(json.dumps(asdict(cfg)))
+    for key, default in (("pretrain_target", None), ("pretrain_attempts", 1)):
+        if cdict[key] == default:  # keeps cells written before these options existed valid
+            del cdict[key]
     tasks = {f"seed{k}": (cdict, k) for k in range(int(seeds))}
 
     def describe(name, res):

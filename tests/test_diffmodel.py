@@ -62,3 +62,17 @@ def test_algorithm_1_and_baselines_run_end_to_end():
     assert r["mse"]["ideal"] > r["mse"]["corrected"] >= 0
     with pytest.raises(ValueError, match="unknown system"):
         DiffModelConfig(system="hopper")
+
+
+def test_pretraining_restarts_until_the_idealised_return_is_reached():
+    small = dict(
+        pretrain_steps=200, samples_per_iteration=100, iterations=1, retrain_steps=50, budget=100,
+        eval_every=100, epochs=1, hidden=(8,), hyperparams={"learning_starts": 50},
+    )  # fmt: skip
+    never = run_seed(DiffModelConfig(**small, pretrain_target=1e9, pretrain_attempts=2), 0, methods=("warm",))
+    assert len(never["pretrain_attempts"]) == 2 and never["pretrain_reached"] is False
+    assert never["pretrained_return_ideal"] == max(never["pretrain_attempts"])
+    first = run_seed(DiffModelConfig(**small, pretrain_target=-1e9, pretrain_attempts=3), 0, methods=("warm",))
+    assert len(first["pretrain_attempts"]) == 1 and first["pretrain_reached"] is True
+    # the first attempt is the plain pre-training of the same seed
+    assert first["pretrain_attempts"][0] == pytest.approx(never["pretrain_attempts"][0])

@@ -259,7 +259,7 @@ def _orderings(summary: dict[str, Any]) -> dict[str, Any]:
 
     def m(name, col):
         e = summary.get(name)
-        return None if e is None or e[col][0] is None else e[col][0]
+        return None if e is None or e.get(col) is None or e[col][0] is None else e[col][0]
 
     checks = {}
     for col in ("fatigue", "fatigue_sum", "reengagements"):
@@ -267,6 +267,9 @@ def _orderings(summary: dict[str, Any]) -> dict[str, Any]:
         rest = [m(s, col) for s in ("greedy", "egreedy", "ou", "epada", "eou", "acou")]
         if all(v is not None for v in low) and any(v is not None for v in rest):
             checks[f"pada_family_lowest_{col}"] = max(low) < min(v for v in rest if v is not None)
+        others = [m(s, col) for s in summary if s != "pada" and m(s, col) is not None]
+        if m("pada", col) is not None and others:
+            checks[f"pada_lowest_{col}"] = m("pada", col) < min(others)
     if m("pada", "falls") is not None and m("greedy", "falls") is not None:
         checks["pada_more_falls_than_greedy"] = m("pada", "falls") > m("greedy", "falls")
     rets = {s: m(s, "return") for s in summary}

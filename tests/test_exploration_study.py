@@ -54,3 +54,18 @@ def test_study_resumes_and_refuses_another_configuration(tmp_path):
         exploration_study(tmp_path, strategies=["greedy"], seeds=1, cfg=ExploreConfig(steps=300), log=logs.append)
     with pytest.raises(ValueError, match="unknown strategies"):
         exploration_study(tmp_path, strategies=["softmax"], seeds=1, cfg=cfg)
+
+
+def test_ordering_checks_hold_on_the_thesis_table_and_fail_when_reversed():
+    """The thesis's qualitative findings, checked on Table 2.2's own means, all hold; swapping PADA
+    and greedy breaks the PADA ones."""
+    from learning.exploration_study import THESIS_TABLE_2_2, _orderings
+
+    summary = {s: {c: (v[0], v[1]) for c, v in row.items()} for s, row in THESIS_TABLE_2_2.items()}
+    checks = _orderings(summary)
+    assert checks and all(checks.values()), checks
+    assert {"pada_family_lowest_fatigue", "pada_lowest_fatigue", "pada_more_falls_than_greedy",
+            "ou_highest_return", "eou_fewer_falls_than_egreedy"} <= set(checks)  # fmt: skip
+    swapped = dict(summary, pada=summary["greedy"], greedy=summary["pada"])
+    bad = _orderings(swapped)
+    assert not bad["pada_lowest_fatigue"] and not bad["pada_more_falls_than_greedy"]

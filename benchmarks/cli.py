@@ -338,6 +338,26 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
     return 1 if res["failures"] else 0
 
 
+def _cmd_curriculum_rnn(args: argparse.Namespace) -> int:
+    from learning.curriculum.cem import CEConfig
+    from learning.curriculum.dataset import switch_dataset, train_switch_model
+    from learning.curriculum.runner import CurriculumConfig
+
+    base = CurriculumConfig(system=args.system, curriculum=args.curriculum, options=args.options,
+                            total_steps=args.steps, seed=args.seed)  # fmt: skip
+    ce = CEConfig(iterations=args.iterations, n_runs=args.runs, quantum=args.quantum, seed=args.seed)
+    res = switch_dataset(base, args.target, args.max_steps, args.out, ce=ce)
+    out = Path(args.out)
+    print(f"wrote {out / 'dataset.json'} ({len(res['dataset'])} runs reached the target and were kept)")
+    if not res["dataset"]:
+        print("ocrl: no run reached the target; no switching network trained", file=sys.stderr)
+        return 1
+    info = train_switch_model(res, out / "switch_gru.pt", seed=args.seed)
+    print(f"wrote {out / 'switch_gru.pt'} (validation accuracy {info.get('final_val_accuracy')}); use it with "
+          f"ocrl curriculum --switch rnn --rnn-model {out / 'switch_gru.pt'}")  # fmt: skip
+    return 0
+
+
 def _cmd_explore(args: argparse.Namespace) -> int:
     from learning.exploration_study import EXTRA_COLUMNS, TABLE_COLUMNS, ExploreConfig, exploration_study
 
@@ -562,6 +582,25 @@ def build_parser() -> argparse.ArgumentParser:
     p_cu.add_argument("--dask", default=None, metavar="ADDRESS", help="run the cells on this Dask scheduler")
     p_cu.add_argument("--out", default="results/curriculum", help="result folder (finished runs are kept)")
     p_cu.set_defaults(func=_cmd_curriculum)
+
+    p_cr = sub.add_parser(
+        "curriculum-rnn",
+        help="train the RNN switching strategy: cross-entropy search over TIM curricula, then the GRU (Ch. 6.3.2)",
+    )
+    p_cr.add_argument("--system", choices=["leo", "hopper", "halfcheetah", "walker2d"], default="leo")
+    p_cr.add_argument("--curriculum", choices=["2task", "3task"], default="3task")
+    p_cr.add_argument("--options", default="pv,rb", help="transfer options at the task changes (as for curriculum)")
+    p_cr.add_argument("--target", type=_finite_float, required=True,
+                      help="return to reach: 63 %% of direct learning's (target_return of ocrl curriculum's JSON)")
+    p_cr.add_argument("--max-steps", type=int, nargs="+", required=True,
+                      help="largest duration of each task but the last (e.g. 30000 90000 for 3task)")
+    p_cr.add_argument("--steps", type=int, default=None, help="learning steps per run (default: the system's)")
+    p_cr.add_argument("--runs", type=int, default=96, help="runs per cross-entropy iteration (thesis 96)")
+    p_cr.add_argument("--iterations", type=int, default=6, help="cross-entropy iterations (thesis 6)")
+    p_cr.add_argument("--quantum", type=int, default=1000, help="steps per duration unit")
+    p_cr.add_argument("--seed", type=int, default=0)
+    p_cr.add_argument("--out", default="results/curriculum_rnn", help="result folder (finished runs are kept)")
+    p_cr.set_defaults(func=_cmd_curriculum_rnn)
 
     from learning.cli import add_parser as add_rl_parser
 

@@ -251,3 +251,40 @@ def test_mujoco_two_task_run_with_reevaluated_buffer(system):
     assert res["switches"] == [[120, 0, 1]]
     assert res["dt"] == pytest.approx({"hopper": 0.008, "halfcheetah": 0.05}[system])
     assert res["falls"] == sum(e[4] for e in res["episodes"])
+
+
+def test_switch_dataset_search_trains_a_usable_rnn_switch(tmp_path):
+    """CE over TIM durations with real (tiny) runs, resumable; the GRU trained on its dataset
+    drives an RNN-switched run."""
+    from learning.curriculum.cem import CEConfig
+    from learning.curriculum.dataset import switch_dataset, train_switch_model
+
+    base = CurriculumConfig(system="leo", curriculum="2task", total_steps=240, test_every=2, hyper=_SMALL)
+    ce = CEConfig(iterations=1, n_runs=3, elite=0.5, quantum=60, seed=0)
+    res = switch_dataset(base, target=-1e9, max_steps=[180], out=tmp_path, ce=ce, log=lambda m: None)
+    assert len(res["ce"]["runs"]) == 3 and all(r["score"] is not None for r in res["ce"]["runs"])
+    saved = sorted((tmp_path / "runs").iterdir())
+    assert 1 <= len(saved) <= 3 and res["dataset"]
+    for ind, tasks in res["dataset"]:
+        assert np.asarray(ind).shape[1] == 3 and set(tasks) <= {0, 1}
+    best = max(r["score"] for r in res["ce"]["runs"])
+    assert res["chosen_durations"][0] in [r["durations"] for r in res["ce"]["runs"] if r["score"] == best]
+    logs = []
+    switch_dataset(base, target=-1e9, max_steps=[180], out=tmp_path, ce=ce, log=logs.append)  # resumes
+    assert len(sorted((tmp_path / "runs").iterdir())) == len(saved)
+    info = train_switch_model(res, tmp_path / "gru.pt", epochs=5)
+    assert "train_loss" in info
+    rnn = CurriculumConfig(system="leo", curriculum="2task", switch="rnn", rnn_model=str(tmp_path / "gru.pt"),
+                           total_steps=120, test_every=2, hyper=_SMALL)  # fmt: skip
+    out = run_curriculum(rnn)
+    assert out["steps"] == 120
+    with pytest.raises(ValueError, match="no steps"):
+        switch_dataset(base, target=0.0, max_steps=[240], out=tmp_path, ce=ce)
+
+
+def test_cli_curriculum_rnn_rejects_bad_durations(tmp_path):
+    from benchmarks.cli import main
+
+    args = ["curriculum-rnn", "--target", "0", "--steps", "1000", "--out", str(tmp_path)]
+    assert main(args + ["--max-steps", "500"]) == 2  # 3task needs two durations
+    assert main(args + ["--max-steps", "600", "600"]) == 2  # nothing left for walking

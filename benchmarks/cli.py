@@ -319,7 +319,8 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
     )  # fmt: skip
     variants = [(c, "" if c == "direct" else args.options, "tim" if c == "direct" else args.switch)
                 for c in args.curriculum]  # fmt: skip
-    res = curriculum_study(args.out, base, variants, args.seeds, workers=args.workers, dask=args.dask)
+    res = curriculum_study(args.out, base, variants, args.seeds, workers=args.workers, dask=args.dask,
+                           first_seed=args.first_seed)  # fmt: skip
     out = Path(args.out)
     print(f"wrote {out / 'curriculum.json'}, {out / 'curriculum.csv'} and {out / 'curriculum.png'}")
     tgt = res["target_return"]
@@ -578,6 +579,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_cu.add_argument("--torso-mass-scale", type=_finite_float, default=None,
                       help="Leo: perturbed model, torso mass x this (e.g. 1.6)")
     p_cu.add_argument("--seeds", type=int, default=8, help="seeds 0..K-1 per curriculum (thesis: 16)")
+    p_cu.add_argument("--first-seed", type=int, default=0,
+                      help="start at this seed (a second process can take other seeds of the same --out)")
     p_cu.add_argument("--workers", type=int, default=1, help="runs side by side (local process pool)")
     p_cu.add_argument("--dask", default=None, metavar="ADDRESS", help="run the cells on this Dask scheduler")
     p_cu.add_argument("--out", default="results/curriculum", help="result folder (finished runs are kept)")

@@ -231,6 +231,9 @@ def test_study_writes_results_and_resumes(tmp_path):
     again = curriculum_study(tmp_path, base, variants, seeds=1, log=logs.append)
     assert any("2 cells done, 0 to run" in m for m in logs)
     assert again["table"]["direct"]["falls_total"] == res["table"]["direct"]["falls_total"]
+    # a second process's seed range in the same folder: each summary covers every finished seed
+    other = curriculum_study(tmp_path, base, variants, seeds=1, first_seed=1, log=lambda m: None)
+    assert other["table"]["direct"]["seeds"] == [0, 1] and other["table"]["2task pv,rb tim"]["runs"] == 2
 
 
 def test_cli_rejects_bad_curriculum_arguments(tmp_path):

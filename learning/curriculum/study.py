@@ -186,9 +186,12 @@ def curriculum_study(
     workers: int = 1,
     dask: str | None = None,
     log=print,
+    first_seed: int = 0,
 ) -> dict[str, Any]:
     """Run (or resume) ``variants`` = ``[(curriculum, options, switch), ...]`` for seeds
-    ``0..seeds-1`` on ``base``'s system and budget; writes ``out/curriculum.json``,
+    ``first_seed .. first_seed + seeds - 1`` on ``base``'s system and budget. The summary covers
+    every finished run of these variants in ``out/cells`` (also seeds another process ran: two
+    processes can share one folder with disjoint seed ranges). Writes ``out/curriculum.json``,
     ``out/curriculum.csv`` (cumulative falls and testing returns per run) and ``out/curriculum.png``."""
     from benchmarks.provenance import provenance
     from benchmarks.regret.runner import run_json_cells
@@ -206,7 +209,9 @@ def curriculum_study(
         CurriculumConfig(**{**spec, "tim_steps": _tuple(spec["tim_steps"])})
         specs.append(spec)
     tasks = {}
-    for k in range(int(seeds)):  # seed-major: an interrupted study leaves comparable groups
+    if int(first_seed) < 0:
+        raise ValueError(f"first_seed must be >= 0, got {first_seed!r}")
+    for k in range(int(first_seed), int(first_seed) + int(seeds)):  # seed-major: an interrupted study stays balanced
         for spec in specs:
             tasks[cell_name(spec["curriculum"], spec["options"], spec["switch"], k)] = (spec, k)
 
@@ -218,10 +223,16 @@ def curriculum_study(
         log=lambda m: log(f"curriculum: {m}"), describe=describe,
     )  # fmt: skip
     runs = [results[n] for n in tasks if n in results]
+    runs += _other_finished(out / "cells", specs, common, exclude=set(tasks))
     summary = summarize(runs, base.system)
     result = {
         "benchmark": "curriculum",
-        "config": {**common, "variants": [list(v) for v in variants], "seeds": int(seeds)},
+        "config": {
+            **common,
+            "variants": [list(v) for v in variants],
+            "seeds": int(seeds),
+            "first_seed": int(first_seed),
+        },
         **summary,
         "failures": [{k: f.get(k) for k in ("cell", "error")} for f in failures],
         "provenance": provenance(),
@@ -235,6 +246,22 @@ def curriculum_study(
         except Exception as exc:  # noqa: BLE001 - a plot failure must not lose the results
             log(f"curriculum: plot failed: {exc}")
     return result
+
+
+def _other_finished(cells: Path, specs, common, exclude: set[str]) -> list[dict[str, Any]]:
+    """Finished runs of the same variants and configuration under other seeds."""
+    import re
+
+    found = []
+    for spec in specs:
+        stem = cell_name(spec["curriculum"], spec["options"], spec["switch"], 0)[: -len("0")]
+        for f in sorted(cells.glob(f"{stem}*.json")):
+            if f.stem in exclude or not re.fullmatch(re.escape(stem) + r"\d+", f.stem):
+                continue
+            row = json.loads(f.read_text())
+            if row.get("config") == common and row.get("status") == "ok":
+                found.append(row)
+    return found
 
 
 def _write_csv(runs, path) -> None:

@@ -291,3 +291,26 @@ def test_cli_curriculum_rnn_rejects_bad_durations(tmp_path):
     args = ["curriculum-rnn", "--target", "0", "--steps", "1000", "--out", str(tmp_path)]
     assert main(args + ["--max-steps", "500"]) == 2  # 3task needs two durations
     assert main(args + ["--max-steps", "600", "600"]) == 2  # nothing left for walking
+
+
+def test_policy_transfer_without_buffer_waits_for_new_samples(monkeypatch):
+    """PV alone: the new task's buffer starts empty and no update happens before learning_starts
+    new samples; PV with RB keeps updating at once."""
+    import learning.curriculum.runner as runner
+
+    seen = {}
+    real = runner._callback
+
+    def spy(run, task_index, ref, test_env, max_len):
+        m = ref["model"]
+        seen[(task_index, run.cfg.options)] = (m.learning_starts - m.num_timesteps, m.replay_buffer.size())
+        return real(run, task_index, ref, test_env, max_len)
+
+    monkeypatch.setattr(runner, "_callback", spy)
+    for opts in ("pv", "pv,rb"):
+        cfg = CurriculumConfig(system="leo", curriculum="2task", options=opts, total_steps=300, tim_steps=(150,),
+                               test_every=3, hyper=_SMALL)  # fmt: skip
+        run_curriculum(cfg)
+    assert seen[(1, "pv")] == (50, 0)  # waits learning_starts (50) samples, empty buffer
+    wait, size = seen[(1, "pv,rb")]
+    assert wait < 0 and size == 150  # keeps updating, the 150 balancing samples kept

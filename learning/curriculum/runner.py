@@ -427,6 +427,10 @@ def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
             keep = "rb" in opts or "rr" in opts
             shift = offset[task] - offset[prev] if "rr" in opts else None
             model.replay_buffer = _rebuffer(model, old_buffer if keep else None, capacity, shift, cfg.system)
+            if "pv" in opts and not keep:
+                # an emptied buffer: the updates wait for learning_starts new samples, as at the start
+                # (Ch. 6.4.3; meanwhile the transferred policy acts)
+                model.learning_starts = model.num_timesteps + int(cfg.hyperparams["learning_starts"])
         ref.update(model=model, task_start=run.step)
         say(f"task {i} ({task}): up to {n} steps, replay buffer {capacity}")
         cb = _callback(run, i, ref, test_envs[task], _max_steps(test_envs[task]))

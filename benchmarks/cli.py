@@ -402,7 +402,8 @@ def _cmd_diffmodel(args: argparse.Namespace) -> int:
     print(f"true-system samples to reach return {res['target_return']:g} (mean +- 95 % CI over the seeds that did):")
     for m, e in res["methods"].items():
         s = e["samples_to_target"]
-        txt = "not reached" if not s["n"] else f"{s['mean']:.0f}" + (f" +-{s['ci95']:.0f}" if "ci95" in s else "")
+        half = "" if s["ci95"] is None else f" +-{s['ci95']:.0f}"
+        txt = "not reached" if not s["n"] else f"{s['mean']:.0f}" + half
         thesis = f"   (thesis {e['thesis_samples']})" if e["thesis_samples"] else ""
         print(f"  {m:10s} {txt:>16s} in {s['n']}/{s['of']} seeds{thesis}")
     red = res["mse_reduction"]

@@ -390,19 +390,6 @@ def _task(task: tuple[dict[str, Any], int]) -> dict[str, Any]:
     return res
 
 
-def _mean_ci(values) -> dict[str, Any]:
-    """``n`` of ``of`` values given (not None), their ``mean`` and 95 % ``ci95`` half-width."""
-    from benchmarks.regret.summary import mean_ci
-
-    c = mean_ci([float(v) for v in values if v is not None])
-    out: dict[str, Any] = {"n": c["n"], "of": len(values)}
-    if c["mean"] is not None:
-        out["mean"] = c["mean"]
-    if c["ci_high"] is not None:
-        out["ci95"] = c["ci_high"] - c["mean"]
-    return out
-
-
 def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, workers: int = 1, dask=None, log=print):
     """Run (or resume) all methods for seeds ``0..seeds-1``; writes ``out/diffmodel.json``,
     ``out/diffmodel.csv`` (return vs true samples per method and seed) and ``out/diffmodel.png``."""
@@ -412,6 +399,7 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
 
     from benchmarks.provenance import provenance
     from benchmarks.regret.runner import run_json_cells
+    from benchmarks.regret.summary import mean_ci95
 
     cfg = cfg or DiffModelConfig()
     if int(seeds) < 1:
@@ -440,8 +428,8 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
     methods = [m for m in METHODS if any(m in r["curves"] for r in rows)]
     summary = {
         m: {
-            "samples_to_target": _mean_ci([r["samples_to_target"].get(m) for r in rows]),
-            "final_return": _mean_ci([r["curves"][m][-1][1] for r in rows if m in r["curves"]]),
+            "samples_to_target": mean_ci95([r["samples_to_target"].get(m) for r in rows]),
+            "final_return": mean_ci95([r["curves"][m][-1][1] for r in rows if m in r["curves"]]),
             "thesis_samples": THESIS_TABLE_5_2.get(m) if cfg.system == "inverted_pendulum" else None,
         }
         for m in methods
@@ -452,7 +440,7 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
         "config": {**cdict, "seeds": int(seeds)},
         "target_return": cfg.target,
         "methods": summary,
-        "mse_reduction": _mean_ci(mse),
+        "mse_reduction": mean_ci95(mse),
         "mse": [r.get("mse", {}) | {"seed": r["seed"]} for r in rows],
         "thesis_mse_reduction": THESIS_MSE_REDUCTION if cfg.system == "inverted_pendulum" else None,
         "failures": [{k: f.get(k) for k in ("cell", "error")} for f in failures],

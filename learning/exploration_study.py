@@ -232,11 +232,10 @@ def _task(task: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
 
 def _ci95(values) -> tuple[float | None, float | None]:
     """(mean, 95 % CI half-width) of the non-None values (:func:`benchmarks.regret.summary.mean_ci`)."""
-    from benchmarks.regret.summary import mean_ci
+    from benchmarks.regret.summary import mean_ci95
 
-    c = mean_ci([float(v) for v in values if v is not None])
-    half = None if c["ci_high"] is None else c["ci_high"] - c["mean"]
-    return c["mean"], half
+    c = mean_ci95(values)
+    return c["mean"], c["ci95"]
 
 
 def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:

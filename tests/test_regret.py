@@ -437,3 +437,14 @@ def test_swing_up_rate_counts_runs_ending_upright():
 
     assert swing_up_rate(rows, "RL", 0.0, load) == 0.5
     assert swing_up_rate(rows, "NMPC", 0.0, load) is None
+
+
+def test_mean_ci95_skips_missing_values():
+    from benchmarks.regret.summary import mean_ci, mean_ci95
+
+    c = mean_ci95([1.0, None, 2.0, 4.0])
+    ref = mean_ci([1.0, 2.0, 4.0])
+    assert c["n"] == 3 and c["of"] == 4 and c["mean"] == pytest.approx(ref["mean"])
+    assert c["ci95"] == pytest.approx(ref["ci_high"] - ref["mean"])
+    assert mean_ci95([None]) == {"mean": None, "ci95": None, "n": 0, "of": 1}
+    assert mean_ci95([3.0])["ci95"] is None

@@ -74,6 +74,18 @@ def mean_ci(values: Sequence[float], confidence: float = 0.95) -> dict[str, Any]
     return {"mean": m, "ci_low": m - half, "ci_high": m + half, "n": n}
 
 
+def mean_ci95(values: Sequence[float | None]) -> dict[str, Any]:
+    """Mean and 95 % CI half-width of the values that are not ``None`` (:func:`mean_ci`).
+
+    Returns ``{"mean", "ci95", "n", "of"}``: ``n`` of the ``of`` values given were used; ``mean``
+    is ``None`` without values and ``ci95`` below two.
+    """
+    vals = list(values)
+    c = mean_ci([float(v) for v in vals if v is not None])
+    half = None if c["ci_high"] is None else c["ci_high"] - c["mean"]
+    return {"mean": c["mean"], "ci95": half, "n": c["n"], "of": len(vals)}
+
+
 def regret_table(rows: Sequence[dict[str, Any]], methods: Sequence[str], mus: Sequence[float]) -> dict[str, Any]:
     """Per method, lists aligned with ``mus``: ``mean``, ``ci_low``, ``ci_high``, ``n`` (cells in the
     mean), ``n_violated`` (left out), ``n_cells`` (finished cells).

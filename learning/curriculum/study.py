@@ -107,16 +107,6 @@ def reach(run: dict[str, Any], target: float, window: int = 3) -> dict[str, Any]
     return None
 
 
-def _ci(values) -> dict[str, Any]:
-    from benchmarks.regret.summary import mean_ci
-
-    c = mean_ci([float(v) for v in values if v is not None])
-    out = {"mean": c["mean"], "n": c["n"], "ci95": None}
-    if c["ci_high"] is not None:
-        out["ci95"] = c["ci_high"] - c["mean"]
-    return out
-
-
 def _group_key(run: dict[str, Any]) -> str:
     c = run["run_config"]
     return "direct" if c["curriculum"] == "direct" else f"{c['curriculum']} {c['options']} {c['switch']}"
@@ -125,6 +115,8 @@ def _group_key(run: dict[str, Any]) -> str:
 def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
     """Table 6.4 from finished runs (see the module docstring)."""
     from scipy import stats
+
+    from benchmarks.regret.summary import mean_ci95
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in runs:
@@ -149,10 +141,10 @@ def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
             "runs": len(rs),
             "seeds": sorted(r["run_config"]["seed"] for r in rs),
             "success_pct": 100.0 * len(ok) / len(rs) if rs else None,
-            "time_h": _ci([h["time_h"] for h in ok]),
-            "falls_to_target": _ci([h["falls"] for h in ok]),
-            "falls_total": _ci([r["falls"] for r in rs]),
-            "final_return": _ci([final_return(r) for r in rs]),
+            "time_h": mean_ci95([h["time_h"] for h in ok]),
+            "falls_to_target": mean_ci95([h["falls"] for h in ok]),
+            "falls_total": mean_ci95([r["falls"] for r in rs]),
+            "final_return": mean_ci95([final_return(r) for r in rs]),
             "falls_to_target_per_seed": {
                 r["run_config"]["seed"]: (h["falls"] if h else None) for r, h in zip(rs, hits, strict=True)
             },
@@ -175,7 +167,7 @@ def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
                 "mannwhitney_p": float(mw.pvalue),
                 "significant_5pct": bool(welch.pvalue < 0.05),
             }
-    return {"target_return": target, "target_rule": rule, "direct_final_return": _ci(finals), "table": table}
+    return {"target_return": target, "target_rule": rule, "direct_final_return": mean_ci95(finals), "table": table}
 
 
 def curriculum_study(

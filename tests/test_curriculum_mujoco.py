@@ -90,6 +90,18 @@ def expected(system: str, base, action: np.ndarray) -> dict:
     }
 
 
+def _at_rest_with(system, qpos_set):
+    """A balancing env reset, then put at rest with the given qpos entries; plus a zero action."""
+    env = make_mujoco_task(system, "balance", seed=0)
+    env.reset()
+    base = env.unwrapped
+    qpos = base.data.qpos.copy()
+    for k, v in qpos_set.items():
+        qpos[k] = v
+    base.set_state(qpos, np.zeros(base.model.nv))
+    return env, base, np.zeros(env.action_space.shape, dtype=np.float32)
+
+
 @pytest.mark.parametrize("task", ["balance", "walk"])
 @pytest.mark.parametrize("system", MUJOCO_SYSTEMS)
 def test_reward_matches_formula(system, task):
@@ -173,14 +185,7 @@ def test_initial_state_is_not_a_fall(system):
     ],
 )
 def test_fall_terminates_with_penalty(system, qpos_set):
-    env = make_mujoco_task(system, "balance", seed=0)
-    env.reset()
-    base = env.unwrapped
-    qpos = base.data.qpos.copy()
-    for k, v in qpos_set.items():
-        qpos[k] = v
-    base.set_state(qpos, np.zeros(base.model.nv))
-    a = np.zeros(env.action_space.shape, dtype=np.float32)
+    env, base, a = _at_rest_with(system, qpos_set)
     _, r, term, trunc, info = env.step(a)
     exp = expected(system, base, a)
     assert exp["fell"]  # independently in X_a after the step
@@ -191,14 +196,7 @@ def test_fall_terminates_with_penalty(system, qpos_set):
 
 @pytest.mark.parametrize(("system", "qpos_set"), [("hopper", {1: 0.75}), ("walker2d", {2: 1.2})])
 def test_near_fall_is_penalised_not_terminal(system, qpos_set):
-    env = make_mujoco_task(system, "balance", seed=0)
-    env.reset()
-    base = env.unwrapped
-    qpos = base.data.qpos.copy()
-    for k, v in qpos_set.items():
-        qpos[k] = v
-    base.set_state(qpos, np.zeros(base.model.nv))
-    a = np.zeros(env.action_space.shape, dtype=np.float32)
+    env, base, a = _at_rest_with(system, qpos_set)
     _, r, term, _, info = env.step(a)
     exp = expected(system, base, a)
     assert not term and not info["fell"] and info["near_fall"]

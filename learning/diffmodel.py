@@ -275,11 +275,10 @@ def run_seed(cfg: DiffModelConfig, seed: int, methods=METHODS, log=None) -> dict
     """All methods for one seed (they share the pre-trained policy). Returns curves
     ``[(true samples, return), ...]``, the samples each needs to reach the target return, and the
     difference model's MSE with and without correction on held-out true transitions."""
-    import torch
-
     from .sb3 import make_algorithm
+    from .torch_cpu import configure_torch_cpu
 
-    torch.set_num_threads(1)
+    configure_torch_cpu(1)
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise ValueError(f"unknown methods {unknown}; known: {METHODS}")

@@ -31,6 +31,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from .torch_cpu import configure_torch_cpu
+
 __all__ = [
     "ALGORITHMS",
     "DEFAULT_HYPERPARAMS",
@@ -314,9 +316,7 @@ def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
 
 def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     """A fresh SB3 model for ``config`` (on ``env``, default :func:`make_env`)."""
-    import torch
-
-    torch.set_num_threads(max(1, int(config.torch_threads)))
+    configure_torch_cpu(max(1, int(config.torch_threads)))
     env = env if env is not None else make_env(config)
     kw = config.algo_kwargs()
     noise_std = kw.pop("action_noise_std", None)
@@ -463,9 +463,7 @@ def load(run_dir: str | Path, env: gym.Env | None = None, with_buffer: bool = Fa
     config = load_config(run_dir)
     if not (run_dir / "model.zip").exists():
         raise FileNotFoundError(f"{run_dir} has no model.zip")
-    import torch
-
-    torch.set_num_threads(max(1, int(config.torch_threads)))
+    configure_torch_cpu(max(1, int(config.torch_threads)))
     model = _algo_class(config.algo).load(run_dir / "model.zip", env=env, device="cpu")
     if with_buffer and config.algo in _OFF_POLICY and (run_dir / "replay_buffer.pkl").exists():
         model.load_replay_buffer(run_dir / "replay_buffer.pkl")

@@ -242,6 +242,8 @@ def test_cli_rejects_bad_curriculum_arguments(tmp_path):
     assert main(["curriculum", "--system", "hopper", "--curriculum", "3task", "--out", str(tmp_path)]) == 2
     assert main(["curriculum", "--options", "pv,zz", "--seeds", "1", "--out", str(tmp_path)]) == 2
     assert main(["curriculum", "--system", "hopper", "--torso-mass-scale", "1.6", "--out", str(tmp_path)]) == 2
+    assert main(["curriculum", "--checkpoint-every", "0", "--seeds", "1", "--out", str(tmp_path)]) == 2
+    assert not (tmp_path / "cells").exists()  # refused before any run started
 
 
 @pytest.mark.parametrize("system", ["hopper", "halfcheetah"])

@@ -380,13 +380,16 @@ def run_json_cells(
     dask: str | None = None,
     log: Callable[[str], None] = print,
     describe: Callable[[str, dict[str, Any]], str] | None = None,
+    on_saved: Callable[[str], None] | None = None,
 ) -> tuple[dict[str, dict[str, Any]], list[dict[str, Any]]]:
     """Run ``fn(task)`` for every named task not finished yet, on the local pool or Dask.
 
     Each finished cell is written at once to ``cells_dir/<name>.json`` (atomically, with
     ``config``); a cell file of the same ``config`` is loaded instead of recomputed, one of another
     configuration raises ``ValueError``. ``fn`` returns a dict with ``status`` ``"ok"`` or
-    ``"failed"`` (with ``error``) and never raises. Returns ``(results by name, failures)``.
+    ``"failed"`` (with ``error``) and never raises. ``on_saved(name)`` is called for every cell
+    found done or just written (e.g. to remove the cell's mid-run checkpoint). Returns
+    ``(results by name, failures)``.
     """
     import json
     from pathlib import Path
@@ -406,6 +409,8 @@ def run_json_cells(
                     f"{f} was computed with another configuration ({row.get('config')}); use another --out"
                 )
             done[name] = row
+            if on_saved is not None:
+                on_saved(name)
         else:
             todo.append(name)
     log(f"{len(done)} cells done, {len(todo)} to run")
@@ -427,6 +432,8 @@ def run_json_cells(
                     res["config"] = config
                     write_atomic(cells_dir / f"{name}.json", json.dumps(res).encode())
                     done[name] = res
+                    if on_saved is not None:
+                        on_saved(name)
                     extra = describe(name, res) if describe else ""
                     log(f"cell {name} done {extra}({len(done)}/{len(done) + len(pending)})")
         finally:

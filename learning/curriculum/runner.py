@@ -29,8 +29,10 @@ OU exploration ``sigma`` 0.15, ``theta`` 0.2 (in the normalised action space).
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -196,6 +198,15 @@ def _algo_class(name: str):
 
         critic_lr = 1e-3
         critic_weight_decay = 2e-3
+        #: Keep the exploration noise's state across ``learn`` calls (SB3 resets it in each).
+        keep_noise_state = False
+
+        def _setup_learn(self, *args, **kwargs):
+            saved = copy.deepcopy(self.action_noise) if self.keep_noise_state else None
+            out = super()._setup_learn(*args, **kwargs)
+            if saved is not None:
+                self.action_noise = saved
+            return out
 
         def _update_learning_rate(self, optimizers) -> None:
             super()._update_learning_rate(optimizers)
@@ -208,6 +219,8 @@ def _algo_class(name: str):
 
 
 def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
+    from stable_baselines3.common.logger import Logger
+
     from learning.exploration import ThesisOUNoise
 
     h = cfg.hyperparams
@@ -230,6 +243,7 @@ def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
         device="cpu",
         verbose=0,
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no log folder per learn() call
     model.critic_lr = float(h["critic_learning_rate"])
     model.critic_weight_decay = 2.0 * float(h["critic_l2"])
     return model
@@ -307,6 +321,7 @@ class _Run:
         self.switches: list[list] = []  # [step, from task, to task]
         self.since_test = 0
         self.next_log = 0
+        self.t0, self.step0 = time.perf_counter(), 0  # for the logged rate
 
 
 def _callback(run: _Run, task_index: int, model_ref: dict, test_env, max_len: int):
@@ -319,6 +334,7 @@ def _callback(run: _Run, task_index: int, model_ref: dict, test_env, max_len: in
     class CurriculumCallback(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
+            self.task_index = task_index
             self.ep_return = 0.0
             self.ep_len = 0
             self.next_task: int | None = None
@@ -329,8 +345,9 @@ def _callback(run: _Run, task_index: int, model_ref: dict, test_env, max_len: in
             self.ep_len += 1
             if run.step >= run.next_log:
                 last = run.tests[-1][2] if run.tests else float("nan")
+                rate = (run.step - run.step0) / max(1e-9, time.perf_counter() - run.t0)
                 run.log(f"step {run.step}/{cfg.budget} task {cfg.tasks[task_index]}: {run.falls} falls, "
-                        f"last test return {last:.1f}")  # fmt: skip
+                        f"last test return {last:.1f}, {rate:.0f} steps/s")  # fmt: skip
                 run.next_log += max(1, cfg.budget // 10)
             if not self.locals["dones"][0]:
                 return True
@@ -364,8 +381,28 @@ def _callback(run: _Run, task_index: int, model_ref: dict, test_env, max_len: in
     return CurriculumCallback()
 
 
-def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
-    """Execute one curriculum-learning run (Algorithm 3).
+def run_curriculum(
+    cfg: CurriculumConfig,
+    log=None,
+    checkpoint: str | Path | None = None,
+    checkpoint_every: int = 50_000,
+) -> dict[str, Any]:
+    """Execute one curriculum-learning run (Algorithm 3), optionally resumable mid-run.
+
+    Parameters
+    ----------
+    cfg : CurriculumConfig
+    log : callable, optional
+        Receives progress lines (every tenth of the budget, task changes, checkpoints).
+    checkpoint : path, optional
+        File of the run's checkpoint. If it exists (and holds a run of the same ``cfg``) the run
+        continues from it; while running, the whole state (networks, optimisers, replay buffer,
+        environments, noise, switching strategy, records and the global random generators) is
+        written there every ``checkpoint_every`` steps, so a killed run loses at most that many
+        steps. A resumed run continues exactly as the uninterrupted one would have (tested). The
+        file is left in place at the end; the caller removes it once the result is saved.
+    checkpoint_every : int
+        Steps between checkpoints (> 0).
 
     Returns
     -------
@@ -373,18 +410,95 @@ def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
         ``episodes`` (per learning episode ``[end step, task index, return, length, fell]``),
         ``tests`` (per testing episode ``[step, task index, return, length, fell, length
         indicator, TD error, critic norm, distance]``), ``switches`` (``[step, from, to]``),
-        ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s`` and the run's configuration
-        (``run_config``).
+        ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s``, ``resumed_at`` (steps at which the
+        run was resumed from its checkpoint) and the run's configuration (``run_config``).
     """
-    import torch
+    from ..torch_cpu import configure_torch_cpu
 
+    flushed = configure_torch_cpu(1)
+    say = log or (lambda *_: None)
+    if int(checkpoint_every) < 1:
+        raise ValueError(f"checkpoint_every must be >= 1 step, got {checkpoint_every!r}")
+    t0 = time.perf_counter()
+    st = _load_checkpoint(checkpoint, cfg) if checkpoint is not None else None
+    if st is None:
+        st = _fresh_state(cfg, say)
+    else:
+        say(f"resumed from {checkpoint} at step {st['run'].step}")
+        st["resumed_at"].append(st["run"].step)
+    run: _Run = st["run"]
+    run.log, run.t0, run.step0 = say, time.perf_counter(), run.step
+    tasks, budget, changes = cfg.tasks, cfg.budget, parse_options(cfg.options, len(cfg.tasks) - 1)
+    timed = cfg.switch == "tim"
+    offset = {t: (1.0 if t == "walk" else 0.0) for t in tasks}  # task reward = r_b + offset * Delta r
+    envs, test_envs, switch, ref = st["envs"], st["test_envs"], st["switch"], st["ref"]
+    while run.step < budget:
+        i, prev, model = st["i"], st["prev"], st["model"]
+        task = tasks[i]
+        if st["cb"] is None:  # start task i
+            limit = switch.step_limit(i)
+            n = budget - run.step if (i == len(tasks) - 1 or limit is None) else min(int(limit), budget - run.step)
+            capacity = max(1, n) if timed else budget
+            if model is None:
+                model = _new_model(cfg, envs[task], capacity, cfg.seed)
+                model.replay_buffer = _rebuffer(model, None, capacity, None, cfg.system)
+            else:
+                opts = changes[max(i, 1) - 1]  # the options of the change into task i
+                old_buffer = model.replay_buffer
+                if "pv" in opts:
+                    model.set_env(envs[task])  # its episode starts anew
+                else:
+                    model = _new_model(cfg, envs[task], capacity, cfg.seed + 1000 * (len(run.switches) + 1))
+                keep = "rb" in opts or "rr" in opts
+                shift = offset[task] - offset[prev] if "rr" in opts else None
+                model.replay_buffer = _rebuffer(model, old_buffer if keep else None, capacity, shift, cfg.system)
+                if "pv" in opts and not keep:
+                    # an emptied buffer: the updates wait for learning_starts new samples, as at the start
+                    # (Ch. 6.4.3; meanwhile the transferred policy acts)
+                    model.learning_starts = model.num_timesteps + int(cfg.hyperparams["learning_starts"])
+            ref.update(model=model, task_start=run.step)
+            say(f"task {i} ({task}): up to {n} steps, replay buffer {capacity}")
+            st.update(model=model, cb=_callback(run, i, ref, test_envs[task], _max_steps(test_envs[task])),
+                      task_end=run.step + n, first_chunk=True)  # fmt: skip
+        cb = st["cb"]
+        while run.step < st["task_end"] and cb.next_task is None:
+            k = st["task_end"] - run.step
+            if checkpoint is not None:
+                k = min(k, int(checkpoint_every) - run.step % int(checkpoint_every))
+            # within a task, later chunks continue the exploration noise (SB3's learn() resets it)
+            model.keep_noise_state = not st["first_chunk"]
+            model.learn(k, reset_num_timesteps=False, callback=cb)
+            st["first_chunk"] = False
+            if checkpoint is not None and cb.next_task is None and run.step < budget:
+                _save_checkpoint(checkpoint, cfg, st, elapsed=time.perf_counter() - t0)
+                say(f"checkpoint at step {run.step}")
+        st["cb"] = None
+        if run.step >= budget or i == len(tasks) - 1 and cb.next_task is None:
+            break
+        nxt = i + 1 if cb.next_task is None else cb.next_task
+        run.switches.append([run.step, i, int(nxt)])
+        say(f"switch at step {run.step}: {tasks[i]} -> {tasks[nxt]}")
+        st["prev"], st["i"] = task, int(nxt)
+        run.since_test = 0
+    return {
+        "run_config": cfg.to_dict(),
+        "tasks": list(tasks),
+        "dt": run.dt,
+        "falls": run.falls,
+        "episodes": run.episodes,
+        "tests": run.tests,
+        "switches": run.switches,
+        "steps": run.step,
+        "wall_s": st["wall_before"] + time.perf_counter() - t0,
+        "resumed_at": st["resumed_at"],
+        "torch_flush_denormal": flushed,
+    }
+
+
+def _fresh_state(cfg: CurriculumConfig, say) -> dict[str, Any]:
     from .switching import make_switch
 
-    torch.set_num_threads(1)
-    say = log or (lambda *_: None)
-    t0 = time.perf_counter()
     tasks = cfg.tasks
-    changes = parse_options(cfg.options, len(tasks) - 1)
     if cfg.switch == "tim":
         switch = make_switch("tim", steps=cfg.tim_task_steps)
     elif cfg.switch.startswith("bal"):
@@ -393,63 +507,69 @@ def run_curriculum(cfg: CurriculumConfig, log=None) -> dict[str, Any]:
         from .switching import load_task_switch_gru
 
         gru, gru_tasks = load_task_switch_gru(cfg.rnn_model)
+        if tuple(gru_tasks) != tuple(tasks):
+            raise ValueError(f"the task-switch GRU knows tasks {tuple(gru_tasks)}, the curriculum has {tasks}")
         switch = make_switch("rnn", model=gru, tasks=gru_tasks)
     else:
         raise ValueError(f"unknown switch {cfg.switch!r}; known: tim, bal1, bal2, bal5, bal10, rnn")
-    if cfg.switch == "rnn" and tuple(gru_tasks) != tuple(tasks):
-        raise ValueError(f"the task-switch GRU knows tasks {tuple(gru_tasks)}, the curriculum has {tasks}")
     switch.reset(tasks)
     envs = {t: make_task(cfg.system, t, seed=cfg.seed, **cfg.env_kwargs) for t in dict.fromkeys(tasks)}
     test_envs = {t: make_task(cfg.system, t, seed=cfg.seed + 7919, **cfg.env_kwargs) for t in envs}
-    dt = control_dt(envs[tasks[-1]])
-    run = _Run(cfg, switch, dt, say)
-    budget = cfg.budget
-    timed = cfg.switch == "tim"
-    offset = {t: (1.0 if t == "walk" else 0.0) for t in tasks}  # task reward = r_b + offset * Delta r
-    model = None
-    ref: dict[str, Any] = {}
-    i, prev = 0, None
-    while run.step < budget:
-        task = tasks[i]
-        limit = switch.step_limit(i)
-        n = budget - run.step if (i == len(tasks) - 1 or limit is None) else min(int(limit), budget - run.step)
-        capacity = max(1, n) if timed else budget
-        if model is None:
-            model = _new_model(cfg, envs[task], capacity, cfg.seed)
-            model.replay_buffer = _rebuffer(model, None, capacity, None, cfg.system)
-        else:
-            opts = changes[max(i, 1) - 1]  # the options of the change into task i
-            old_buffer = model.replay_buffer
-            if "pv" in opts:
-                model.set_env(envs[task])  # its episode starts anew
-            else:
-                model = _new_model(cfg, envs[task], capacity, cfg.seed + 1000 * (len(run.switches) + 1))
-            keep = "rb" in opts or "rr" in opts
-            shift = offset[task] - offset[prev] if "rr" in opts else None
-            model.replay_buffer = _rebuffer(model, old_buffer if keep else None, capacity, shift, cfg.system)
-            if "pv" in opts and not keep:
-                # an emptied buffer: the updates wait for learning_starts new samples, as at the start
-                # (Ch. 6.4.3; meanwhile the transferred policy acts)
-                model.learning_starts = model.num_timesteps + int(cfg.hyperparams["learning_starts"])
-        ref.update(model=model, task_start=run.step)
-        say(f"task {i} ({task}): up to {n} steps, replay buffer {capacity}")
-        cb = _callback(run, i, ref, test_envs[task], _max_steps(test_envs[task]))
-        model.learn(n, reset_num_timesteps=False, callback=cb)
-        if run.step >= budget or i == len(tasks) - 1 and cb.next_task is None:
-            break
-        nxt = i + 1 if cb.next_task is None else cb.next_task
-        run.switches.append([run.step, i, int(nxt)])
-        say(f"switch at step {run.step}: {tasks[i]} -> {tasks[nxt]}")
-        prev, i = task, int(nxt)
-        run.since_test = 0
+    run = _Run(cfg, switch, control_dt(envs[tasks[-1]]), say)
     return {
-        "run_config": cfg.to_dict(),
-        "tasks": list(tasks),
-        "dt": dt,
-        "falls": run.falls,
-        "episodes": run.episodes,
-        "tests": run.tests,
-        "switches": run.switches,
-        "steps": run.step,
-        "wall_s": time.perf_counter() - t0,
+        "run": run, "switch": switch, "envs": envs, "test_envs": test_envs, "ref": {}, "model": None,
+        "i": 0, "prev": None, "cb": None, "task_end": 0, "first_chunk": True, "wall_before": 0.0,
+        "resumed_at": [],
+    }  # fmt: skip
+
+
+#: Version of the checkpoint layout (a file of another version is refused, not misread).
+_CHECKPOINT_FORMAT = 1
+
+
+def _save_checkpoint(path, cfg: CurriculumConfig, st: dict[str, Any], elapsed: float) -> None:
+    """Pickle the run's whole state to ``path`` atomically (write, fsync, rename); ``elapsed``:
+    wall time of this process's part of the run."""
+    from benchmarks.regret.store import write_atomic
+
+    from .checkpoint import dumps_state
+
+    run = st["run"]
+    log, run.log = run.log, None
+    cb = st["cb"]
+    state = {
+        **{k: v for k, v in st.items() if k != "cb"},
+        "cb": None if cb is None else {"task_index": cb.task_index, "ep_return": cb.ep_return, "ep_len": cb.ep_len},
+        "wall_before": st["wall_before"] + float(elapsed),
     }
+    envs = [*st["envs"].values(), *st["test_envs"].values()]
+    try:
+        blob = dumps_state({"format": _CHECKPOINT_FORMAT, "config": cfg.to_dict(), "state": state}, envs)
+    finally:
+        run.log = log
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(Path(path), blob)
+
+
+def _load_checkpoint(path, cfg: CurriculumConfig) -> dict[str, Any] | None:
+    """The state saved in ``path`` (``None`` if there is no such file), with the global random
+    generators restored. Raises ``ValueError`` for a checkpoint of another configuration or format."""
+    from .checkpoint import loads_state
+
+    path = Path(path)
+    if not path.exists():
+        return None
+    data = loads_state(path.read_bytes())
+    if data.get("format") != _CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is a checkpoint of format {data.get('format')}, not {_CHECKPOINT_FORMAT}; remove it")
+    if data["config"] != cfg.to_dict():
+        raise ValueError(f"{path} is a checkpoint of another run ({data['config']}); remove it or use another --out")
+    st = data["state"]
+    cbs = st["cb"]
+    if cbs is not None:
+        i = cbs["task_index"]
+        test_env = st["test_envs"][cfg.tasks[i]]
+        cb = _callback(st["run"], i, st["ref"], test_env, _max_steps(test_env))
+        cb.ep_return, cb.ep_len = cbs["ep_return"], cbs["ep_len"]
+        st["cb"] = cb
+    return st

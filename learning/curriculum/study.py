@@ -2,7 +2,8 @@
 
 Every (curriculum, options, switch, seed) is one cell of the regret suite's runner
 (:func:`benchmarks.regret.runner.run_json_cells`: saved as it finishes, resumable, local pool or
-Dask). The summary follows Table 6.4:
+Dask); a running cell writes a checkpoint every :data:`CHECKPOINT_EVERY` steps and a killed study
+resumes it from there, exactly as if uninterrupted. The summary follows Table 6.4:
 
 * the **target** is ``(1 - 1/e) ~ 63 %`` of direct learning's final return: the mean over the
   direct runs of their testing-episode returns in the last 10 % of the budget (if that mean is not
@@ -30,6 +31,9 @@ from .runner import CurriculumConfig, run_curriculum
 __all__ = ["curriculum_study", "summarize", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name"]
 
 TARGET_FRACTION = 1.0 - 1.0 / math.e
+#: Steps between a running cell's checkpoints (``cells/<name>.ckpt``, ~50 MB for Leo's 300k-step
+#: buffer, removed once the cell is saved): a killed study loses at most this many steps per run.
+CHECKPOINT_EVERY = 50_000
 #: Table 6.4: (return threshold, time h, falls, success %), mean +- the thesis's interval.
 THESIS_TABLE_6_4: dict[str, dict[str, dict[str, Any]]] = {
     "leo": {
@@ -64,11 +68,15 @@ def _task(spec: tuple[dict[str, Any], int]) -> dict[str, Any]:
     """One cell (module level, so a process pool or Dask can pickle it); never raises."""
     import traceback
 
-    d, seed = spec
+    d, seed, checkpoint, every = spec
     try:
         cfg = CurriculumConfig(**{**d, "seed": int(seed), "tim_steps": _tuple(d.get("tim_steps"))})
         name = cell_name(cfg.curriculum, cfg.options, cfg.switch, cfg.seed)
-        return {"status": "ok", **run_curriculum(cfg, log=lambda m: print(f"curriculum [{name}] {m}", flush=True))}
+        res = run_curriculum(
+            cfg, log=lambda m: print(f"curriculum [{name}] {m}", flush=True), checkpoint=checkpoint,
+            checkpoint_every=every,
+        )  # fmt: skip
+        return {"status": "ok", **res}
     except Exception as exc:  # noqa: BLE001 - a failed cell is reported, not raised
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
 
@@ -179,17 +187,22 @@ def curriculum_study(
     dask: str | None = None,
     log=print,
     first_seed: int = 0,
+    checkpoint_every: int = CHECKPOINT_EVERY,
 ) -> dict[str, Any]:
     """Run (or resume) ``variants`` = ``[(curriculum, options, switch), ...]`` for seeds
     ``first_seed .. first_seed + seeds - 1`` on ``base``'s system and budget. The summary covers
     every finished run of these variants in ``out/cells`` (also seeds another process ran: two
-    processes can share one folder with disjoint seed ranges). Writes ``out/curriculum.json``,
-    ``out/curriculum.csv`` (cumulative falls and testing returns per run) and ``out/curriculum.png``."""
+    processes can share one folder with disjoint seed ranges). A running cell saves a checkpoint
+    every ``checkpoint_every`` steps and resumes from it when the study is run again. Writes
+    ``out/curriculum.json``, ``out/curriculum.csv`` (cumulative falls and testing returns per run)
+    and ``out/curriculum.png``."""
     from benchmarks.provenance import provenance
     from benchmarks.regret.runner import run_json_cells
 
     if int(seeds) < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds!r}")
+    if int(checkpoint_every) < 1:
+        raise ValueError(f"checkpoint_every must be >= 1 step, got {checkpoint_every!r}")
     out = Path(out)
     common = {k: v for k, v in base.to_dict().items() if k not in ("curriculum", "options", "switch", "seed")}
     common = json.loads(json.dumps(common))
@@ -205,7 +218,8 @@ def curriculum_study(
         raise ValueError(f"first_seed must be >= 0, got {first_seed!r}")
     for k in range(int(first_seed), int(first_seed) + int(seeds)):  # seed-major: an interrupted study stays balanced
         for spec in specs:
-            tasks[cell_name(spec["curriculum"], spec["options"], spec["switch"], k)] = (spec, k)
+            name = cell_name(spec["curriculum"], spec["options"], spec["switch"], k)
+            tasks[name] = (spec, k, str(out / "cells" / f"{name}.ckpt"), int(checkpoint_every))
 
     def describe(name, res):
         return f"{res['falls']} falls, {res['steps']} steps, {res['wall_s'] / 60:.1f} min"
@@ -213,6 +227,7 @@ def curriculum_study(
     results, failures = run_json_cells(
         tasks, _task, out / "cells", common, workers=workers, dask=dask,
         log=lambda m: log(f"curriculum: {m}"), describe=describe,
+        on_saved=lambda name: (out / "cells" / f"{name}.ckpt").unlink(missing_ok=True),
     )  # fmt: skip
     runs = [results[n] for n in tasks if n in results]
     runs += _other_finished(out / "cells", specs, common, exclude=set(tasks))

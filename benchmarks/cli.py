@@ -392,6 +392,10 @@ def _cmd_diffmodel(args: argparse.Namespace) -> int:
     from learning.diffmodel import DiffModelConfig, diffmodel_study
 
     kw = {"system": args.system, "budget": args.budget}
+    if args.preset == "thesis-ddpg":
+        from learning.diffmodel import THESIS_DDPG
+
+        kw.update(THESIS_DDPG)
     for name in ("pretrain_steps", "iterations", "retrain_steps", "eval_every", "algo", "pretrain_target",
                  "pretrain_attempts"):
         if getattr(args, name) is not None:
@@ -548,6 +552,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_dm.add_argument("--budget", type=int, default=90_000, help="true-system samples of the warm and cold baselines")
     p_dm.add_argument("--seeds", type=int, default=3)
     p_dm.add_argument("--algo", choices=["td3", "ddpg", "sac"], default=None, help="default sac")
+    p_dm.add_argument("--preset", choices=["thesis-ddpg"], default=None,
+                      help="the thesis's DDPG and OU noise (Ch. 5.5.3) for all methods; other flags still apply")
     p_dm.add_argument("--pretrain-steps", type=int, default=None, help="steps on the idealised model (default 40k)")
     p_dm.add_argument("--pretrain-target", type=_finite_float, default=None,
                       help="pre-train again (new seed) until the return on the idealised model reaches this")

@@ -33,6 +33,7 @@ __all__ = [
     "diffmodel_study",
     "METHODS",
     "THESIS_TABLE_5_2",
+    "THESIS_DDPG",
 ]
 
 METHODS = ("diffmodel", "warm", "cold")
@@ -168,12 +169,15 @@ class DiffModelConfig:
     budget: int = 90_000  # true samples of the warm and cold baselines
     eval_every: int = 3750
     eval_episodes: int = 1
-    noise_sigma: float = 0.1  # AR1 collection noise innovation (action units), rho 0.5
+    noise_sigma: float = 0.1  # collection noise m <- rho m + sigma n (normalised action units)
+    noise_rho: float = 0.5
     hidden: tuple[int, ...] = (400, 400, 400)
     dropout: float = 0.3
     lr: float = 0.01
     epochs: int = 60
     hyperparams: dict[str, Any] = field(default_factory=dict)
+    # overrides of hyperparams for cold start only (the thesis explores a little more there)
+    cold_hyperparams: dict[str, Any] = field(default_factory=dict)
     target_return: float | None = None
     # Pre-training restarts: until the policy's return on the *idealised* model reaches
     # pretrain_target (no true-system sample is used), at most pretrain_attempts pre-trainings
@@ -190,6 +194,10 @@ class DiffModelConfig:
         ):  # fmt: skip
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if not 0.0 <= float(self.noise_rho) < 1.0:
+            raise ValueError(f"noise_rho must be in [0, 1), got {self.noise_rho!r}")
+        if not float(self.noise_sigma) >= 0.0:
+            raise ValueError(f"noise_sigma must be >= 0, got {self.noise_sigma!r}")
 
     @property
     def target(self) -> float:
@@ -221,15 +229,18 @@ def _policy_return(model, env: gym.Env, episodes: int) -> float:
     return total / episodes
 
 
-def _collect(model, true_env: gym.Env, ideal_env: gym.Env, n: int, sigma: float, rng) -> tuple[np.ndarray, ...]:
-    """``n`` true transitions with the policy plus AR1 noise: ``x, u, D = x'_true - x'_idl``."""
+def _collect(
+    model, true_env: gym.Env, ideal_env: gym.Env, n: int, sigma: float, rng, rho: float = 0.5
+) -> tuple[np.ndarray, ...]:
+    """``n`` true transitions with the policy plus AR1 noise ``m <- rho m + sigma n`` (OU with
+    ``theta = 1 - rho``): ``x, u, D = x'_true - x'_idl``."""
     base_true, base_ideal = true_env.unwrapped, ideal_env.unwrapped
     X, U, D = [], [], []
     obs, _ = true_env.reset(seed=int(rng.integers(2**31)))
     noise = np.zeros(true_env.action_space.shape)
     while len(X) < n:
         a, _ = model.predict(obs, deterministic=True)
-        noise = 0.5 * noise + rng.normal(0.0, sigma, noise.shape)
+        noise = rho * noise + rng.normal(0.0, sigma, noise.shape)
         x = base_true.x.copy()
         obs, _, term, trunc, info = true_env.step(np.clip(a + noise, -1.0, 1.0))
         x_idl = base_ideal.transition(x, info["u"])
@@ -242,12 +253,13 @@ def _collect(model, true_env: gym.Env, ideal_env: gym.Env, n: int, sigma: float,
     return np.array(X), np.array(U), np.array(D)
 
 
-def _rl_config(cfg: DiffModelConfig, seed: int, steps: int):
+def _rl_config(cfg: DiffModelConfig, seed: int, steps: int, cold: bool = False):
     from .sb3 import RLConfig
 
     spec = SYSTEMS[cfg.system]
+    hyper = {**cfg.hyperparams, **(cfg.cold_hyperparams if cold else {})}
     return RLConfig(env=spec["env"], env_kwargs=dict(spec["ideal"]), algo=cfg.algo, steps=steps, seed=seed,
-                    hyperparams=dict(cfg.hyperparams))  # fmt: skip
+                    hyperparams=hyper)  # fmt: skip
 
 
 def _learn_on(model, env: gym.Env, steps: int, first: bool = True) -> None:
@@ -309,7 +321,7 @@ def run_seed(cfg: DiffModelConfig, seed: int, methods=METHODS, log=None) -> dict
         f"true {out['pretrained_return_true']:.0f}")  # fmt: skip
 
     def fresh(from_pretrained: bool):
-        m = make_algorithm(_rl_config(cfg, seed, cfg.budget), env=None)
+        m = make_algorithm(_rl_config(cfg, seed, cfg.budget, cold=not from_pretrained), env=None)
         if from_pretrained:
             m.set_parameters(copy.deepcopy(params0))
             m.replay_buffer = copy.deepcopy(buffer0)
@@ -325,14 +337,15 @@ def run_seed(cfg: DiffModelConfig, seed: int, methods=METHODS, log=None) -> dict
         curve = [(0, out["pretrained_return_true"])]
         fits = []
         for it in range(cfg.iterations):
-            data.append(_collect(model, true_collect, ideal, cfg.samples_per_iteration, cfg.noise_sigma, rng))
+            n_it = cfg.samples_per_iteration
+            data.append(_collect(model, true_collect, ideal, n_it, cfg.noise_sigma, rng, cfg.noise_rho))
             X, U, D = (np.concatenate(c) for c in zip(*data, strict=True))
             fits.append(dm.fit(X, U, D))
             model.replay_buffer = copy.deepcopy(buffer0)
             _learn_on(model, _make(cfg, "ideal", correction=dm, seed=seed + 2 + it), cfg.retrain_steps)
             curve.append(((it + 1) * cfg.samples_per_iteration, _policy_return(model, true_eval, cfg.eval_episodes)))
             say(f"seed {seed}: diffmodel iteration {it + 1}: {curve[-1][0]} true samples, return {curve[-1][1]:.0f}")
-        held = _collect(model, _make(cfg, "true", seed=seed + 99), ideal, 2000, cfg.noise_sigma, rng)
+        held = _collect(model, _make(cfg, "true", seed=seed + 99), ideal, 2000, cfg.noise_sigma, rng, cfg.noise_rho)
         mse_ideal = float(np.mean(np.sum(held[2] ** 2, axis=1)))
         mse_corr = float(np.mean(np.sum((held[2] - dm.predict(held[0], held[1])) ** 2, axis=1)))
         out["mse"] = {"ideal": mse_ideal, "corrected": mse_corr, "reduction": 1.0 - mse_corr / mse_ideal, "fits": fits}
@@ -360,6 +373,29 @@ def run_seed(cfg: DiffModelConfig, seed: int, methods=METHODS, log=None) -> dict
     out["wall_s"] = time.perf_counter() - t0
     return out
 
+
+#: The thesis's DDPG (Ch. 5.5.3) as ``DiffModelConfig`` fields: actor / critic learning rates 1e-4 /
+#: 1e-3, target rate 0.001, gamma 0.99, 400-300 networks, OU exploration sigma 0.12, theta 0.15
+#: (AR1 rho 0.85) for warm start and the difference model, "slightly higher" for cold start (ours:
+#: Ch. 6.4.2's from-scratch sigma 0.15, theta 0.2). Minibatch 64 and the policy-driven warm-up are
+#: ours (the chapter does not state them).
+THESIS_DDPG: dict[str, Any] = {
+    "algo": "ddpg",
+    "hyperparams": {
+        "learning_rate": 1e-4,
+        "critic_learning_rate": 1e-3,
+        "tau": 0.001,
+        "gamma": 0.99,
+        "batch_size": 64,
+        "learning_starts": 1000,
+        "policy_kwargs": {"net_arch": [400, 300]},
+        "ar1_noise": {"sigma": 0.12, "rho": 0.85},
+        "warmup": "policy",
+    },
+    "cold_hyperparams": {"ar1_noise": {"sigma": 0.15, "rho": 0.8}},
+    "noise_sigma": 0.12,
+    "noise_rho": 0.85,
+}
 
 #: Thesis Table 5.2 (pendulum): true-system samples to reach return -1000; Table 5.3: the
 #: corrected model's MSE reduction.
@@ -405,7 +441,8 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
         raise ValueError(f"seeds must be >= 1, got {seeds!r}")
     out = Path(out)
     cdict = json.loads(json.dumps(asdict(cfg)))
-    for key, default in (("pretrain_target", None), ("pretrain_attempts", 1)):
+    for key, default in (("pretrain_target", None), ("pretrain_attempts", 1), ("noise_rho", 0.5),
+                         ("cold_hyperparams", {})):  # fmt: skip
         if cdict[key] == default:  # keeps cells written before these options existed valid
             del cdict[key]
     tasks = {f"seed{k}": (cdict, k) for k in range(int(seeds))}

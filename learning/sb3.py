@@ -117,6 +117,8 @@ class RLConfig:
         ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation,
         ``ar1_noise = {"sigma": s, "rho": 0.5}`` the thesis's autoregressive ("OU") noise
         (:class:`learning.exploration.AR1ActionNoise`) instead;
+        ``critic_learning_rate`` (TD3/DDPG) gives the critic its own constant learning rate
+        (``learning_rate`` then applies to the actor), as in the thesis's DDPG (1e-3 / 1e-4);
         ``warmup = "policy"`` makes the steps before ``learning_starts`` act with the untrained
         policy plus the action noise instead of uniformly random actions (off-policy only);
         ``learning_rate`` may be a schedule such as ``{"linear": [3e-4, 3e-5]}``, see
@@ -279,6 +281,20 @@ def _algo_class(name: str):
     return {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}[name]
 
 
+def _critic_lr_class(cls, critic_lr: float):
+    """TD3/DDPG ``cls`` whose critic learns at the constant rate ``critic_lr`` (the actor at the
+    model's ``learning_rate``)."""
+
+    class CriticRate(cls):
+        def _update_learning_rate(self, optimizers) -> None:
+            super()._update_learning_rate(optimizers)
+            for g in self.critic.optimizer.param_groups:
+                g["lr"] = critic_lr
+
+    CriticRate.__name__ = CriticRate.__qualname__ = f"{cls.__name__}CriticRate"
+    return CriticRate
+
+
 def _policy_warmup_class(cls):
     """``cls`` whose warm-up steps (before ``learning_starts``) act like the later ones: the
     (untrained) policy plus the action noise, instead of SB3's uniformly random actions. The
@@ -339,7 +355,14 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     if kw.pop("mirror_buffer", False):
         kw.update(_mirror_buffer_kwargs(config, env))
     warmup = kw.pop("warmup", "uniform")
+    critic_lr = kw.pop("critic_learning_rate", None)
     cls = _algo_class(config.algo)
+    if critic_lr is not None:
+        if config.algo not in ("td3", "ddpg"):
+            raise ValueError(f"critic_learning_rate concerns td3/ddpg, not {config.algo}")
+        if not float(critic_lr) > 0:
+            raise ValueError(f"critic_learning_rate must be > 0, got {critic_lr!r}")
+        cls = _critic_lr_class(cls, float(critic_lr))
     if warmup == "policy":
         if config.algo not in _OFF_POLICY:
             raise ValueError(f"warmup='policy' concerns off-policy algorithms (sac, td3, ddpg), not {config.algo}")

@@ -499,3 +499,15 @@ def test_policy_warmup_acts_with_the_untrained_policy_instead_of_uniform_actions
     assert taken["uniform"] > 0.1
     with pytest.raises(ValueError, match="warmup must be"):
         make_algorithm(RLConfig(env="cart_pendulum", algo="td3", hyperparams={"warmup": "random"}))
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+def test_critic_learning_rate_reaches_the_critic_and_leaves_the_actor_its_own(algo):
+    cfg = _tiny(algo, steps=200, extra_hyper={"learning_rate": 1e-4, "critic_learning_rate": 1e-3})
+    model = make_algorithm(cfg)
+    model.learn(200)
+    assert model.actor.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
+    assert all(g["lr"] == pytest.approx(1e-3) for g in model.critic.optimizer.param_groups)
+    bad = _tiny("sac", steps=10, extra_hyper={"critic_learning_rate": 1e-3})
+    with pytest.raises(ValueError, match="critic_learning_rate concerns td3/ddpg"):
+        make_algorithm(bad)

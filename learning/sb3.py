@@ -371,7 +371,13 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
         raise ValueError(f"warmup must be 'uniform' (SB3's random actions) or 'policy', got {warmup!r}")
     env.reset(seed=config.seed)
     env.action_space.seed(config.seed)
-    return cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
+    model = cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
+    if "tensorboard_log" not in kw:
+        # SB3 otherwise makes an empty /tmp/SB3-<date> folder at every learn() call
+        from stable_baselines3.common.logger import Logger
+
+        model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def _mirror_buffer_kwargs(config: RLConfig, env: gym.Env) -> dict[str, Any]:

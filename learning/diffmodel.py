@@ -413,7 +413,7 @@ def _task(task: tuple[dict[str, Any], int]) -> dict[str, Any]:
         os.environ.setdefault(var, "1")
     try:
         cfg_dict = {**cfg_dict, "hidden": tuple(cfg_dict["hidden"])}
-        res = run_seed(DiffModelConfig(**cfg_dict), seed)
+        res = run_seed(DiffModelConfig(**cfg_dict), seed, log=lambda m: print(f"diffmodel: {m}", flush=True))
         res["status"] = "ok"
     except Exception as exc:  # noqa: BLE001 - a failing cell is recorded, not fatal
         res = {

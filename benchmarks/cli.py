@@ -323,19 +323,24 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
                            first_seed=args.first_seed, checkpoint_every=args.checkpoint_every)  # fmt: skip
     out = Path(args.out)
     print(f"wrote {out / 'curriculum.json'}, {out / 'curriculum.csv'} and {out / 'curriculum.png'}")
-    tgt = res["target_return"]
-    print(f"target return: {'-' if tgt is None else f'{tgt:.1f}'} ({res['target_rule']}; 63 % of direct learning)")
-
     def fmt(c):
         if c["mean"] is None:
             return "-"
         return f"{c['mean']:.3g}" + ("" if c["ci95"] is None else f" +-{c['ci95']:.2g}")
 
-    print(f"{'group':24s} {'runs':>4s} {'success %':>9s} {'time h':>12s} {'falls to target':>16s} {'p (Welch)':>9s}")
-    for g, e in res["table"].items():
-        p = e.get("vs_direct", {}).get("welch_p")
-        print(f"{g:24s} {e['runs']:4d} {e['success_pct'] or 0:9.1f} {fmt(e['time_h']):>12s} "
-              f"{fmt(e['falls_to_target']):>16s} {'-' if p is None else f'{p:.3g}':>9s}")  # fmt: skip
+    tables = [(res["target_return"], f"{res['target_rule']}; 63 % of direct learning's best 10 % window", res["table"])]
+    if res.get("at_thesis_target"):
+        tables.append((res["thesis_target_return"], "the thesis's Table 6.4 threshold", res["at_thesis_target"]))
+    for tgt, what, table in tables:
+        print(f"target return: {'-' if tgt is None else f'{tgt:.1f}'} ({what})")
+        print(f"{'group':24s} {'runs':>4s} {'success %':>9s} {'time h':>12s} {'falls to target':>16s} "
+              f"{'p (Welch)':>9s} {'change %':>8s}")  # fmt: skip
+        for g, e in table.items():
+            v = e.get("vs_direct", {})
+            p, d = v.get("welch_p"), v.get("falls_reduction_pct")
+            print(f"{g:24s} {e['runs']:4d} {e['success_pct'] or 0:9.1f} {fmt(e['time_h']):>12s} "
+                  f"{fmt(e['falls_to_target']):>16s} {'-' if p is None else f'{p:.3g}':>9s} "
+                  f"{'-' if d is None else f'{-d:+.1f}':>8s}")  # fmt: skip
     return 1 if res["failures"] else 0
 
 

@@ -196,6 +196,21 @@ def test_summary_target_time_and_falls_match_hand_computation():
     assert t["direct"]["falls_to_target"]["mean"] == pytest.approx((5 + 6) / 2)
     assert t["2task pv,rb tim"]["falls_to_target"]["mean"] == 2
     assert "vs_direct" not in t["2task pv,rb tim"]  # one successful curriculum run: no test
+    # the thesis's own threshold (Leo: 526) is beyond every fake return
+    assert s["thesis_target_return"] == 526 and s["at_thesis_target"]["direct"]["success_pct"] == 0.0
+
+
+def test_direct_return_is_the_best_window_not_the_collapsed_end():
+    from learning.curriculum.study import final_return, peak_return
+
+    # learns, then collapses: the final 10 % say -50, the best 20 % window (two tests) 100
+    r = _fake_run("direct", 0, [0, 50, 100, 100, 100, 100, -50, -50, -50, -50], [10])
+    assert final_return(r) == -50.0
+    assert peak_return(r, 0.2) == 100.0 and peak_return(r, 0.1) == 100.0
+    # windows must end within the run: the last test (step 1000) starts no 10 % window
+    assert peak_return(_fake_run("direct", 0, [0] * 9 + [500], [10]), 0.1) == 0.0
+    s = summarize([r], "leo")
+    assert s["target_rule"] == "fraction" and s["target_return"] == pytest.approx(TARGET_FRACTION * 100.0)
 
 
 def test_summary_significance_is_scipys():
@@ -316,3 +331,13 @@ def test_policy_transfer_without_buffer_waits_for_new_samples(monkeypatch):
     assert seen[(1, "pv")] == (50, 0)  # waits learning_starts (50) samples, empty buffer
     wait, size = seen[(1, "pv,rb")]
     assert wait < 0 and size == 150  # keeps updating, the 150 balancing samples kept
+
+
+def test_cli_curriculum_prints_both_tables(tmp_path, capsys):
+    from benchmarks.cli import main
+
+    args = ["curriculum", "--steps", "150", "--tim-steps", "60", "--seeds", "1", "--out", str(tmp_path)]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "63 % of direct learning's best 10 % window" in out and "the thesis's Table 6.4 threshold" in out
+    assert out.count("2task pv,rb tim") == 2

@@ -5,10 +5,13 @@ Every (curriculum, options, switch, seed) is one cell of the regret suite's runn
 Dask); a running cell writes a checkpoint every :data:`CHECKPOINT_EVERY` steps and a killed study
 resumes it from there, exactly as if uninterrupted. The summary follows Table 6.4:
 
-* the **target** is ``(1 - 1/e) ~ 63 %`` of direct learning's final return: the mean over the
-  direct runs of their testing-episode returns in the last 10 % of the budget (if that mean is not
-  positive, 63 % of it would lie *above* it; the target is then the 63 % rise from the first testing
-  episodes' mean to the final one, flagged as ``target_rule = "rise"``);
+* the **target** is ``(1 - 1/e) ~ 63 %`` of direct learning's return: the mean over the direct
+  runs of their best mean testing return over a window of 10 % of the budget (:func:`peak_return`;
+  the last 10 % would not do: DDPG's walking policies on Leo learn and then collapse, and the
+  thesis's "total return obtained without the curriculum" is what direct learning attains). If
+  that mean is not positive, 63 % of it would lie *above* it; the target is then the 63 % rise from
+  the first testing episodes' mean to it, flagged as ``target_rule = "rise"``. The same table at the
+  thesis's own threshold (Leo 526, Table 6.4) is ``at_thesis_target``;
 * a run reaches it at the first testing episode on the final task whose return, averaged with the
   two before it (on the final task), is at least the target; its **time** (hours of robot time,
   steps x dt) and **falls** (learning episodes ended in a fall up to then) are recorded; runs that
@@ -120,26 +123,45 @@ def _group_key(run: dict[str, Any]) -> str:
     return "direct" if c["curriculum"] == "direct" else f"{c['curriculum']} {c['options']} {c['switch']}"
 
 
-def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
-    """Table 6.4 from finished runs (see the module docstring)."""
+def peak_return(run: dict[str, Any], fraction: float = 0.1) -> float | None:
+    """The run's best mean testing return (final task) over a window of ``fraction`` of its steps.
+
+    Windows start at each testing episode and must end within the run; a run too short for one
+    gives the mean of all its testing returns. Unlike :func:`final_return` this is not lowered by
+    a collapse late in the run (DDPG's walking policies on Leo degrade after ~150k steps here).
+    """
+    t = _final_task_tests(run)
+    if not len(t):
+        return None
+    w = fraction * run["steps"]
+    best = None
+    for s in t[:, 0]:
+        if s + w > run["steps"]:
+            break
+        m = float(t[(t[:, 0] >= s) & (t[:, 0] < s + w), 1].mean())
+        best = m if best is None else max(best, m)
+    return float(t[:, 1].mean()) if best is None else best
+
+
+def _target(direct: list[dict[str, Any]]) -> tuple[float | None, str | None, list[float]]:
+    """63 % of direct learning's return (the mean of the direct runs' :func:`peak_return`); if
+    that mean is not positive, 63 % of the rise from the first testing episodes to it."""
+    peaks = [p for p in (peak_return(r) for r in direct) if p is not None]
+    if not peaks:
+        return None, None, peaks
+    peak = float(np.mean(peaks))
+    if peak > 0:
+        return TARGET_FRACTION * peak, "fraction", peaks
+    firsts = [float(_final_task_tests(r)[:3, 1].mean()) for r in direct if len(_final_task_tests(r))]
+    start = float(np.mean(firsts))
+    return start + TARGET_FRACTION * (peak - start), "rise", peaks
+
+
+def _table(groups: dict[str, list[dict[str, Any]]], target: float | None, system: str) -> dict[str, Any]:
     from scipy import stats
 
     from benchmarks.regret.summary import mean_ci95
 
-    groups: dict[str, list[dict[str, Any]]] = {}
-    for r in runs:
-        groups.setdefault(_group_key(r), []).append(r)
-    direct = groups.get("direct", [])
-    finals = [f for f in (final_return(r) for r in direct) if f is not None]
-    target, rule = None, None
-    if finals:
-        final = float(np.mean(finals))
-        if final > 0:
-            target, rule = TARGET_FRACTION * final, "fraction"
-        else:
-            firsts = [float(_final_task_tests(r)[:3, 1].mean()) for r in direct if len(_final_task_tests(r))]
-            start = float(np.mean(firsts))
-            target, rule = start + TARGET_FRACTION * (final - start), "rise"
     table: dict[str, Any] = {}
     direct_falls = None
     for key, rs in groups.items():
@@ -152,6 +174,7 @@ def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
             "time_h": mean_ci95([h["time_h"] for h in ok]),
             "falls_to_target": mean_ci95([h["falls"] for h in ok]),
             "falls_total": mean_ci95([r["falls"] for r in rs]),
+            "peak_return": mean_ci95([peak_return(r) for r in rs]),
             "final_return": mean_ci95([final_return(r) for r in rs]),
             "falls_to_target_per_seed": {
                 r["run_config"]["seed"]: (h["falls"] if h else None) for r, h in zip(rs, hits, strict=True)
@@ -175,7 +198,29 @@ def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
                 "mannwhitney_p": float(mw.pvalue),
                 "significant_5pct": bool(welch.pvalue < 0.05),
             }
-    return {"target_return": target, "target_rule": rule, "direct_final_return": mean_ci95(finals), "table": table}
+    return table
+
+
+def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
+    """Table 6.4 from finished runs (see the module docstring): ``table`` at 63 % of direct
+    learning's return, ``at_thesis_target`` at the thesis's own threshold for the system."""
+    from benchmarks.regret.summary import mean_ci95
+
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        groups.setdefault(_group_key(r), []).append(r)
+    direct = groups.get("direct", [])
+    target, rule, peaks = _target(direct)
+    thesis = THESIS_TABLE_6_4.get(system, {}).get("direct", {}).get("return")
+    return {
+        "target_return": target,
+        "target_rule": rule,
+        "direct_peak_return": mean_ci95(peaks),
+        "direct_final_return": mean_ci95([final_return(r) for r in direct]),
+        "table": _table(groups, target, system),
+        "thesis_target_return": thesis,
+        "at_thesis_target": _table(groups, float(thesis), system) if thesis is not None else None,
+    }
 
 
 def curriculum_study(

@@ -269,7 +269,7 @@ def test_mujoco_two_task_run_with_reevaluated_buffer(system):
     )  # fmt: skip
     res = run_curriculum(cfg)
     assert res["switches"] == [[120, 0, 1]]
-    assert res["dt"] == pytest.approx({"hopper": 0.008, "halfcheetah": 0.05}[system])
+    assert res["dt"] == pytest.approx(0.0165)  # Roboschool's control period
     assert res["falls"] == sum(e[4] for e in res["episodes"])
 
 

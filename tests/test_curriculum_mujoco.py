@@ -194,7 +194,7 @@ def test_fall_terminates_with_penalty(system, qpos_set):
     assert info["near_fall"] is (system != "halfcheetah")
 
 
-@pytest.mark.parametrize(("system", "qpos_set"), [("hopper", {1: 0.75}), ("walker2d", {2: 1.2})])
+@pytest.mark.parametrize(("system", "qpos_set"), [("hopper", {1: 0.65}), ("walker2d", {2: 1.2})])
 def test_near_fall_is_penalised_not_terminal(system, qpos_set):
     env, base, a = _at_rest_with(system, qpos_set)
     _, r, term, _, info = env.step(a)
@@ -208,7 +208,7 @@ def test_halfcheetah_shin_or_thigh_contact_is_a_fall():
     env.reset()
     rng = np.random.default_rng(5)
     contact_falls = 0
-    for _ in range(3000):
+    for _ in range(10_000):  # a cap: stops at the second upright contact fall (~3000 steps at 0.05 s)
         _, _, term, _, _ = env.step(rng.uniform(-1, 1, size=6).astype(np.float32))
         if term:
             base = env.unwrapped
@@ -224,13 +224,17 @@ def test_halfcheetah_shin_or_thigh_contact_is_a_fall():
 
 
 @pytest.mark.parametrize("system", MUJOCO_SYSTEMS)
-def test_timeout_is_16_5_seconds_truncation(system):
-    env = make_mujoco_task(system, "balance", seed=0, reset_noise_scale=0.0)
+@pytest.mark.parametrize("native", [False, True])
+def test_timeout_is_16_5_seconds_truncation(system, native):
+    """Roboschool's control period by default (1000-step episodes, as the thesis's), gymnasium's on request."""
+    kw = {"control_dt": None} if native else {}
+    env = make_mujoco_task(system, "balance", seed=0, reset_noise_scale=0.0, **kw)
     env.unwrapped.model.opt.gravity[:] = 0.0  # nothing moves: the episode must end by time-out
     env.reset()
     dt = env.unwrapped.dt
+    assert dt == pytest.approx({"hopper": 0.008, "walker2d": 0.008, "halfcheetah": 0.05}[system] if native else 0.0165)
     expected_steps = round(16.5 / dt)
-    assert expected_steps == {"hopper": 2062, "walker2d": 2062, "halfcheetah": 330}[system]
+    assert expected_steps == ({"hopper": 2062, "walker2d": 2062, "halfcheetah": 330}[system] if native else 1000)
     a = np.zeros(env.action_space.shape, dtype=np.float32)
     steps, trunc = 0, False
     while not trunc and steps < expected_steps + 5:
@@ -239,7 +243,7 @@ def test_timeout_is_16_5_seconds_truncation(system):
         assert not term
     assert trunc and steps == expected_steps
     assert env.unwrapped.data.time == pytest.approx(expected_steps * dt, abs=1e-9)
-    assert 16.5 - dt < env.unwrapped.data.time <= 16.5
+    assert 16.5 - dt < env.unwrapped.data.time <= 16.5 + 1e-9
     env.reset()  # the step counter restarts
     _, _, _, trunc, _ = env.step(a)
     assert not trunc
@@ -278,3 +282,10 @@ def test_bad_names_raise():
         Ch6LocomotionWrapper(env, "walker2d")
     with pytest.raises(ValueError, match="default layout"):
         Ch6LocomotionWrapper(gym.make("Hopper-v5", exclude_current_positions_from_observation=False), "hopper")
+
+
+def test_control_dt_is_checked():
+    with pytest.raises(ValueError, match="control_dt must be in"):
+        make_mujoco_task("hopper", "walk", control_dt=0.0)
+    with pytest.raises(ValueError, match="not both"):
+        make_mujoco_task("hopper", "walk", frame_skip=2)

@@ -4,8 +4,10 @@ Two kinds of object need help beyond ``cloudpickle``:
 
 * CasADi functions (Leo's dynamics) pickle only inside CasADi's pickle context;
 * gymnasium's MuJoCo environments pickle by re-running their constructor (``EzPickle``), which
-  loses the simulation state and the generator; their integration state (``mj_getState``) and
-  ``np_random`` are saved beside and put back after unpickling.
+  loses the simulation state, the generator and any change made to the model's options after
+  construction (the Ch. 6 tasks set the timestep); their integration state (``mj_getState``),
+  ``np_random`` and the model's options (``model.opt``) are saved beside and put back after
+  unpickling.
 
 The global random generators (numpy's, torch's, Python's) are saved and restored too: SB3 draws
 its minibatches from numpy's global generator.
@@ -13,6 +15,7 @@ its minibatches from numpy's global generator.
 
 from __future__ import annotations
 
+import copy
 import pickle
 import random
 from typing import Any
@@ -40,12 +43,20 @@ def _mujoco_state(u) -> dict[str, Any]:
     sig = int(mujoco.mjtState.mjSTATE_INTEGRATION)
     x = np.empty(mujoco.mj_stateSize(u.model, sig))
     mujoco.mj_getState(u.model, u.data, x, sig)
+    opt = {n: copy.copy(getattr(u.model.opt, n)) for n in dir(u.model.opt) if not n.startswith("_")}
     return {"integration": x, "np_random": getattr(u, "_np_random", None),
-            "np_random_seed": getattr(u, "_np_random_seed", None)}  # fmt: skip
+            "np_random_seed": getattr(u, "_np_random_seed", None), "opt": opt}  # fmt: skip
 
 
 def _set_mujoco_state(u, s: dict[str, Any]) -> None:
     import mujoco
+
+    for name, value in s["opt"].items():  # first: the integration state's layout does not depend on it
+        current = getattr(u.model.opt, name)
+        if isinstance(current, np.ndarray):
+            current[...] = value
+        else:
+            setattr(u.model.opt, name, value)
 
     mujoco.mj_setState(u.model, u.data, s["integration"], int(mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_forward(u.model, u.data)  # derived quantities (positions of bodies) as before

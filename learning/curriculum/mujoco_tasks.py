@@ -16,8 +16,15 @@ HalfCheetah and Walker2d), ``n_lim`` the number of actuated joints within ``limi
 (0.01 rad) of a bound of their joint range, ``sdot`` the forward velocity of the torso
 (``qvel[0]``, the ``rootx`` slide joint). ``X_a`` is the absorbing (fall) set: reaching it
 terminates the episode. ``X_s`` is a near-fall set, penalised but not terminal. Episodes are
-truncated (not terminated) after 16.5 s of simulated time, ``floor(16.5 / dt)`` steps
-(Hopper and Walker2d ``dt = 0.008 s`` -> 2062 steps, HalfCheetah ``dt = 0.05 s`` -> 330).
+truncated (not terminated) after 16.5 s of simulated time, ``floor(16.5 / dt)`` steps.
+
+Control period: the thesis's Roboschool models step at ``dt = 0.0165 s`` (four Bullet substeps
+of 0.0165 / 4 s), so its 16.5 s episodes are 1000 steps and its 600k-step budgets 2.75 h of
+robot time. By default (``control_dt =`` :data:`ROBOSCHOOL_DT`) the v5 models are set up the
+same way: ``frame_skip = 4`` and a MuJoCo timestep of 0.0165 / 4 s (gymnasium's own: Hopper and
+Walker2d 0.008 s, HalfCheetah 0.05 s). With random actions none of the three produced a MuJoCo
+warning or a non-finite state at this timestep (20 000 steps each). ``control_dt=None`` keeps
+gymnasium's rates.
 
 State quantities of the planar v5 models (``qpos = [rootx, rootz, rooty, joints...]``):
 height = ``qpos[1]`` (torso z; the ``rootz`` joint has ``ref = 1.25`` for Hopper and Walker2d so
@@ -70,6 +77,7 @@ __all__ = [
     "MUJOCO_SYSTEMS",
     "MUJOCO_TASKS",
     "SDOT_OBS_INDEX",
+    "ROBOSCHOOL_DT",
     "SystemSpec",
     "SYSTEM_SPECS",
     "Ch6LocomotionWrapper",
@@ -90,6 +98,8 @@ W_VELOCITY = 3.0
 VELOCITY_OFFSET = 1.5
 #: Episode length in simulated seconds.
 EPISODE_SECONDS = 16.5
+#: Roboschool's control period (s): 4 substeps of 0.0165 / 4 s.
+ROBOSCHOOL_DT = 0.0165
 #: Tolerance (rad) for a joint to count as being at its range limit.
 LIMIT_TOL = 0.01
 
@@ -360,7 +370,9 @@ class Ch6LocomotionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, float(reward), terminated, truncated, info
 
 
-def make_mujoco_task(system: str, task: str, seed: int | None = None, **env_kwargs: Any) -> gym.Env:
+def make_mujoco_task(
+    system: str, task: str, seed: int | None = None, control_dt: float | None = ROBOSCHOOL_DT, **env_kwargs: Any
+) -> gym.Env:
     """Make a Ch. 6 task: the gymnasium v5 model wrapped in :class:`Ch6LocomotionWrapper`.
 
     Parameters
@@ -372,6 +384,9 @@ def make_mujoco_task(system: str, task: str, seed: int | None = None, **env_kwar
     seed : int, optional
         Seed of the first ``reset`` (when it is called without one) and of the action and
         observation spaces.
+    control_dt : float or None
+        Control period (s): ``frame_skip = 4`` substeps of ``control_dt / 4`` (default the
+        thesis's Roboschool period, 0.0165 s); None: gymnasium's own timestep and frame skip.
     **env_kwargs
         Passed to :func:`gymnasium.make` (e.g. ``reset_noise_scale``). Gymnasium's time limit is
         not applied (the wrapper times out at 16.5 s) and, for Hopper and Walker2d,
@@ -388,7 +403,16 @@ def make_mujoco_task(system: str, task: str, seed: int | None = None, **env_kwar
     if system in ("hopper", "walker2d"):
         kwargs.setdefault("terminate_when_unhealthy", False)
     kwargs.setdefault("max_episode_steps", -1)
-    env = Ch6LocomotionWrapper(gym.make(spec.env_id, **kwargs), system, task)
+    if control_dt is not None:
+        if not (math.isfinite(float(control_dt)) and 0.0 < float(control_dt) <= 0.1):
+            raise ValueError(f"control_dt must be in (0, 0.1] s, got {control_dt!r}")
+        if "frame_skip" in kwargs:
+            raise ValueError("give control_dt or frame_skip, not both (control_dt=None keeps gymnasium's rates)")
+        kwargs["frame_skip"] = 4
+    inner = gym.make(spec.env_id, **kwargs)
+    if control_dt is not None:
+        inner.unwrapped.model.opt.timestep = float(control_dt) / 4
+    env = Ch6LocomotionWrapper(inner, system, task)
     if seed is not None:
         env._pending_seed = int(seed)
         env.action_space.seed(int(seed))

@@ -23,6 +23,7 @@ _PACKAGES = (
     "filterpy",
     "control",
     "gymnasium",
+    "mujoco",
     "stable-baselines3",
     "torch",
     "dask",

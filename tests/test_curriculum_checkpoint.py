@@ -46,6 +46,8 @@ def test_killed_and_resumed_run_equals_uninterrupted(tmp_path, system, kill_at):
     assert ckpt.exists()
     resumed = run_curriculum(cfg, checkpoint=ckpt, checkpoint_every=100)
     assert resumed["resumed_at"] == [kill_at] and plain["resumed_at"] == []
+    assert len(resumed["provenance"]) == 2 and len(plain["provenance"]) == 1  # start + resumption
+    assert resumed["provenance"][0]["versions"]["stable-baselines3"]
     assert _records(resumed) == _records(plain)
     assert len(plain["tests"]) >= 2 and plain["switches"] == [[250, 0, 1]]
 

@@ -411,8 +411,11 @@ def run_curriculum(
         ``tests`` (per testing episode ``[step, task index, return, length, fell, length
         indicator, TD error, critic norm, distance]``), ``switches`` (``[step, from, to]``),
         ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s``, ``resumed_at`` (steps at which the
-        run was resumed from its checkpoint) and the run's configuration (``run_config``).
+        run was resumed from its checkpoint), ``provenance`` (versions, git commit, host: one entry
+        for the start and one per resumption) and the run's configuration (``run_config``).
     """
+    from benchmarks.provenance import provenance
+
     from ..torch_cpu import configure_torch_cpu
 
     flushed = configure_torch_cpu(1)
@@ -426,6 +429,7 @@ def run_curriculum(
     else:
         say(f"resumed from {checkpoint} at step {st['run'].step}")
         st["resumed_at"].append(st["run"].step)
+    st.setdefault("provenance", []).append(provenance())  # one per process that ran a part
     run: _Run = st["run"]
     run.log, run.t0, run.step0 = say, time.perf_counter(), run.step
     tasks, budget, changes = cfg.tasks, cfg.budget, parse_options(cfg.options, len(cfg.tasks) - 1)
@@ -492,6 +496,7 @@ def run_curriculum(
         "wall_s": st["wall_before"] + time.perf_counter() - t0,
         "resumed_at": st["resumed_at"],
         "torch_flush_denormal": flushed,
+        "provenance": st["provenance"],
     }
 
 

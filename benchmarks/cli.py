@@ -344,6 +344,24 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
     return 1 if res["failures"] else 0
 
 
+def _cmd_curriculum_status(args: argparse.Namespace) -> int:
+    from learning.curriculum.study import study_status
+
+    rows = study_status(args.out)
+    print(f"{'cell':28s} {'state':10s} {'step':>15s} {'falls':>6s} {'peak':>7s} {'final':>7s} {'wall min':>8s}")
+    for r in rows:
+        if r["state"] == "failed":
+            print(f"{r['cell']:28s} failed     {r['error']}")
+            continue
+        pk, fi = r.get("peak_return"), r.get("final_return")
+        step = "?" if r["step"] is None else f"{r['step']}/{r['budget']}"
+        falls = "?" if r["falls"] is None else str(r["falls"])
+        wall = "?" if r["wall_s"] is None else f"{r['wall_s'] / 60:.1f}"
+        print(f"{r['cell']:28s} {r['state']:10s} {step:>15s} {falls:>6s} {'-' if pk is None else f'{pk:.0f}':>7s} "
+              f"{'-' if fi is None else f'{fi:.0f}':>7s} {wall:>8s}")  # fmt: skip
+    return 0
+
+
 def _cmd_curriculum_rnn(args: argparse.Namespace) -> int:
     from learning.curriculum.cem import CEConfig
     from learning.curriculum.dataset import switch_dataset, train_switch_model
@@ -600,6 +618,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_cu.add_argument("--out", default="results/curriculum", help="result folder (finished runs are kept)")
     p_cu.set_defaults(func=_cmd_curriculum)
 
+    p_cs = sub.add_parser("curriculum-status", help="finished and checkpointed cells of a curriculum study folder")
+    p_cs.add_argument("out", help="the study's --out folder")
+    p_cs.set_defaults(func=_cmd_curriculum_status)
+
     p_cr = sub.add_parser(
         "curriculum-rnn",
         help="train the RNN switching strategy: cross-entropy search over TIM curricula, then the GRU (Ch. 6.3.2)",
@@ -635,7 +657,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ValueError as exc:
+    except (ValueError, FileNotFoundError) as exc:
         print(f"ocrl: error: {exc}", file=sys.stderr)
         return 2
 

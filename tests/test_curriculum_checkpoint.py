@@ -77,4 +77,22 @@ def test_study_resumes_a_killed_cell_from_its_checkpoint_and_removes_it(tmp_path
     row = json.loads((tmp_path / "cells" / "direct_seed0.json").read_text())
     assert row["resumed_at"] == [200]
     assert _records(row) == _records(run_curriculum(cfg))
-    assert not list((tmp_path / "cells").glob("*.ckpt"))
+    assert not list((tmp_path / "cells").glob("*.ckpt*"))  # the checkpoint and its sidecar
+
+
+def test_status_lists_finished_and_checkpointed_cells(tmp_path, capsys):
+    from benchmarks.cli import main
+    from learning.curriculum.study import curriculum_study, study_status
+
+    base = CurriculumConfig(system="leo", total_steps=150, test_every=3, hyper=_SMALL)
+    curriculum_study(tmp_path, base, [("direct", "", "tim")], seeds=1, log=lambda m: None)
+    cfg = CurriculumConfig(system="leo", curriculum="direct", options="", total_steps=300, test_every=3, hyper=_SMALL)
+    with pytest.raises(_Killed):
+        run_curriculum(cfg, log=_kill_after(200), checkpoint=tmp_path / "cells" / "other.ckpt", checkpoint_every=100)
+    rows = {r["cell"]: r for r in study_status(tmp_path)}
+    assert rows["direct_seed0"]["state"] == "done" and rows["direct_seed0"]["step"] == 150
+    assert rows["other"]["state"] == "checkpoint" and rows["other"]["step"] == 200
+    assert rows["other"]["falls"] == json.loads((tmp_path / "cells" / "other.ckpt.json").read_text())["falls"]
+    assert main(["curriculum-status", str(tmp_path)]) == 0
+    assert "200/300" in capsys.readouterr().out
+    assert main(["curriculum-status", str(tmp_path / "none")]) == 2

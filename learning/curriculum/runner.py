@@ -30,6 +30,7 @@ OU exploration ``sigma`` 0.15, ``theta`` 0.2 (in the normalised action space).
 from __future__ import annotations
 
 import copy
+import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -554,6 +555,10 @@ def _save_checkpoint(path, cfg: CurriculumConfig, st: dict[str, Any], elapsed: f
         run.log = log
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_atomic(Path(path), blob)
+    # a small sidecar for progress reports (``ocrl curriculum-status``) without unpickling
+    info = {"step": run.step, "budget": cfg.budget, "falls": run.falls, "task": cfg.tasks[st["i"]],
+            "wall_s": state["wall_before"], "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}  # fmt: skip
+    write_atomic(Path(f"{path}.json"), json.dumps(info).encode())
 
 
 def _load_checkpoint(path, cfg: CurriculumConfig) -> dict[str, Any] | None:

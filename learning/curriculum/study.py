@@ -31,7 +31,7 @@ import numpy as np
 
 from .runner import CurriculumConfig, run_curriculum
 
-__all__ = ["curriculum_study", "summarize", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name"]
+__all__ = ["curriculum_study", "summarize", "study_status", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name"]
 
 TARGET_FRACTION = 1.0 - 1.0 / math.e
 #: Steps between a running cell's checkpoints (``cells/<name>.ckpt``, ~50 MB for Leo's 300k-step
@@ -272,7 +272,7 @@ def curriculum_study(
     results, failures = run_json_cells(
         tasks, _task, out / "cells", common, workers=workers, dask=dask,
         log=lambda m: log(f"curriculum: {m}"), describe=describe,
-        on_saved=lambda name: (out / "cells" / f"{name}.ckpt").unlink(missing_ok=True),
+        on_saved=lambda name: _remove_checkpoint(out / "cells" / f"{name}.ckpt"),
     )  # fmt: skip
     runs = [results[n] for n in tasks if n in results]
     runs += _other_finished(out / "cells", specs, common, exclude=set(tasks))
@@ -298,6 +298,39 @@ def curriculum_study(
         except Exception as exc:  # noqa: BLE001 - a plot failure must not lose the results
             log(f"curriculum: plot failed: {exc}")
     return result
+
+
+def _remove_checkpoint(path: Path) -> None:
+    path.unlink(missing_ok=True)
+    Path(f"{path}.json").unlink(missing_ok=True)
+
+
+def study_status(out) -> list[dict[str, Any]]:
+    """Progress of a study folder: one row per finished cell (``done``: falls, peak and final
+    return, wall time) and per checkpointed running or killed cell (``checkpoint``: step of the
+    last checkpoint, falls so far), sorted by cell name."""
+    cells = Path(out) / "cells"
+    if not cells.is_dir():
+        raise FileNotFoundError(f"{out} holds no study (no cells folder)")
+    rows = []
+    for f in sorted(cells.glob("*.json")):
+        if f.name.endswith(".ckpt.json"):
+            info = json.loads(f.read_text())
+            rows.append({"cell": f.name[: -len(".ckpt.json")], "state": "checkpoint", **info})
+            continue
+        r = json.loads(f.read_text())
+        if r.get("status") != "ok":
+            rows.append({"cell": f.stem, "state": "failed", "error": r.get("error")})
+            continue
+        rows.append({
+            "cell": f.stem, "state": "done", "step": r["steps"], "budget": r["steps"], "falls": r["falls"],
+            "peak_return": peak_return(r), "final_return": final_return(r), "wall_s": r["wall_s"],
+        })  # fmt: skip
+    for f in sorted(cells.glob("*.ckpt")):  # checkpoints written before sidecars existed
+        if not Path(f"{f}.json").exists():
+            rows.append({"cell": f.stem, "state": "checkpoint", "step": None, "budget": None, "falls": None,
+                         "wall_s": None})  # fmt: skip
+    return sorted(rows, key=lambda row: row["cell"])
 
 
 def _other_finished(cells: Path, specs, common, exclude: set[str]) -> list[dict[str, Any]]:

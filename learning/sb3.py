@@ -281,15 +281,17 @@ def _algo_class(name: str):
     return {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}[name]
 
 
-def _critic_lr_class(cls, critic_lr: float):
+def _critic_lr_class(cls, critic_lr: float, weight_decay: float | None = None):
     """TD3/DDPG ``cls`` whose critic learns at the constant rate ``critic_lr`` (the actor at the
-    model's ``learning_rate``)."""
+    model's ``learning_rate``), with Adam weight decay ``weight_decay`` on the critic if given."""
 
     class CriticRate(cls):
         def _update_learning_rate(self, optimizers) -> None:
             super()._update_learning_rate(optimizers)
             for g in self.critic.optimizer.param_groups:
                 g["lr"] = critic_lr
+                if weight_decay is not None:
+                    g["weight_decay"] = weight_decay
 
     CriticRate.__name__ = CriticRate.__qualname__ = f"{cls.__name__}CriticRate"
     return CriticRate

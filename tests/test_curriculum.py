@@ -341,3 +341,14 @@ def test_cli_curriculum_prints_both_tables(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "63 % of direct learning's best 10 % window" in out and "the thesis's Table 6.4 threshold" in out
     assert out.count("2task pv,rb tim") == 2
+
+
+def test_thesis_ddpg_critic_rate_and_l2_reach_only_the_critic(leo_tasks):
+    from learning.curriculum.runner import _new_model
+
+    cfg = CurriculumConfig(system="leo", curriculum="direct", hyper={**_SMALL, "learning_starts": 20})
+    model = _new_model(cfg, leo_tasks["walk"], 1000, seed=0)
+    model.learn(60)
+    critic = model.critic.optimizer.param_groups
+    assert all(g["lr"] == 1e-3 and g["weight_decay"] == pytest.approx(2e-3) for g in critic)
+    assert all(g["lr"] == 1e-4 and g["weight_decay"] == 0 for g in model.actor.optimizer.param_groups)

@@ -289,3 +289,18 @@ def test_control_dt_is_checked():
         make_mujoco_task("hopper", "walk", control_dt=0.0)
     with pytest.raises(ValueError, match="not both"):
         make_mujoco_task("hopper", "walk", frame_skip=2)
+
+
+@pytest.mark.parametrize("system", MUJOCO_SYSTEMS)
+def test_roboschool_timestep_is_stable_under_random_actions(system):
+    """At 0.0165 s / 4 substeps: no MuJoCo warning, finite states, through falls and resets."""
+    env = make_mujoco_task(system, "walk", seed=1)
+    env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(3000):
+        obs, r, term, trunc, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        assert np.all(np.isfinite(obs)) and np.isfinite(r)
+        if term or trunc:
+            env.reset()
+    data = env.unwrapped.data
+    assert sum(int(w.number) for w in data.warning) == 0

@@ -23,7 +23,7 @@ of 0.0165 / 4 s), so its 16.5 s episodes are 1000 steps and its 600k-step budget
 robot time. By default (``control_dt =`` :data:`ROBOSCHOOL_DT`) the v5 models are set up the
 same way: ``frame_skip = 4`` and a MuJoCo timestep of 0.0165 / 4 s (gymnasium's own: Hopper and
 Walker2d 0.008 s, HalfCheetah 0.05 s). With random actions none of the three produced a MuJoCo
-warning or a non-finite state at this timestep (20 000 steps each). ``control_dt=None`` keeps
+warning or a non-finite state at this timestep (20 000 steps each; tested over 3 000). ``control_dt=None`` keeps
 gymnasium's rates.
 
 State quantities of the planar v5 models (``qpos = [rootx, rootz, rooty, joints...]``):

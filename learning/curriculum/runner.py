@@ -187,18 +187,18 @@ class CurriculumConfig:
         return d
 
 
-def _algo_class(name: str):
+def _algo_class(name: str, critic_lr: float, critic_weight_decay: float):
     from stable_baselines3 import DDPG, TD3
 
-    from learning.sb3 import _policy_warmup_class
+    from learning.sb3 import _critic_lr_class, _policy_warmup_class
 
-    base = _policy_warmup_class({"ddpg": DDPG, "td3": TD3}[name])
+    warm = _policy_warmup_class({"ddpg": DDPG, "td3": TD3}[name])
+    base = _critic_lr_class(warm, critic_lr, critic_weight_decay)
 
     class ThesisActorCritic(base):
-        """DDPG/TD3 with the critic's own learning rate and L2 regularisation (Ch. 6.4.2)."""
+        """DDPG/TD3 with the critic's own learning rate and L2 regularisation (Ch. 6.4.2) that
+        can keep its exploration noise across ``learn`` calls."""
 
-        critic_lr = 1e-3
-        critic_weight_decay = 2e-3
         #: Keep the exploration noise's state across ``learn`` calls (SB3 resets it in each).
         keep_noise_state = False
 
@@ -209,13 +209,7 @@ def _algo_class(name: str):
                 self.action_noise = saved
             return out
 
-        def _update_learning_rate(self, optimizers) -> None:
-            super()._update_learning_rate(optimizers)
-            for g in self.critic.optimizer.param_groups:
-                g["lr"] = self.critic_lr
-                g["weight_decay"] = self.critic_weight_decay
-
-    ThesisActorCritic.__name__ = ThesisActorCritic.__qualname__ = f"Thesis{base.__name__}"
+    ThesisActorCritic.__name__ = ThesisActorCritic.__qualname__ = f"Thesis{warm.__name__}"
     return ThesisActorCritic
 
 
@@ -225,7 +219,8 @@ def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
     from learning.exploration import ThesisOUNoise
 
     h = cfg.hyperparams
-    cls = _algo_class(cfg.algo)
+    # critic L2 0.001 ||theta||^2 is Adam weight decay 0.002
+    cls = _algo_class(cfg.algo, float(h["critic_learning_rate"]), 2.0 * float(h["critic_l2"]))
     n_act = int(np.prod(env.action_space.shape))
     model = cls(
         "MlpPolicy",
@@ -245,8 +240,6 @@ def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
         verbose=0,
     )
     model.set_logger(Logger(folder=None, output_formats=[]))  # no log folder per learn() call
-    model.critic_lr = float(h["critic_learning_rate"])
-    model.critic_weight_decay = 2.0 * float(h["critic_l2"])
     return model
 
 

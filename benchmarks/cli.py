@@ -341,6 +341,18 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
             print(f"{g:24s} {e['runs']:4d} {e['success_pct'] or 0:9.1f} {fmt(e['time_h']):>12s} "
                   f"{fmt(e['falls_to_target']):>16s} {'-' if p is None else f'{p:.3g}':>9s} "
                   f"{'-' if d is None else f'{-d:+.1f}':>8s}")  # fmt: skip
+        for g, e in table.items():
+            sv = e.get("success_vs_direct")
+            if sv:
+                print(f"  {g}: reached by {sv['reached'][0]}/{sv['of'][0]} runs against direct's "
+                      f"{sv['reached'][1]}/{sv['of'][1]} (Fisher p {sv['fisher_p']:.3g})")  # fmt: skip
+    for g, fb in (res.get("falls_budget") or {}).items():
+        print(f"falls per phase, {g} against direct learning between the same steps:")
+        for ph in [*fb["phases"], {"label": "whole budget", **fb["total"]}]:
+            label = ph.get("label") or f"steps {ph['steps'][0]}-{ph['steps'][1]}"
+            p, d = ph.get("welch_p"), ph.get("change_pct")
+            print(f"  {label}: {fmt(ph['curriculum'])} vs {fmt(ph['direct'])} "
+                  f"({'-' if d is None else f'{d:+.1f} %'}, Welch p {'-' if p is None else f'{p:.3g}'})")
     return 1 if res["failures"] else 0
 
 

@@ -1,5 +1,6 @@
 """Ch. 6 curriculum learning: Leo's task family, Algorithm 3's transfer options, Table 6.4's summary."""
 
+import json
 import math
 
 import numpy as np
@@ -230,6 +231,31 @@ def test_summary_significance_is_scipys():
     assert v["significant_5pct"] and not math.isnan(v["mannwhitney_p"])
 
 
+def test_falls_per_phase_and_success_match_hand_counts():
+    from scipy import stats
+
+    # direct: falls at steps 100, 200, ... ; 2-task switches at 500 (episodes end at the fall step)
+    d = [_fake_run("direct", k, [100.0] * 10, list(range(100, 1001, 100))[: 8 + k]) for k in range(3)]
+    c = [_fake_run("2task", k, [0.0] * 10, f) for k, f in enumerate([[100], [100, 200, 600], [100, 600, 700]])]
+    for r in c:
+        r["switches"] = [[500, 0, 1]]
+    s = summarize(d + c, "leo")
+    fb = s["falls_budget"]["2task pv,rb tim"]
+    assert fb["boundaries"] == [500]
+    p0, p1 = fb["phases"]
+    assert p0["steps"] == [0, 500] and p1["steps"] == [500, 1000]
+    # direct: 5 falls at <= 500 in every run; after: 3, 4, 5; 2-task: 1, 2, 1 before and 0, 1, 2 after
+    assert p0["direct"]["mean"] == 5 and p0["curriculum"]["mean"] == pytest.approx(4 / 3)
+    assert p0["change_pct"] == pytest.approx(100 * (4 / 15 - 1))
+    assert p1["direct"]["mean"] == 4 and p1["curriculum"]["mean"] == 1
+    assert p1["welch_p"] == pytest.approx(stats.ttest_ind([0, 1, 2], [3, 4, 5], equal_var=False).pvalue)
+    assert fb["total"]["curriculum"]["mean"] == pytest.approx(7 / 3) and fb["total"]["direct"]["mean"] == 9
+    # the 2-task runs never reach 63 % of 100: 0 of 3 against 3 of 3
+    sv = s["table"]["2task pv,rb tim"]["success_vs_direct"]
+    assert sv["reached"] == [0, 3] and sv["of"] == [3, 3]
+    assert sv["fisher_p"] == pytest.approx(stats.fisher_exact([[0, 3], [3, 0]]).pvalue)
+
+
 def test_study_writes_results_and_resumes(tmp_path):
     from learning.curriculum.study import curriculum_study
 
@@ -340,7 +366,14 @@ def test_cli_curriculum_prints_both_tables(tmp_path, capsys):
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "63 % of direct learning's best 10 % window" in out and "the thesis's Table 6.4 threshold" in out
-    assert out.count("2task pv,rb tim") == 2
+    lines = out.splitlines()
+    assert sum(ln.startswith("2task pv,rb tim ") for ln in lines) == 2  # a row in each table
+    assert "falls per phase, 2task pv,rb tim against direct learning between the same steps:" in lines
+    res = json.loads((tmp_path / "curriculum.json").read_text())
+    ph = res["falls_budget"]["2task pv,rb tim"]
+    assert ph["boundaries"] == [60] and any(ln.startswith("  steps 0-60: ") for ln in lines)
+    total = f"  whole budget: {ph['total']['curriculum']['mean']:.3g} vs {ph['total']['direct']['mean']:.3g} "
+    assert any(ln.startswith(total) for ln in lines)
 
 
 def test_thesis_ddpg_critic_rate_and_l2_reach_only_the_critic(leo_tasks):

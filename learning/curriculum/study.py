@@ -17,7 +17,10 @@ resumes it from there, exactly as if uninterrupted. The summary follows Table 6.
   steps x dt) and **falls** (learning episodes ended in a fall up to then) are recorded; runs that
   never reach it are left out of those means and lower the **success** rate;
 * **significance** of the falls-to-target difference against direct learning: Welch's t-test
-  and the Mann-Whitney U test (two-sided), and the reduction of the mean in per cent.
+  and the Mann-Whitney U test (two-sided), and the reduction of the mean in per cent; the success
+  rates against direct learning's by Fisher's exact test (``success_vs_direct``);
+* **falls per phase** (:func:`falls_budget`, cf. Table 6.5): falls between the curriculum's task
+  switches and over the whole budget, against direct learning's between the same steps.
 """
 
 from __future__ import annotations
@@ -31,7 +34,9 @@ import numpy as np
 
 from .runner import CurriculumConfig, run_curriculum
 
-__all__ = ["curriculum_study", "summarize", "study_status", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name"]
+__all__ = [
+    "curriculum_study", "summarize", "falls_budget", "study_status", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name",
+]  # fmt: skip
 
 TARGET_FRACTION = 1.0 - 1.0 / math.e
 #: Steps between a running cell's checkpoints (``cells/<name>.ckpt``, ~50 MB for Leo's 300k-step
@@ -198,7 +203,70 @@ def _table(groups: dict[str, list[dict[str, Any]]], target: float | None, system
                 "mannwhitney_p": float(mw.pvalue),
                 "significant_5pct": bool(welch.pvalue < 0.05),
             }
+    if "direct" in table:
+        d = table["direct"]
+        d_ok = sum(v is not None for v in d["falls_to_target_per_seed"].values())
+        for key, entry in table.items():
+            if key == "direct":
+                continue
+            c_ok = sum(v is not None for v in entry["falls_to_target_per_seed"].values())
+            # success is part of the result: a curriculum that rarely reaches the target is not
+            # "safer" because its few successes fell less (Fisher's exact test on the 2x2 table)
+            entry["success_vs_direct"] = {
+                "reached": [c_ok, d_ok],
+                "of": [entry["runs"], d["runs"]],
+                "fisher_p": float(stats.fisher_exact([[c_ok, entry["runs"] - c_ok], [d_ok, d["runs"] - d_ok]]).pvalue),
+            }
     return table
+
+
+def _falls_between(run: dict[str, Any], lo: int, hi: int) -> int:
+    """Learning falls of episodes ending at steps ``lo < step <= hi``."""
+    return int(sum(e[4] for e in run["episodes"] if lo < e[0] <= hi))
+
+
+def falls_budget(groups: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Falls over the whole budget and per curriculum phase, against direct learning's at the same steps.
+
+    Table 6.5 of the thesis compares the balancing period with the same exploration of direct
+    learning; here the phases are cut at the curriculum's task switches (the median switch step
+    over its runs) and direct learning's falls are counted between the same steps. Per group:
+    ``boundaries`` (steps), ``phases`` (per phase: ``curriculum`` / ``direct`` mean and CI of the
+    falls, ``change_pct`` of the mean, Welch's and Mann-Whitney's two-sided p), and ``total`` the
+    same over the budget.
+    """
+    from scipy import stats
+
+    from benchmarks.regret.summary import mean_ci95
+
+    def compare(cur: list[int], dire: list[int]) -> dict[str, Any]:
+        e: dict[str, Any] = {"curriculum": mean_ci95(cur), "direct": mean_ci95(dire)}
+        if dire and np.mean(dire) > 0 and cur:
+            e["change_pct"] = 100.0 * (float(np.mean(cur)) / float(np.mean(dire)) - 1.0)
+        if len(cur) >= 2 and len(dire) >= 2:
+            e["welch_p"] = float(stats.ttest_ind(cur, dire, equal_var=False).pvalue)
+            e["mannwhitney_p"] = float(stats.mannwhitneyu(cur, dire, alternative="two-sided").pvalue)
+        return e
+
+    direct = groups.get("direct", [])
+    out: dict[str, Any] = {}
+    for key, rs in groups.items():
+        if key == "direct" or not direct:
+            continue
+        n_sw = min(len(r["switches"]) for r in rs)
+        bounds = [int(np.median([r["switches"][i][0] for r in rs])) for i in range(n_sw)]
+        steps = int(min(r["steps"] for r in rs + direct))
+        edges = [0, *bounds, steps]
+        phases = []
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            e = compare([_falls_between(r, lo, hi) for r in rs], [_falls_between(r, lo, hi) for r in direct])
+            phases.append({"steps": [lo, hi], **e})
+        out[key] = {
+            "boundaries": bounds,
+            "phases": phases,
+            "total": compare([_falls_between(r, 0, steps) for r in rs], [_falls_between(r, 0, steps) for r in direct]),
+        }
+    return out
 
 
 def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
@@ -220,6 +288,7 @@ def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
         "table": _table(groups, target, system),
         "thesis_target_return": thesis,
         "at_thesis_target": _table(groups, float(thesis), system) if thesis is not None else None,
+        "falls_budget": falls_budget(groups),
     }
 
 

@@ -300,29 +300,9 @@ def _cmd_squat_safety(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_curriculum(args: argparse.Namespace) -> int:
-    from learning.curriculum.runner import CurriculumConfig
-    from learning.curriculum.study import curriculum_study
+def _print_curriculum_summary(res: dict) -> None:
+    """Table 6.4 at both targets, success against direct learning, and falls per phase."""
 
-    if args.seeds < 1:
-        raise ValueError("--seeds must be >= 1")
-    env_kwargs = {}
-    if args.torso_mass_scale is not None:
-        if args.system != "leo":
-            raise ValueError("--torso-mass-scale applies to --system leo only")
-        env_kwargs["torso_mass_scale"] = args.torso_mass_scale
-    curricula = [c for c in args.curriculum if c != "direct"]
-    base = CurriculumConfig(
-        system=args.system, curriculum=curricula[0] if curricula else "direct", options=args.options,
-        switch=args.switch, total_steps=args.steps, algo=args.algo, rnn_model=args.rnn_model,
-        tim_steps=tuple(args.tim_steps) if args.tim_steps else None, env_kwargs=env_kwargs,
-    )  # fmt: skip
-    variants = [(c, "" if c == "direct" else args.options, "tim" if c == "direct" else args.switch)
-                for c in args.curriculum]  # fmt: skip
-    res = curriculum_study(args.out, base, variants, args.seeds, workers=args.workers, dask=args.dask,
-                           first_seed=args.first_seed, checkpoint_every=args.checkpoint_every)  # fmt: skip
-    out = Path(args.out)
-    print(f"wrote {out / 'curriculum.json'}, {out / 'curriculum.csv'} and {out / 'curriculum.png'}")
     def fmt(c):
         if c["mean"] is None:
             return "-"
@@ -353,6 +333,32 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
             p, d = ph.get("welch_p"), ph.get("change_pct")
             print(f"  {label}: {fmt(ph['curriculum'])} vs {fmt(ph['direct'])} "
                   f"({'-' if d is None else f'{d:+.1f} %'}, Welch p {'-' if p is None else f'{p:.3g}'})")
+
+
+def _cmd_curriculum(args: argparse.Namespace) -> int:
+    from learning.curriculum.runner import CurriculumConfig
+    from learning.curriculum.study import curriculum_study
+
+    if args.seeds < 1:
+        raise ValueError("--seeds must be >= 1")
+    env_kwargs = {}
+    if args.torso_mass_scale is not None:
+        if args.system != "leo":
+            raise ValueError("--torso-mass-scale applies to --system leo only")
+        env_kwargs["torso_mass_scale"] = args.torso_mass_scale
+    curricula = [c for c in args.curriculum if c != "direct"]
+    base = CurriculumConfig(
+        system=args.system, curriculum=curricula[0] if curricula else "direct", options=args.options,
+        switch=args.switch, total_steps=args.steps, algo=args.algo, rnn_model=args.rnn_model,
+        tim_steps=tuple(args.tim_steps) if args.tim_steps else None, env_kwargs=env_kwargs,
+    )  # fmt: skip
+    variants = [(c, "" if c == "direct" else args.options, "tim" if c == "direct" else args.switch)
+                for c in args.curriculum]  # fmt: skip
+    res = curriculum_study(args.out, base, variants, args.seeds, workers=args.workers, dask=args.dask,
+                           first_seed=args.first_seed, checkpoint_every=args.checkpoint_every)  # fmt: skip
+    out = Path(args.out)
+    print(f"wrote {out / 'curriculum.json'}, {out / 'curriculum.csv'} and {out / 'curriculum.png'}")
+    _print_curriculum_summary(res)
     return 1 if res["failures"] else 0
 
 
@@ -371,6 +377,12 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
         wall = "?" if r["wall_s"] is None else f"{r['wall_s'] / 60:.1f}"
         print(f"{r['cell']:28s} {r['state']:10s} {step:>15s} {falls:>6s} {'-' if pk is None else f'{pk:.0f}':>7s} "
               f"{'-' if fi is None else f'{fi:.0f}':>7s} {wall:>8s}")  # fmt: skip
+    if args.summary:
+        from learning.curriculum.study import finished_summary
+
+        res = finished_summary(args.out)
+        print(f"summary of the {res['runs']} finished runs (not written to a file):")
+        _print_curriculum_summary(res)
     return 0
 
 
@@ -632,6 +644,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_cs = sub.add_parser("curriculum-status", help="finished and checkpointed cells of a curriculum study folder")
     p_cs.add_argument("out", help="the study's --out folder")
+    p_cs.add_argument("--summary", action="store_true",
+                      help="also print Table 6.4 and the falls per phase over the finished runs so far")  # fmt: skip
     p_cs.set_defaults(func=_cmd_curriculum_status)
 
     p_cr = sub.add_parser(

@@ -256,6 +256,33 @@ def test_falls_per_phase_and_success_match_hand_counts():
     assert sv["fisher_p"] == pytest.approx(stats.fisher_exact([[0, 3], [3, 0]]).pvalue)
 
 
+def test_status_summary_over_finished_cells_and_mixed_folders(tmp_path, capsys):
+    from benchmarks.cli import main
+    from learning.curriculum.study import finished_summary
+
+    cells = tmp_path / "cells"
+    cells.mkdir()
+    runs = [_fake_run("direct", k, [0, 50, 100, 100, 100, 100, 100, 100, 100, 100], [10 * (k + 1)]) for k in range(2)]
+    runs.append(_fake_run("2task", 0, [0] * 10, [5]))
+    runs[-1]["switches"] = [[300, 0, 1]]
+    for r in runs:
+        r.update(status="ok", config={"system": "leo", "total_steps": 1000}, wall_s=1.0)
+        r["run_config"]["system"] = "leo"
+        name = "direct" if r["run_config"]["curriculum"] == "direct" else "2task_pv-rb_tim"
+        (cells / f"{name}_seed{r['run_config']['seed']}.json").write_text(json.dumps(r))
+    sidecar = {"step": 50, "budget": 1000, "falls": 3, "wall_s": 2.0}
+    (cells / "2task_pv-rb_tim_seed1.ckpt.json").write_text(json.dumps(sidecar))
+    res = finished_summary(tmp_path)
+    assert res["runs"] == 3 and res == {"runs": 3, **summarize(runs, "leo")}  # the sidecar is no run
+    assert main(["curriculum-status", str(tmp_path), "--summary"]) == 0
+    out = capsys.readouterr().out
+    assert "summary of the 3 finished runs" in out and "reached by 0/1 runs against direct's 2/2" in out
+    bad = dict(runs[0], config={"system": "leo", "total_steps": 2000})
+    (cells / "direct_seed7.json").write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="mixes configurations: direct_seed7"):
+        finished_summary(tmp_path)
+
+
 def test_study_writes_results_and_resumes(tmp_path):
     from learning.curriculum.study import curriculum_study
 

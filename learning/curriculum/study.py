@@ -35,7 +35,8 @@ import numpy as np
 from .runner import CurriculumConfig, run_curriculum
 
 __all__ = [
-    "curriculum_study", "summarize", "falls_budget", "study_status", "THESIS_TABLE_6_4", "TARGET_FRACTION", "cell_name",
+    "curriculum_study", "summarize", "falls_budget", "study_status", "finished_summary", "THESIS_TABLE_6_4",
+    "TARGET_FRACTION", "cell_name",
 ]  # fmt: skip
 
 TARGET_FRACTION = 1.0 - 1.0 / math.e
@@ -400,6 +401,31 @@ def study_status(out) -> list[dict[str, Any]]:
             rows.append({"cell": f.stem, "state": "checkpoint", "step": None, "budget": None, "falls": None,
                          "wall_s": None})  # fmt: skip
     return sorted(rows, key=lambda row: row["cell"])
+
+
+def finished_summary(out) -> dict[str, Any]:
+    """Table 6.4 (:func:`summarize`) over the finished cells of a study folder, while it runs.
+
+    All finished cells must share one configuration (system, budget, algorithm, ...); a folder
+    mixing configurations raises ``ValueError`` naming the cells that differ from the first.
+    """
+    cells = Path(out) / "cells"
+    if not cells.is_dir():
+        raise FileNotFoundError(f"{out} holds no study (no cells folder)")
+    runs, names = [], []
+    for f in sorted(cells.glob("*.json")):
+        if f.name.endswith(".ckpt.json"):
+            continue
+        r = json.loads(f.read_text())
+        if r.get("status") == "ok":
+            runs.append(r)
+            names.append(f.stem)
+    if not runs:
+        raise ValueError(f"{out} has no finished cell yet")
+    odd = [n for n, r in zip(names, runs, strict=True) if r.get("config") != runs[0].get("config")]
+    if odd:
+        raise ValueError(f"{out} mixes configurations: {', '.join(odd)} differ from {names[0]}")
+    return {"runs": len(runs), **summarize(runs, runs[0]["run_config"]["system"])}
 
 
 def _other_finished(cells: Path, specs, common, exclude: set[str]) -> list[dict[str, Any]]:

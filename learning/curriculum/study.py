@@ -462,6 +462,8 @@ def _write_csv(runs, path) -> None:
 
 
 def _plot(runs, summary, path) -> None:
+    import warnings
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -469,6 +471,8 @@ def _plot(runs, summary, path) -> None:
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
     colors: dict[str, str] = {}
+    grid = np.linspace(0, max(r["steps"] for r in runs), 200)
+    curves: dict[str, list[np.ndarray]] = {}
     for r in runs:
         g = _group_key(r)
         first = g not in colors
@@ -477,9 +481,18 @@ def _plot(runs, summary, path) -> None:
         if len(ep):
             a1.plot(ep[:, 0], np.cumsum(ep[:, 4]), color=c, lw=1, alpha=0.7, label=g if first else None)
         t = np.array([[x[0], x[2]] for x in r["tests"]], float).reshape(-1, 2)
-        a2.plot(t[:, 0], t[:, 1], color=c, lw=0.8, alpha=0.6, label=g if first else None)
+        if len(t):
+            k = min(5, len(t))  # moving mean over 5 testing episodes: single tests are very noisy
+            smooth = np.convolve(t[:, 1], np.ones(k) / k, mode="valid")
+            a2.plot(t[k - 1 :, 0], smooth, color=c, lw=0.6, alpha=0.35)
+            curves.setdefault(g, []).append(np.interp(grid, t[k - 1 :, 0], smooth, left=np.nan, right=np.nan))
         for sw in r["switches"]:
             a1.axvline(sw[0], color=c, ls="--", lw=0.5, alpha=0.5)
+    for g, cs in curves.items():
+        with warnings.catch_warnings():  # grid points before any run's first test are all-NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(np.array(cs), axis=0) if len(cs) > 1 else cs[0]
+        a2.plot(grid, med, color=colors[g], lw=2, label=f"{g} (median of {len(cs)})")
     a1.set_xlabel("learning steps")
     a1.set_ylabel("cumulative falls")
     a2.set_xlabel("learning steps")
@@ -489,7 +502,7 @@ def _plot(runs, summary, path) -> None:
     a1.legend(fontsize=8)
     a2.legend(fontsize=8)
     a1.set_title("falls while learning (dashed: task switches)", fontsize=9)
-    a2.set_title("testing episodes (no exploration noise)", fontsize=9)
+    a2.set_title("testing episodes (no noise; thin: runs, 5-test mean)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

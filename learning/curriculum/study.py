@@ -375,25 +375,38 @@ def _remove_checkpoint(path: Path) -> None:
     Path(f"{path}.json").unlink(missing_ok=True)
 
 
+def _cells_dir(out) -> Path:
+    cells = Path(out) / "cells"
+    if not cells.is_dir():
+        raise FileNotFoundError(f"{out} holds no study (no cells folder)")
+    return cells
+
+
+def _cell_records(cells: Path):
+    """``(name, kind, record)`` per JSON file of a cells folder, by name: ``kind`` is ``"checkpoint"``
+    for a running cell's sidecar (``<name>.ckpt.json``), ``"cell"`` for a saved cell."""
+    for f in sorted(cells.glob("*.json")):
+        if f.name.endswith(".ckpt.json"):
+            yield f.name[: -len(".ckpt.json")], "checkpoint", json.loads(f.read_text())
+        else:
+            yield f.stem, "cell", json.loads(f.read_text())
+
+
 def study_status(out) -> list[dict[str, Any]]:
     """Progress of a study folder: one row per finished cell (``done``: falls, peak and final
     return, wall time) and per checkpointed running or killed cell (``checkpoint``: step of the
     last checkpoint, falls so far), sorted by cell name."""
-    cells = Path(out) / "cells"
-    if not cells.is_dir():
-        raise FileNotFoundError(f"{out} holds no study (no cells folder)")
+    cells = _cells_dir(out)
     rows = []
-    for f in sorted(cells.glob("*.json")):
-        if f.name.endswith(".ckpt.json"):
-            info = json.loads(f.read_text())
-            rows.append({"cell": f.name[: -len(".ckpt.json")], "state": "checkpoint", **info})
+    for name, kind, r in _cell_records(cells):
+        if kind == "checkpoint":
+            rows.append({"cell": name, "state": "checkpoint", **r})
             continue
-        r = json.loads(f.read_text())
         if r.get("status") != "ok":
-            rows.append({"cell": f.stem, "state": "failed", "error": r.get("error")})
+            rows.append({"cell": name, "state": "failed", "error": r.get("error")})
             continue
         rows.append({
-            "cell": f.stem, "state": "done", "step": r["steps"], "budget": r["steps"], "falls": r["falls"],
+            "cell": name, "state": "done", "step": r["steps"], "budget": r["steps"], "falls": r["falls"],
             "peak_return": peak_return(r), "final_return": final_return(r), "wall_s": r["wall_s"],
         })  # fmt: skip
     for f in sorted(cells.glob("*.ckpt")):  # checkpoints written before sidecars existed
@@ -409,17 +422,8 @@ def finished_summary(out) -> dict[str, Any]:
     All finished cells must share one configuration (system, budget, algorithm, ...); a folder
     mixing configurations raises ``ValueError`` naming the cells that differ from the first.
     """
-    cells = Path(out) / "cells"
-    if not cells.is_dir():
-        raise FileNotFoundError(f"{out} holds no study (no cells folder)")
-    runs, names = [], []
-    for f in sorted(cells.glob("*.json")):
-        if f.name.endswith(".ckpt.json"):
-            continue
-        r = json.loads(f.read_text())
-        if r.get("status") == "ok":
-            runs.append(r)
-            names.append(f.stem)
+    done = [(n, r) for n, kind, r in _cell_records(_cells_dir(out)) if kind == "cell" and r.get("status") == "ok"]
+    names, runs = [n for n, _ in done], [r for _, r in done]
     if not runs:
         raise ValueError(f"{out} has no finished cell yet")
     odd = [n for n, r in zip(names, runs, strict=True) if r.get("config") != runs[0].get("config")]

@@ -355,7 +355,8 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
     variants = [(c, "" if c == "direct" else args.options, "tim" if c == "direct" else args.switch)
                 for c in args.curriculum]  # fmt: skip
     res = curriculum_study(args.out, base, variants, args.seeds, workers=args.workers, dask=args.dask,
-                           first_seed=args.first_seed, checkpoint_every=args.checkpoint_every)  # fmt: skip
+                           first_seed=args.first_seed, checkpoint_every=args.checkpoint_every,
+                           adam=args.adam)  # fmt: skip
     out = Path(args.out)
     print(f"wrote {out / 'curriculum.json'}, {out / 'curriculum.csv'} and {out / 'curriculum.png'}")
     _print_curriculum_summary(res)
@@ -639,6 +640,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_cu.add_argument("--dask", default=None, metavar="ADDRESS", help="run the cells on this Dask scheduler")
     p_cu.add_argument("--checkpoint-every", type=int, default=50_000, metavar="STEPS",
                       help="a running run saves its whole state this often; a killed study resumes it from there")
+    p_cu.add_argument("--adam", choices=["fused", "single"], default="fused",
+                      help="Adam implementation (same update; fused is ~10 %% faster per step; runs before "
+                           "it existed used single)")
     p_cu.add_argument("--out", default="results/curriculum", help="result folder (finished runs are kept)")
     p_cu.set_defaults(func=_cmd_curriculum)
 

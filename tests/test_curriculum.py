@@ -412,3 +412,32 @@ def test_thesis_ddpg_critic_rate_and_l2_reach_only_the_critic(leo_tasks):
     critic = model.critic.optimizer.param_groups
     assert all(g["lr"] == 1e-3 and g["weight_decay"] == pytest.approx(2e-3) for g in critic)
     assert all(g["lr"] == 1e-4 and g["weight_decay"] == 0 for g in model.actor.optimizer.param_groups)
+
+
+def test_fused_and_single_tensor_adam_make_the_same_updates():
+    """The default fused Adam is an implementation choice, not another algorithm: 40 updates of
+    both on the same seed stay within float32 rounding of each other, far below how far the
+    updates moved the networks; the run records which one it used."""
+    import torch
+
+    from learning.curriculum.runner import _adam_of, _new_model
+
+    cfg = CurriculumConfig(system="leo", curriculum="direct", hyper={**_SMALL, "learning_starts": 20})
+
+    def flat(model):
+        return torch.cat([p.detach().flatten().clone() for p in model.policy.parameters()])
+
+    start, end = {}, {}
+    for impl in ("single", "fused"):
+        model = _new_model(cfg, make_task("leo", "walk", seed=3), 1000, seed=0, adam=impl)
+        start[impl] = flat(model)
+        model.learn(60)
+        end[impl] = flat(model)
+        assert _adam_of(model) == impl
+        assert bool(model.critic.optimizer.defaults.get("fused")) == (impl == "fused")
+    assert torch.equal(start["single"], start["fused"])
+    moved = (end["single"] - start["single"]).abs().max().item()
+    gap = (end["fused"] - end["single"]).abs().max().item()
+    assert moved > 1e-3 and gap < 1e-5, (moved, gap)
+    with pytest.raises(ValueError, match="unknown Adam implementation 'sgd'"):
+        run_curriculum(CurriculumConfig(system="leo", curriculum="direct", total_steps=10), adam="sgd")

@@ -213,7 +213,15 @@ def _algo_class(name: str, critic_lr: float, critic_weight_decay: float):
     return ThesisActorCritic
 
 
-def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
+#: Adam implementations for the actor and critic optimisers (torch's ``torch.optim.Adam`` flags).
+#: ``"fused"`` (the default) and ``"single"`` compute the same update (they agree to one float32
+#: ulp per step); fused is faster on the CPU (``benchmarks/perf_curriculum.py``). Not part of
+#: :class:`CurriculumConfig`: like the torch version it changes rounding, not the algorithm, and is
+#: recorded in each run's result (``adam``).
+ADAM_IMPLEMENTATIONS = {"fused": {"fused": True}, "single": {"foreach": False}}
+
+
+def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int, adam: str = "fused"):
     from stable_baselines3.common.logger import Logger
 
     from learning.exploration import ThesisOUNoise
@@ -234,7 +242,7 @@ def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int):
         train_freq=1,
         gradient_steps=1,
         action_noise=ThesisOUNoise(sigma=h["ou_sigma"], size=n_act, theta=h["ou_theta"], seed=seed),
-        policy_kwargs={"net_arch": list(h["net_arch"])},
+        policy_kwargs={"net_arch": list(h["net_arch"]), "optimizer_kwargs": dict(ADAM_IMPLEMENTATIONS[adam])},
         seed=seed,
         device="cpu",
         verbose=0,
@@ -380,6 +388,7 @@ def run_curriculum(
     log=None,
     checkpoint: str | Path | None = None,
     checkpoint_every: int = 50_000,
+    adam: str = "fused",
 ) -> dict[str, Any]:
     """Execute one curriculum-learning run (Algorithm 3), optionally resumable mid-run.
 
@@ -397,6 +406,9 @@ def run_curriculum(
         file is left in place at the end; the caller removes it once the result is saved.
     checkpoint_every : int
         Steps between checkpoints (> 0).
+    adam : {"fused", "single"}
+        Implementation of the Adam optimisers (:data:`ADAM_IMPLEMENTATIONS`; same update, fused is
+        faster). A resumed run keeps the optimisers of its checkpoint, hence their implementation.
 
     Returns
     -------
@@ -406,7 +418,8 @@ def run_curriculum(
         indicator, TD error, critic norm, distance]``), ``switches`` (``[step, from, to]``),
         ``falls``, ``tasks``, ``dt`` (s per step), ``wall_s``, ``resumed_at`` (steps at which the
         run was resumed from its checkpoint), ``provenance`` (versions, git commit, host: one entry
-        for the start and one per resumption) and the run's configuration (``run_config``).
+        for the start and one per resumption), ``adam`` (the implementation of the optimisers, read
+        from them at the end: ``"fused"`` or ``"single"``) and the run's configuration (``run_config``).
     """
     from benchmarks.provenance import provenance
 
@@ -416,6 +429,8 @@ def run_curriculum(
     say = log or (lambda *_: None)
     if int(checkpoint_every) < 1:
         raise ValueError(f"checkpoint_every must be >= 1 step, got {checkpoint_every!r}")
+    if adam not in ADAM_IMPLEMENTATIONS:
+        raise ValueError(f"unknown Adam implementation {adam!r}; known: {tuple(ADAM_IMPLEMENTATIONS)}")
     t0 = time.perf_counter()
     st = _load_checkpoint(checkpoint, cfg) if checkpoint is not None else None
     if st is None:
@@ -438,7 +453,7 @@ def run_curriculum(
             n = budget - run.step if (i == len(tasks) - 1 or limit is None) else min(int(limit), budget - run.step)
             capacity = max(1, n) if timed else budget
             if model is None:
-                model = _new_model(cfg, envs[task], capacity, cfg.seed)
+                model = _new_model(cfg, envs[task], capacity, cfg.seed, adam)
                 model.replay_buffer = _rebuffer(model, None, capacity, None, cfg.system)
             else:
                 opts = changes[max(i, 1) - 1]  # the options of the change into task i
@@ -446,7 +461,7 @@ def run_curriculum(
                 if "pv" in opts:
                     model.set_env(envs[task])  # its episode starts anew
                 else:
-                    model = _new_model(cfg, envs[task], capacity, cfg.seed + 1000 * (len(run.switches) + 1))
+                    model = _new_model(cfg, envs[task], capacity, cfg.seed + 1000 * (len(run.switches) + 1), adam)
                 keep = "rb" in opts or "rr" in opts
                 shift = offset[task] - offset[prev] if "rr" in opts else None
                 model.replay_buffer = _rebuffer(model, old_buffer if keep else None, capacity, shift, cfg.system)
@@ -490,8 +505,18 @@ def run_curriculum(
         "wall_s": st["wall_before"] + time.perf_counter() - t0,
         "resumed_at": st["resumed_at"],
         "torch_flush_denormal": flushed,
+        "adam": _adam_of(st["model"]),
         "provenance": st["provenance"],
     }
+
+
+def _adam_of(model) -> str | None:
+    """``"fused"`` or ``"single"``: the implementation of ``model``'s optimisers (``None``: no model)."""
+    if model is None:
+        return None
+    optimisers = (model.actor.optimizer, model.critic.optimizer)
+    kinds = {"fused" if opt.defaults.get("fused") else "single" for opt in optimisers}
+    return kinds.pop() if len(kinds) == 1 else "mixed"
 
 
 def _fresh_state(cfg: CurriculumConfig, say) -> dict[str, Any]:

@@ -77,13 +77,14 @@ def _task(spec: tuple[dict[str, Any], int]) -> dict[str, Any]:
     """One cell (module level, so a process pool or Dask can pickle it); never raises."""
     import traceback
 
-    d, seed, checkpoint, every = spec
+    d, seed, checkpoint, every, *rest = spec
+    adam = rest[0] if rest else "fused"
     try:
         cfg = CurriculumConfig(**{**d, "seed": int(seed), "tim_steps": _tuple(d.get("tim_steps"))})
         name = cell_name(cfg.curriculum, cfg.options, cfg.switch, cfg.seed)
         res = run_curriculum(
             cfg, log=lambda m: print(f"curriculum [{name}] {m}", flush=True), checkpoint=checkpoint,
-            checkpoint_every=every,
+            checkpoint_every=every, adam=adam,
         )  # fmt: skip
         return {"status": "ok", **res}
     except Exception as exc:  # noqa: BLE001 - a failed cell is reported, not raised
@@ -303,12 +304,15 @@ def curriculum_study(
     log=print,
     first_seed: int = 0,
     checkpoint_every: int = CHECKPOINT_EVERY,
+    adam: str = "fused",
 ) -> dict[str, Any]:
     """Run (or resume) ``variants`` = ``[(curriculum, options, switch), ...]`` for seeds
     ``first_seed .. first_seed + seeds - 1`` on ``base``'s system and budget. The summary covers
     every finished run of these variants in ``out/cells`` (also seeds another process ran: two
     processes can share one folder with disjoint seed ranges). A running cell saves a checkpoint
-    every ``checkpoint_every`` steps and resumes from it when the study is run again. Writes
+    every ``checkpoint_every`` steps and resumes from it when the study is run again. ``adam``: the
+    optimisers' implementation (:data:`.runner.ADAM_IMPLEMENTATIONS`; cells finished before it
+    existed used ``"single"``), recorded per run, not part of the cells' configuration. Writes
     ``out/curriculum.json``, ``out/curriculum.csv`` (cumulative falls and testing returns per run)
     and ``out/curriculum.png``."""
     from benchmarks.provenance import provenance
@@ -318,6 +322,10 @@ def curriculum_study(
         raise ValueError(f"seeds must be >= 1, got {seeds!r}")
     if int(checkpoint_every) < 1:
         raise ValueError(f"checkpoint_every must be >= 1 step, got {checkpoint_every!r}")
+    from .runner import ADAM_IMPLEMENTATIONS
+
+    if adam not in ADAM_IMPLEMENTATIONS:
+        raise ValueError(f"unknown Adam implementation {adam!r}; known: {tuple(ADAM_IMPLEMENTATIONS)}")
     out = Path(out)
     common = {k: v for k, v in base.to_dict().items() if k not in ("curriculum", "options", "switch", "seed")}
     common = json.loads(json.dumps(common))
@@ -334,7 +342,7 @@ def curriculum_study(
     for k in range(int(first_seed), int(first_seed) + int(seeds)):  # seed-major: an interrupted study stays balanced
         for spec in specs:
             name = cell_name(spec["curriculum"], spec["options"], spec["switch"], k)
-            tasks[name] = (spec, k, str(out / "cells" / f"{name}.ckpt"), int(checkpoint_every))
+            tasks[name] = (spec, k, str(out / "cells" / f"{name}.ckpt"), int(checkpoint_every), adam)
 
     def describe(name, res):
         return f"{res['falls']} falls, {res['steps']} steps, {res['wall_s'] / 60:.1f} min"

@@ -308,7 +308,9 @@ def _print_curriculum_summary(res: dict) -> None:
             return "-"
         return f"{c['mean']:.3g}" + ("" if c["ci95"] is None else f" +-{c['ci95']:.2g}")
 
-    tables = [(res["target_return"], f"{res['target_rule']}; 63 % of direct learning's best 10 % window", res["table"])]
+    rule = res["target_rule"]
+    what = "given" if rule == "given" else f"{rule}; 63 % of direct learning's best 10 % window"
+    tables = [(res["target_return"], what, res["table"])]
     if res.get("at_thesis_target"):
         tables.append((res["thesis_target_return"], "the thesis's Table 6.4 threshold", res["at_thesis_target"]))
     for tgt, what, table in tables:
@@ -381,7 +383,7 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
     if args.summary:
         from learning.curriculum.study import finished_summary
 
-        res = finished_summary(args.out)
+        res = finished_summary(args.out, target=args.target)
         print(f"summary of the {res['runs']} finished runs (not written to a file):")
         _print_curriculum_summary(res)
     return 0
@@ -650,6 +652,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_cs.add_argument("out", help="the study's --out folder")
     p_cs.add_argument("--summary", action="store_true",
                       help="also print Table 6.4 and the falls per phase over the finished runs so far")  # fmt: skip
+    p_cs.add_argument("--target", type=_finite_float, default=None, metavar="RETURN",
+                      help="with --summary: this target return instead of 63 %% of the folder's direct learning "
+                           "(e.g. an earlier study's target_return)")  # fmt: skip
     p_cs.set_defaults(func=_cmd_curriculum_status)
 
     p_cr = sub.add_parser(

@@ -201,6 +201,32 @@ def test_summary_target_time_and_falls_match_hand_computation():
     assert s["thesis_target_return"] == 526 and s["at_thesis_target"]["direct"]["success_pct"] == 0.0
 
 
+def test_given_target_replaces_the_63_percent_target(tmp_path, capsys):
+    """Curriculum runs without direct runs beside them, against an earlier study's target."""
+    from benchmarks.cli import main
+
+    c0 = _fake_run("2task", 0, [0, 0, 0, 60, 70, 80, 100, 100, 100, 100], [50, 150, 650])
+    c1 = _fake_run("2task", 1, [0, 10, 20, 30, 40, 40, 40, 40, 40, 40], [50])
+    s = summarize([c0, c1], "leo", target=50.0)
+    assert s["target_rule"] == "given" and s["target_return"] == 50.0
+    e = s["table"]["2task pv,rb tim"]
+    # c0: 3-test means 0, 20, 43.3, 70 -> reached at step 600 after the falls at 50 and 150; c1 peaks at 40
+    assert e["falls_to_target_per_seed"] == {0: 2, 1: None} and e["success_pct"] == 50.0
+    assert "success_vs_direct" not in e  # no direct learning to compare with
+    assert summarize([c0, c1], "leo")["target_return"] is None  # without it, no direct runs: no target
+    with pytest.raises(ValueError, match="finite"):
+        summarize([c0], "leo", target=float("nan"))
+    cells = tmp_path / "cells"
+    cells.mkdir()
+    for r in (c0, c1):
+        r.update(status="ok", config={"system": "leo"}, wall_s=1.0)
+        r["run_config"]["system"] = "leo"
+        (cells / f"2task_pv-rb_tim_seed{r['run_config']['seed']}.json").write_text(json.dumps(r))
+    assert main(["curriculum-status", str(tmp_path), "--summary", "--target", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "target return: 50.0 (given)" in out
+
+
 def test_direct_return_is_the_best_window_not_the_collapsed_end():
     from learning.curriculum.study import final_return, peak_return
 

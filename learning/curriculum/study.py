@@ -271,16 +271,26 @@ def falls_budget(groups: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     return out
 
 
-def summarize(runs: list[dict[str, Any]], system: str) -> dict[str, Any]:
+def summarize(runs: list[dict[str, Any]], system: str, target: float | None = None) -> dict[str, Any]:
     """Table 6.4 from finished runs (see the module docstring): ``table`` at 63 % of direct
-    learning's return, ``at_thesis_target`` at the thesis's own threshold for the system."""
+    learning's return, ``at_thesis_target`` at the thesis's own threshold for the system.
+
+    ``target``, if given, replaces the 63 % target (``target_rule = "given"``): for runs compared
+    with an earlier study's direct learning, whose target is known but whose runs are not here.
+    """
     from benchmarks.regret.summary import mean_ci95
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in runs:
         groups.setdefault(_group_key(r), []).append(r)
     direct = groups.get("direct", [])
-    target, rule, peaks = _target(direct)
+    target_63, rule, peaks = _target(direct)
+    if target is not None:
+        if not np.isfinite(target):
+            raise ValueError(f"target must be a finite return, got {target!r}")
+        target, rule = float(target), "given"
+    else:
+        target = target_63
     thesis = THESIS_TABLE_6_4.get(system, {}).get("direct", {}).get("return")
     return {
         "target_return": target,
@@ -424,11 +434,12 @@ def study_status(out) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda row: row["cell"])
 
 
-def finished_summary(out) -> dict[str, Any]:
+def finished_summary(out, target: float | None = None) -> dict[str, Any]:
     """Table 6.4 (:func:`summarize`) over the finished cells of a study folder, while it runs.
 
     All finished cells must share one configuration (system, budget, algorithm, ...); a folder
     mixing configurations raises ``ValueError`` naming the cells that differ from the first.
+    ``target``: a given target return instead of 63 % of the folder's direct learning.
     """
     done = [(n, r) for n, kind, r in _cell_records(_cells_dir(out)) if kind == "cell" and r.get("status") == "ok"]
     names, runs = [n for n, _ in done], [r for _, r in done]
@@ -437,7 +448,7 @@ def finished_summary(out) -> dict[str, Any]:
     odd = [n for n, r in zip(names, runs, strict=True) if r.get("config") != runs[0].get("config")]
     if odd:
         raise ValueError(f"{out} mixes configurations: {', '.join(odd)} differ from {names[0]}")
-    return {"runs": len(runs), **summarize(runs, runs[0]["run_config"]["system"])}
+    return {"runs": len(runs), **summarize(runs, runs[0]["run_config"]["system"], target=target)}
 
 
 def _other_finished(cells: Path, specs, common, exclude: set[str]) -> list[dict[str, Any]]:

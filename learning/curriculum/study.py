@@ -73,12 +73,12 @@ def cell_name(curriculum: str, options: str, switch: str, seed: int) -> str:
     return f"{curriculum}_{opts}_{switch}_seed{seed}"
 
 
-def _task(spec: tuple[dict[str, Any], int]) -> dict[str, Any]:
-    """One cell (module level, so a process pool or Dask can pickle it); never raises."""
+def _task(spec: tuple[dict[str, Any], int, str, int, str]) -> dict[str, Any]:
+    """One cell ``(config dict, seed, checkpoint path, checkpoint_every, adam)`` (module level, so a
+    process pool or Dask can pickle it); never raises."""
     import traceback
 
-    d, seed, checkpoint, every, *rest = spec
-    adam = rest[0] if rest else "fused"
+    d, seed, checkpoint, every, adam = spec
     try:
         cfg = CurriculumConfig(**{**d, "seed": int(seed), "tim_steps": _tuple(d.get("tim_steps"))})
         name = cell_name(cfg.curriculum, cfg.options, cfg.switch, cfg.seed)

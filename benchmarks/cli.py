@@ -380,6 +380,8 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
         wall = "?" if r["wall_s"] is None else f"{r['wall_s'] / 60:.1f}"
         print(f"{r['cell']:28s} {r['state']:10s} {step:>15s} {falls:>6s} {'-' if pk is None else f'{pk:.0f}':>7s} "
               f"{'-' if fi is None else f'{fi:.0f}':>7s} {wall:>8s}")  # fmt: skip
+    if args.windows is not None:
+        _print_testing_windows(args.out, args.windows)
     if args.summary:
         from learning.curriculum.study import finished_summary
 
@@ -387,6 +389,25 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
         print(f"summary of the {res['runs']} finished runs (not written to a file):")
         _print_curriculum_summary(res)
     return 0
+
+
+def _print_testing_windows(out: str, every: int) -> None:
+    import json
+
+    from learning.curriculum.study import testing_windows
+
+    for f in sorted((Path(out) / "cells").glob("*.json")):
+        if f.name.endswith(".ckpt.json"):
+            continue
+        run = json.loads(f.read_text())
+        if run.get("status") != "ok":
+            continue
+        print(f"{f.stem}: per {every} learning steps (testing episodes: mean return, seconds, % fallen, distance m)")
+        print(f"  {'steps':>15s} {'task':8s} {'falls':>6s} {'tests':>5s} {'return':>8s} {'s':>6s} {'fell %':>6s} "
+              f"{'dist m':>7s}")  # fmt: skip
+        for w in testing_windows(run, every):
+            print(f"  {w['start']:>7d}-{w['end']:<7d} {w['task']:8s} {w['falls']:>6d} {w['tests']:>5d} "
+                  f"{w['return']:>8.0f} {w['seconds']:>6.1f} {w['fell_pct']:>6.0f} {w['distance']:>7.2f}")  # fmt: skip
 
 
 def _cmd_curriculum_rnn(args: argparse.Namespace) -> int:
@@ -655,6 +676,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_cs.add_argument("--target", type=_finite_float, default=None, metavar="RETURN",
                       help="with --summary: this target return instead of 63 %% of the folder's direct learning "
                            "(e.g. an earlier study's target_return)")  # fmt: skip
+    p_cs.add_argument("--windows", type=int, default=None, metavar="STEPS",
+                      help="also print each finished run's course per STEPS learning steps: falls and the testing "
+                           "episodes' return, duration, falls and distance (e.g. 25000)")  # fmt: skip
     p_cs.set_defaults(func=_cmd_curriculum_status)
 
     p_cr = sub.add_parser(

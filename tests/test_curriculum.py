@@ -227,6 +227,43 @@ def test_given_target_replaces_the_63_percent_target(tmp_path, capsys):
     assert "target return: 50.0 (given)" in out
 
 
+def test_testing_windows_match_hand_counts(tmp_path, capsys):
+    """Per-window falls and testing means of a hand-built 2-task run (switch at step 300)."""
+    from benchmarks.cli import main
+    from learning.curriculum.study import testing_windows
+
+    # tests: [step, task, return, length, fell, 3 indicators, distance]
+    tests = [[100, 0, -10.0, 20, 1, 0, 0, 0, 0.0], [250, 0, -30.0, 40, 0, 0, 0, 0, 0.5],
+             [400, 1, 100.0, 100, 0, 0, 0, 0, 2.0], [500, 1, 300.0, 60, 1, 0, 0, 0, 4.0]]  # fmt: skip
+    episodes = [[50, 0, -1.0, 5, 1], [150, 0, -1.0, 5, 0], [200, 0, -1.0, 5, 1], [300, 0, -1.0, 5, 1],
+                [450, 1, -1.0, 5, 1], [590, 1, -1.0, 5, 0]]  # fmt: skip
+    run = {"run_config": {"curriculum": "2task", "options": "pv,rb", "switch": "tim", "seed": 0, "system": "leo"},
+           "tasks": ["balance", "walk"], "tests": tests, "episodes": episodes, "steps": 600, "dt": 0.5,
+           "falls": 4, "switches": [[300, 0, 1]]}  # fmt: skip
+    w = testing_windows(run, 300)
+    assert [(r["start"], r["end"], r["task"]) for r in w] == [(0, 300, "balance"), (300, 600, "walk")]
+    # falls at 50, 200, 300 (episode ends <= 300) then 450
+    assert [r["falls"] for r in w] == [3, 1] and sum(r["falls"] for r in w) == run["falls"]
+    assert w[0]["tests"] == 2 and w[0]["return"] == -20.0 and w[0]["seconds"] == 15.0
+    assert w[0]["fell_pct"] == 50.0 and w[0]["distance"] == 0.25
+    assert w[1]["return"] == 200.0 and w[1]["seconds"] == 40.0 and w[1]["distance"] == 3.0
+    # windows 0-250 (tests at 100, 250; falls 50, 200), 250-500 (400, 500; 300, 450), 500-600 (none)
+    w = testing_windows(run, 250)
+    assert [r["tests"] for r in w] == [2, 2, 0] and [r["falls"] for r in w] == [2, 2, 0] and w[2]["end"] == 600
+    assert w[2]["task"] == "walk" and np.isnan(w[2]["return"])  # no tests: task from the switches
+    with pytest.raises(ValueError, match="positive"):
+        testing_windows(run, 0)
+    run["tests"] = [t[:8] for t in tests]  # an old record without distances
+    assert np.isnan(testing_windows(run, 300)[1]["distance"])
+    cells = tmp_path / "cells"
+    cells.mkdir()
+    (cells / "2task_pv-rb_tim_seed0.json").write_text(json.dumps(dict(run, tests=tests, status="ok", wall_s=1.0)))
+    assert main(["curriculum-status", str(tmp_path), "--windows", "300"]) == 0
+    out = capsys.readouterr().out
+    assert "2task_pv-rb_tim_seed0: per 300 learning steps" in out
+    assert "300-600     walk" in out
+
+
 def test_direct_return_is_the_best_window_not_the_collapsed_end():
     from learning.curriculum.study import final_return, peak_return
 

@@ -36,7 +36,7 @@ from .runner import CurriculumConfig, run_curriculum
 
 __all__ = [
     "curriculum_study", "summarize", "falls_budget", "study_status", "finished_summary", "THESIS_TABLE_6_4",
-    "TARGET_FRACTION", "cell_name",
+    "TARGET_FRACTION", "cell_name", "testing_windows",
 ]  # fmt: skip
 
 TARGET_FRACTION = 1.0 - 1.0 / math.e
@@ -148,6 +148,42 @@ def peak_return(run: dict[str, Any], fraction: float = 0.1) -> float | None:
         m = float(t[(t[:, 0] >= s) & (t[:, 0] < s + w), 1].mean())
         best = m if best is None else max(best, m)
     return float(t[:, 1].mean()) if best is None else best
+
+
+def testing_windows(run: dict[str, Any], every: int) -> list[dict[str, Any]]:
+    """A run's learning course in windows of ``every`` learning steps: per window the learning
+    falls and the testing episodes' mean return, duration, share of falls and distance.
+
+    Rows ``{"start", "end", "task", "falls", "tests", "return", "seconds", "fell_pct",
+    "distance"}``; ``task`` is the task of the window's last testing episode (or of its end step,
+    from the switches, when it has none) and the testing means are NaN then. ``distance`` is NaN for
+    records without it. This is how to see, e.g., a walking phase that stands in place: long
+    testing episodes, few falls, no distance.
+    """
+    every = int(every)
+    if every <= 0:
+        raise ValueError(f"every must be a positive number of steps, got {every!r}")
+    t = np.array([row[:5] for row in run["tests"]], float).reshape(-1, 5)  # step, task, return, length, fell
+    dist = np.array([row[8] if len(row) > 8 else np.nan for row in run["tests"]], float)
+    ep = np.array([[e[0], e[4]] for e in run["episodes"]], float).reshape(-1, 2)  # end step, fell
+    rows = []
+    for start in range(0, int(run["steps"]), every):
+        end = min(start + every, int(run["steps"]))
+        sel = (t[:, 0] > start) & (t[:, 0] <= end)
+        task = 0
+        for sw in run["switches"]:
+            if sw[0] < end:
+                task = int(sw[2])
+        if sel.any():
+            task = int(t[sel][-1, 1])
+        m = t[sel].mean(axis=0) if sel.any() else np.full(5, np.nan)
+        rows.append({
+            "start": start, "end": end, "task": run["tasks"][task],
+            "falls": int(ep[(ep[:, 0] > start) & (ep[:, 0] <= end), 1].sum()), "tests": int(sel.sum()),
+            "return": float(m[2]), "seconds": float(m[3] * run["dt"]), "fell_pct": float(100.0 * m[4]),
+            "distance": float(dist[sel].mean()) if sel.any() else float("nan"),
+        })  # fmt: skip
+    return rows
 
 
 def _target(direct: list[dict[str, Any]]) -> tuple[float | None, str | None, list[float]]:

@@ -448,3 +448,39 @@ def test_mean_ci95_skips_missing_values():
     assert c["ci95"] == pytest.approx(ref["ci_high"] - ref["mean"])
     assert mean_ci95([None]) == {"mean": None, "ci95": None, "n": 0, "of": 1}
     assert mean_ci95([3.0])["ci95"] is None
+
+
+_ORPHAN_SCRIPT = """
+import os, signal, time
+from benchmarks.regret.runner import LocalBackend
+
+b = LocalBackend(1)
+pid = b._pool.submit(os.getpid).result()
+b._pool.submit(time.sleep, 600)  # the worker is busy for ten minutes
+time.sleep(1.0)
+print(pid, flush=True)
+os.kill(os.getpid(), signal.SIGKILL)  # the study process is killed, no clean-up runs
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_pool_workers_end_with_a_killed_study_process():
+    """``kill`` of a study used to leave its pool's busy worker training on as an orphan."""
+    proc = subprocess.Popen([sys.executable, "-c", _ORPHAN_SCRIPT], stdout=subprocess.PIPE, text=True)
+    worker = int(proc.stdout.readline())  # not communicate(): an orphan would hold the pipe open
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 30.0  # generous: the check is that it ends, not how fast
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    alive = _alive(worker)
+    if alive:
+        os.kill(worker, 9)
+    assert not alive, "the pool's worker outlived the killed study process"

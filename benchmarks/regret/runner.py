@@ -71,10 +71,34 @@ def plan_cells(methods: Iterable[str], mu: Iterable[float], seeds: int) -> list[
 # --- worker side ------------------------------------------------------------------------------
 
 
-def _worker_init() -> None:
-    """One thread per worker process (the machine's cores are shared by the pool)."""
+def _worker_init(parent: int | None = None) -> None:
+    """One thread per worker process (the machine's cores are shared by the pool); with ``parent``
+    (the pid of the process that owns the pool) the worker ends when that process is gone."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    if parent is not None:
+        _exit_with_parent(int(parent))
+
+
+def _exit_with_parent(parent: int, period_s: float = 1.0) -> None:
+    """End this worker process when ``parent`` dies.
+
+    ``kill <pid>`` of a study (or its parent being killed) would otherwise leave the pool's worker
+    training on as an orphan, holding a core, until its cell ends. A daemon thread checks the parent
+    pid once per ``period_s`` (not the kernel's ``PR_SET_PDEATHSIG``: that fires when the *thread*
+    that started the worker ends, which need not be the process). Nothing is lost that a resumed
+    study would need: the cells and their mid-run checkpoints are written atomically.
+    """
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period_s)
+        os._exit(1)
+
+    if os.getppid() != parent:  # the parent died before this worker got here
+        os._exit(1)
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def execute(task: tuple[str, Any, CellContext]) -> dict[str, Any]:
@@ -116,7 +140,8 @@ class LocalBackend:
             raise ValueError(f"--workers must be an integer >= 1, got {workers!r}")
         self.workers = workers
         self.fn = fn or execute
-        self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+        self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                         initargs=(os.getpid(),))
 
     def describe(self) -> str:
         return f"local process pool ({self.workers} workers)"

@@ -392,17 +392,10 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
 
 
 def _print_testing_windows(out: str, every: int) -> None:
-    import json
+    from learning.curriculum.study import finished_runs, testing_windows
 
-    from learning.curriculum.study import testing_windows
-
-    for f in sorted((Path(out) / "cells").glob("*.json")):
-        if f.name.endswith(".ckpt.json"):
-            continue
-        run = json.loads(f.read_text())
-        if run.get("status") != "ok":
-            continue
-        print(f"{f.stem}: per {every} learning steps (testing episodes: mean return, seconds, % fallen, distance m)")
+    for name, run in finished_runs(out):
+        print(f"{name}: per {every} learning steps (testing episodes: mean return, seconds, % fallen, distance m)")
         print(f"  {'steps':>15s} {'task':8s} {'falls':>6s} {'tests':>5s} {'return':>8s} {'s':>6s} {'fell %':>6s} "
               f"{'dist m':>7s}")  # fmt: skip
         for w in testing_windows(run, every):

@@ -36,7 +36,7 @@ from .runner import CurriculumConfig, run_curriculum
 
 __all__ = [
     "curriculum_study", "summarize", "falls_budget", "study_status", "finished_summary", "THESIS_TABLE_6_4",
-    "TARGET_FRACTION", "cell_name", "testing_windows",
+    "TARGET_FRACTION", "cell_name", "testing_windows", "finished_runs",
 ]  # fmt: skip
 
 TARGET_FRACTION = 1.0 - 1.0 / math.e
@@ -470,6 +470,11 @@ def study_status(out) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda row: row["cell"])
 
 
+def finished_runs(out) -> list[tuple[str, dict[str, Any]]]:
+    """``(cell name, record)`` of each finished (``status == "ok"``) cell of a study folder, by name."""
+    return [(n, r) for n, kind, r in _cell_records(_cells_dir(out)) if kind == "cell" and r.get("status") == "ok"]
+
+
 def finished_summary(out, target: float | None = None) -> dict[str, Any]:
     """Table 6.4 (:func:`summarize`) over the finished cells of a study folder, while it runs.
 
@@ -477,7 +482,7 @@ def finished_summary(out, target: float | None = None) -> dict[str, Any]:
     mixing configurations raises ``ValueError`` naming the cells that differ from the first.
     ``target``: a given target return instead of 63 % of the folder's direct learning.
     """
-    done = [(n, r) for n, kind, r in _cell_records(_cells_dir(out)) if kind == "cell" and r.get("status") == "ok"]
+    done = finished_runs(out)
     names, runs = [n for n, _ in done], [r for _, r in done]
     if not runs:
         raise ValueError(f"{out} has no finished cell yet")

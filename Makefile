@@ -40,7 +40,7 @@ demo: venv
 	$(VENV)/bin/ocrl nmpc swingup --controller rti --mu 0.1 --plot results/swingup_rti_mu0.1_frozen.png
 
 bench: venv
-	$(PY) -m benchmarks.perf_models
+	$(PY) -m ocrl.benchmarks.perf_models
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info

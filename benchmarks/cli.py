@@ -14,7 +14,7 @@ __all__ = ["main", "build_parser"]
 
 
 def _cmd_models_list(args: argparse.Namespace) -> int:
-    import models
+    from ocrl import models
 
     for name in models.list_systems():
         print(models.get_system(name))
@@ -22,9 +22,9 @@ def _cmd_models_list(args: argparse.Namespace) -> int:
 
 
 def _models_check(args: argparse.Namespace) -> int:
-    import models
-    from models.check import model_twin_errors, twin_errors
-    from models.robots import load_example_robot
+    from ocrl import models
+    from ocrl.models.check import model_twin_errors, twin_errors
+    from ocrl.models.robots import load_example_robot
 
     names = args.systems or models.list_systems()
     report = {"tolerance": args.tol, "samples": args.samples, "seed": args.seed, "systems": {}}
@@ -53,8 +53,8 @@ def _finite_float(text: str) -> float:
 
 
 def _cmd_ocp_swingup(args: argparse.Namespace) -> int:
-    from ocp.plotting import plot_trajectory
-    from ocp.swingup import solve_swingup
+    from ocrl.ocp.plotting import plot_trajectory
+    from ocrl.ocp.swingup import solve_swingup
 
     if args.horizon is not None and args.horizon <= 0:
         raise ValueError(f"--horizon must be positive, got {args.horizon}")
@@ -114,7 +114,7 @@ def _cmd_ocp_swingup(args: argparse.Namespace) -> int:
 
 
 def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
-    from ocp.swingup import run_nmpc_swingup
+    from ocrl.ocp.swingup import run_nmpc_swingup
 
     if args.mu < 0 or args.model_mu < 0:
         raise ValueError("--mu and --model-mu must be >= 0")
@@ -136,8 +136,8 @@ def _cmd_nmpc_swingup(args: argparse.Namespace) -> int:
     if args.plot:
         import numpy as np
 
-        from ocp.plotting import plot_trajectory
-        from ocp.swingup import solve_swingup
+        from ocrl.ocp.plotting import plot_trajectory
+        from ocrl.ocp.swingup import solve_swingup
 
         oc = solve_swingup(args.mu)
         plot_trajectory(
@@ -177,7 +177,7 @@ SQUAT_CONTROLLERS = ("nmpc", "rti", "inmpc", "cal", "mpml", "rl")
 
 def _squat_learned(args: argparse.Namespace, system):
     """Train (or load the cached run of) a compensator / plain-RL policy; its test episode."""
-    from learning.squat_rl import MODE_DEFAULTS, TRAIN_STEPS, evaluate_compensator, train_compensator
+    from ocrl.learning.squat_rl import MODE_DEFAULTS, TRAIN_STEPS, evaluate_compensator, train_compensator
 
     mode = args.controller
     steps = TRAIN_STEPS[mode] if args.train_steps is None else args.train_steps
@@ -213,7 +213,7 @@ def _squat_learned(args: argparse.Namespace, system):
 
 
 def _cmd_squat(args: argparse.Namespace) -> int:
-    from ocp.squat import THESIS_TABLE_4_1, run_squat, squat_nmpc, squat_rmse, squat_system
+    from ocrl.ocp.squat import THESIS_TABLE_4_1, run_squat, squat_nmpc, squat_rmse, squat_system
 
     if args.duration is not None and args.duration <= 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
@@ -222,7 +222,7 @@ def _cmd_squat(args: argparse.Namespace) -> int:
     learned = args.controller in ("cal", "mpml", "rl")
     if args.plant is None:
         args.plant = "coulomb" if learned else "ideal"
-    from ocp.squat import squat_heating
+    from ocrl.ocp.squat import squat_heating
 
     heating = squat_heating(args.plant)  # a named error for a bad plant name before any work
     if args.temperature is not None and heating is None:
@@ -254,18 +254,18 @@ def _cmd_squat(args: argparse.Namespace) -> int:
         "feedback_ms_median": float(np.median([s.get("feedback_ms", np.nan) for s in run.stats])),
     }
     if args.plot:
-        from ocp.leo_figures import plot_squat
+        from ocrl.ocp.leo_figures import plot_squat
 
         plot_squat(run, args.plot, system, title=f"{args.controller} on the {args.plant} plant",
                    reference=None if ideal is run else ideal)
         out["plot"] = args.plot
     if args.animate:
-        from ocp.leo_figures import animate_squat
+        from ocrl.ocp.leo_figures import animate_squat
 
         animate_squat(run, args.animate, system, title=f"{args.controller}, {args.plant} plant")
         out["animation"] = args.animate
     if args.json:
-        from ocp.closed_loop import _jsonable
+        from ocrl.ocp.closed_loop import _jsonable
 
         print(json.dumps(_jsonable(out)))
     else:
@@ -283,7 +283,7 @@ def _cmd_squat(args: argparse.Namespace) -> int:
 
 
 def _cmd_squat_safety(args: argparse.Namespace) -> int:
-    from learning.squat_safety import safety_sweep
+    from ocrl.learning.squat_safety import safety_sweep
 
     try:
         u_rl_max = None if args.u_rl_max == "default" else _finite_float(args.u_rl_max)
@@ -338,8 +338,8 @@ def _print_curriculum_summary(res: dict) -> None:
 
 
 def _cmd_curriculum(args: argparse.Namespace) -> int:
-    from learning.curriculum.runner import CurriculumConfig
-    from learning.curriculum.study import curriculum_study
+    from ocrl.learning.curriculum.runner import CurriculumConfig
+    from ocrl.learning.curriculum.study import curriculum_study
 
     if args.seeds < 1:
         raise ValueError("--seeds must be >= 1")
@@ -366,7 +366,7 @@ def _cmd_curriculum(args: argparse.Namespace) -> int:
 
 
 def _cmd_curriculum_status(args: argparse.Namespace) -> int:
-    from learning.curriculum.study import study_status
+    from ocrl.learning.curriculum.study import study_status
 
     rows = study_status(args.out)
     print(f"{'cell':28s} {'state':10s} {'step':>15s} {'falls':>6s} {'peak':>7s} {'final':>7s} {'wall min':>8s}")
@@ -383,7 +383,7 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
     if args.windows is not None:
         _print_testing_windows(args.out, args.windows)
     if args.summary:
-        from learning.curriculum.study import finished_summary
+        from ocrl.learning.curriculum.study import finished_summary
 
         res = finished_summary(args.out, target=args.target)
         print(f"summary of the {res['runs']} finished runs (not written to a file):")
@@ -392,7 +392,7 @@ def _cmd_curriculum_status(args: argparse.Namespace) -> int:
 
 
 def _print_testing_windows(out: str, every: int) -> None:
-    from learning.curriculum.study import finished_runs, testing_windows
+    from ocrl.learning.curriculum.study import finished_runs, testing_windows
 
     for name, run in finished_runs(out):
         print(f"{name}: per {every} learning steps (testing episodes: mean return, seconds, % fallen, distance m)")
@@ -404,9 +404,9 @@ def _print_testing_windows(out: str, every: int) -> None:
 
 
 def _cmd_curriculum_rnn(args: argparse.Namespace) -> int:
-    from learning.curriculum.cem import CEConfig
-    from learning.curriculum.dataset import switch_dataset, train_switch_model
-    from learning.curriculum.runner import CurriculumConfig
+    from ocrl.learning.curriculum.cem import CEConfig
+    from ocrl.learning.curriculum.dataset import switch_dataset, train_switch_model
+    from ocrl.learning.curriculum.runner import CurriculumConfig
 
     base = CurriculumConfig(system=args.system, curriculum=args.curriculum, options=args.options,
                             total_steps=args.steps, seed=args.seed)  # fmt: skip
@@ -424,7 +424,7 @@ def _cmd_curriculum_rnn(args: argparse.Namespace) -> int:
 
 
 def _cmd_explore(args: argparse.Namespace) -> int:
-    from learning.exploration_study import EXTRA_COLUMNS, TABLE_COLUMNS, ExploreConfig, exploration_study
+    from ocrl.learning.exploration_study import EXTRA_COLUMNS, TABLE_COLUMNS, ExploreConfig, exploration_study
 
     if args.steps < 1 or args.seeds < 1:
         raise ValueError("--steps and --seeds must be >= 1")
@@ -453,11 +453,11 @@ def _cmd_explore(args: argparse.Namespace) -> int:
 
 
 def _cmd_diffmodel(args: argparse.Namespace) -> int:
-    from learning.diffmodel import DiffModelConfig, diffmodel_study
+    from ocrl.learning.diffmodel import DiffModelConfig, diffmodel_study
 
     kw = {"system": args.system, "budget": args.budget}
     if args.preset == "thesis-ddpg":
-        from learning.diffmodel import THESIS_DDPG
+        from ocrl.learning.diffmodel import THESIS_DDPG
 
         kw.update(THESIS_DDPG)
     for name in ("pretrain_steps", "iterations", "retrain_steps", "eval_every", "algo", "pretrain_target",
@@ -693,11 +693,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_cr.add_argument("--out", default="results/curriculum_rnn", help="result folder (finished runs are kept)")
     p_cr.set_defaults(func=_cmd_curriculum_rnn)
 
-    from learning.cli import add_parser as add_rl_parser
+    from ocrl.learning.cli import add_parser as add_rl_parser
 
     add_rl_parser(sub)
 
-    from benchmarks.regret.cli import add_parser as add_regret_parser
+    from ocrl.benchmarks.regret.cli import add_parser as add_regret_parser
 
     add_regret_parser(sub)
     return parser

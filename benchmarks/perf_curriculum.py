@@ -3,14 +3,14 @@
 A curriculum run is one DDPG gradient step per environment step with 400-300 networks; on the CPU
 the Adam updates of actor and critic are about a fifth of it. torch's fused CPU Adam computes the
 same update (to one float32 ulp per step) in one kernel over all parameters. This benchmark runs
-:func:`learning.curriculum.runner.run_curriculum` (direct learning, the real loop: collection,
+:func:`ocrl.learning.curriculum.runner.run_curriculum` (direct learning, the real loop: collection,
 updates, testing episodes) for ``--steps`` steps with each implementation, alternating
 ``--repeats`` times in this process, and prints one JSON object: learning steps per second of
 each run, the median per implementation and ``fused_over_single`` (the ratio of the medians;
 > 1 means fused is faster).
 
 The rates are wall-clock, so a loaded machine lowers both; the alternation keeps the ratio fair.
-Usage: ``python -m benchmarks.perf_curriculum [--system hopper] [--steps 5000] [--repeats 2] [--out FILE]``.
+Usage: ``python -m ocrl.benchmarks.perf_curriculum [--system hopper] [--steps 5000] [--repeats 2] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ import time
 
 import numpy as np
 
-from benchmarks.provenance import emit_json, provenance
+from ocrl.benchmarks.provenance import emit_json, provenance
 
 
 def bench(system: str = "hopper", steps: int = 5000, repeats: int = 2, seed: int = 0) -> dict:
     """Steps per second of ``repeats`` alternating runs per Adam implementation (same seed)."""
-    from learning.curriculum.runner import ADAM_IMPLEMENTATIONS, CurriculumConfig, run_curriculum
+    from ocrl.learning.curriculum.runner import ADAM_IMPLEMENTATIONS, CurriculumConfig, run_curriculum
 
     if int(steps) < 2000:
         raise ValueError(f"steps must be >= 2000 (1000 warm-up steps come before the first update), got {steps}")

@@ -11,7 +11,7 @@ Measures, in this process, with torch on one thread:
 
 ``learning.torch_cpu.configure_torch_cpu`` turns flushing on for every training of the toolbox.
 
-Usage: ``python -m benchmarks.perf_denormal [--repeats 500] [--out FILE]``
+Usage: ``python -m ocrl.benchmarks.perf_denormal [--repeats 500] [--out FILE]``
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import argparse
 import sys
 import time
 
-from benchmarks.provenance import emit_json, provenance
+from ocrl.benchmarks.provenance import emit_json, provenance
 
 
 def _time_us(fn, repeats: int) -> float:

@@ -14,7 +14,7 @@ in), the friction error after 1.5 s and at the end, and the ratio of each varian
 to the EKF's; for ``mhe_rti`` also the median linearisation and QP times and the QP iterations.
 Target (issue): real-time MHE <= 5 ms. On a loaded machine single samples can take a
 scheduler time slice longer (a few ms), which shows in ``max`` and sometimes ``p95``.
-Usage: ``python -m benchmarks.perf_estimation [--mu MU] [--noise S] [--out FILE]``
+Usage: ``python -m ocrl.benchmarks.perf_estimation [--mu MU] [--noise S] [--out FILE]``
 """
 
 from __future__ import annotations
@@ -25,11 +25,11 @@ import time
 
 import numpy as np
 
-import models
-from benchmarks.provenance import emit_json, provenance
-from estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
-from estimation.mhe import MovingHorizonEstimator
-from ocp.swingup import solve_swingup
+from ocrl import models
+from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
+from ocrl.estimation.mhe import MovingHorizonEstimator
+from ocrl.ocp.swingup import solve_swingup
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,7 +9,7 @@ Prints one JSON object: per system, ODE evaluations per second of
 * ``casadi_jit`` / ``casadi_jit_map`` - the same, compiled to C by CasADi's JIT (if a compiler exists).
 
 All variants run in the same process on the same random states; ratios are against the baseline.
-Usage: ``python -m benchmarks.perf_models [--systems ...] [--seconds S] [--out FILE]``.
+Usage: ``python -m ocrl.benchmarks.perf_models [--systems ...] [--seconds S] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-import models
-from benchmarks.provenance import emit_json, provenance
+from ocrl import models
+from ocrl.benchmarks.provenance import emit_json, provenance
 
 
 def _rate(fn, n_items: int, seconds: float) -> float:

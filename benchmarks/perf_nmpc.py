@@ -3,7 +3,7 @@
 Everything runs in this process on the SPEC swing-up (x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5),
 V = 0.0005, dt = 0.05 s, |s| <= 2.4 m, |F| <= 150 N), 5 s closed loops on the cart-pendulum plant:
 
-* ``rti`` - :func:`ocp.swingup.run_nmpc_swingup` (horizon 3 s = 60 intervals, RK4, Gauss-Newton,
+* ``rti`` - :func:`ocrl.ocp.swingup.run_nmpc_swingup` (horizon 3 s = 60 intervals, RK4, Gauss-Newton,
   one QP per sample) for each QP backend. Per backend one warm-up run (compiles or loads the C
   code) and ``--repeats`` timed runs at mu = 0: the median over the runs of the per-run median and
   p95 of ``feedback_ms`` (state known -> control out: the latency) and ``preparation_ms`` (shift,
@@ -30,7 +30,7 @@ do-mpc's ``setup`` are reported apart from the per-step times. Targets: RTI feed
 <= 0.5 ms, preparation median <= 2 ms, >= 5x faster per closed-loop step than do-mpc at no
 worse closed-loop cost (``targets_met``).
 
-Usage: ``python -m benchmarks.perf_nmpc [--repeats R] [--no-dompc] [--out FILE]``
+Usage: ``python -m ocrl.benchmarks.perf_nmpc [--repeats R] [--no-dompc] [--out FILE]``
 """
 
 from __future__ import annotations
@@ -46,13 +46,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-import models
-from benchmarks.provenance import emit_json, provenance
-from ocp.closed_loop import r_squared, simulate_closed_loop
-from ocp.cost import trajectory_cost
-from ocp.rti import RTI_QP_BACKENDS
-from ocp.swingup import run_nmpc_swingup, solve_swingup
-from ocp.tasks import SWINGUP
+from ocrl import models
+from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.ocp.closed_loop import r_squared, simulate_closed_loop
+from ocrl.ocp.cost import trajectory_cost
+from ocrl.ocp.rti import RTI_QP_BACKENDS
+from ocrl.ocp.swingup import run_nmpc_swingup, solve_swingup
+from ocrl.ocp.tasks import SWINGUP
 
 TARGETS = {
     "rti_feedback_median_ms_max": 0.5,
@@ -178,8 +178,8 @@ class DoMPCController:
         self.init_time_s = 0.0
         self._seed = None
         if seed_guess:
-            from ocp.ipopt import IpoptSolver
-            from ocp.swingup import swingup_ocp
+            from ocrl.ocp.ipopt import IpoptSolver
+            from ocrl.ocp.swingup import swingup_ocp
 
             self._seed = IpoptSolver(swingup_ocp(0.0, horizon=n_horizon * task.dt))
             self._tau = np.array(ca.collocation_points(mpc.settings.collocation_deg, mpc.settings.collocation_type))
@@ -193,7 +193,7 @@ class DoMPCController:
         self.mpc.x0 = np.asarray(x0, float).reshape(-1, 1)
         self.mpc.set_initial_guess()
         if self._seed is not None:
-            from ocp.guesses import solve_multistart
+            from ocrl.ocp.guesses import solve_multistart
 
             t0 = time.perf_counter()
             sol = solve_multistart(self._seed, x0=np.asarray(x0, float), p=[0.0])

@@ -7,7 +7,7 @@ runs in this process on the same problem (SPEC swing-up, mu = 0, RK4 with 5 subs
 figure of merit is ``baseline_time / variant_time`` at equal cost. Build and compile times are
 reported separately (compilation is cached on disk and paid once per machine).
 
-Usage: ``python -m benchmarks.perf_ocp [--repeats R] [--out FILE]``
+Usage: ``python -m ocrl.benchmarks.perf_ocp [--repeats R] [--out FILE]``
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ import time
 import casadi as ca
 import numpy as np
 
-import models
-from benchmarks.provenance import emit_json, provenance
-from ocp.guesses import interpolation_guess, solve_multistart
-from ocp.ipopt import IpoptSolver
-from ocp.sqp import SQPSolver
-from ocp.swingup import swingup_ocp
-from ocp.tasks import SWINGUP
+from ocrl import models
+from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.ocp.guesses import interpolation_guess, solve_multistart
+from ocrl.ocp.ipopt import IpoptSolver
+from ocrl.ocp.sqp import SQPSolver
+from ocrl.ocp.swingup import swingup_ocp
+from ocrl.ocp.tasks import SWINGUP
 
 
 def plain_opti(mu: float, substeps: int, guess: tuple[np.ndarray, np.ndarray]):

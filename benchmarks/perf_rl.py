@@ -16,7 +16,7 @@ Measures, in this process:
 * ``adapt_per_seed`` - RL-adapt (5 % more steps at ``--adapt-mu``, default 0.1) against the
   frozen kept policy there (issue: RL-adapt lower).
 
-Usage: ``python -m benchmarks.perf_rl [--seeds 3] [--max-steps N] [--every 1000] [--adapt-mu 0.1] [--out FILE]``
+Usage: ``python -m ocrl.benchmarks.perf_rl [--seeds 3] [--max-steps N] [--every 1000] [--adapt-mu 0.1] [--out FILE]``
 (``--quick`` only measures the speeds; ``--max-steps`` defaults to the default budget).
 """
 
@@ -29,13 +29,13 @@ import time
 
 import numpy as np
 
-from benchmarks.provenance import emit_json, provenance
+from ocrl.benchmarks.provenance import emit_json, provenance
 
 
 def _env_speed(n: int = 3000) -> float:
     import gymnasium as gym
 
-    import learning  # noqa: F401
+    import ocrl.learning  # noqa: F401
 
     env = gym.make("ocrl/CartPendulumSwingUp-v0")
     env.reset(seed=0)
@@ -49,8 +49,8 @@ def _env_speed(n: int = 3000) -> float:
 
 
 def _train_speed(n: int = 3000, seed: int = 0) -> float:
-    from learning.sb3 import make_algorithm
-    from learning.swingup_rl import swingup_config
+    from ocrl.learning.sb3 import make_algorithm
+    from ocrl.learning.swingup_rl import swingup_config
 
     cfg = swingup_config(steps=n, seed=seed)
     model = make_algorithm(cfg)
@@ -63,7 +63,7 @@ def _train_speed(n: int = 3000, seed: int = 0) -> float:
 
 def _adapt_check(run_dir, seed: int, mu: float) -> dict:
     """RL-adapt at ``mu`` against the frozen policy of ``run_dir`` there (the issue's criterion)."""
-    from learning.swingup_rl import adapt_swingup, evaluate_swingup
+    from ocrl.learning.swingup_rl import adapt_swingup, evaluate_swingup
 
     frozen = evaluate_swingup(run_dir, mu=mu)
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,9 +78,9 @@ def _adapt_check(run_dir, seed: int, mu: float) -> dict:
 def _steps_to_target(seed: int, target: float, max_steps: int, every: int, adapt_mu: float | None = None) -> dict:
     """Train the default configuration (budget ``max_steps``, so its curriculum is the default's)
     and assess it every ``every`` steps; the first assessment below ``target`` gives ``steps``."""
-    from learning.callbacks import PeriodicAssessment, TqdmCallback
-    from learning.sb3 import train
-    from learning.swingup_rl import evaluate_swingup, swingup_config
+    from ocrl.learning.callbacks import PeriodicAssessment, TqdmCallback
+    from ocrl.learning.sb3 import train
+    from ocrl.learning.swingup_rl import evaluate_swingup, swingup_config
 
     cfg = swingup_config(steps=max_steps, seed=seed)
 
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out")
     args = ap.parse_args(argv)
 
-    from learning.swingup_rl import DEFAULT_STEPS, swingup_config
+    from ocrl.learning.swingup_rl import DEFAULT_STEPS, swingup_config
 
     args.max_steps = args.max_steps or DEFAULT_STEPS
     env_sps = _env_speed()

@@ -12,7 +12,7 @@ Prints one JSON object (and writes it with ``--out``):
   does >= 3 squats with L_up and L_low within 20 % of ideal NMPC's (the issue's criterion), and
   the falls and constraint violations met during training.
 
-``python -m benchmarks.perf_squat [--quick] [--modes mpml cal] [--steps 50000] [--every 5000]``
+``python -m ocrl.benchmarks.perf_squat [--quick] [--modes mpml cal] [--steps 50000] [--every 5000]``
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.provenance import provenance
+from ocrl.benchmarks.provenance import provenance
 
 
 def _nmpc_rows() -> dict:
-    from ocp.squat import run_squat, squat_nmpc, squat_system
+    from ocrl.ocp.squat import run_squat, squat_nmpc, squat_system
 
     system = squat_system()
     nmpc = squat_nmpc(system=system)
@@ -47,7 +47,7 @@ def _nmpc_rows() -> dict:
 
 
 def _env_speed(n: int = 300) -> float:
-    from learning.compensators import LeoSquatCompensationEnv
+    from ocrl.learning.compensators import LeoSquatCompensationEnv
 
     env = LeoSquatCompensationEnv(mode="mpml", seed=0, u_rl_max=2.0)
     rng = np.random.default_rng(0)
@@ -60,7 +60,7 @@ def _env_speed(n: int = 300) -> float:
 
 
 def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
-    from learning.squat_rl import evaluate_compensator
+    from ocrl.learning.squat_rl import evaluate_compensator
 
     rows = [
         evaluate_compensator(model=model, mode=mode, start=start, rmse=False, u_rl_max=u_rl_max)
@@ -76,8 +76,8 @@ def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
 def _train(
     mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict, hyper: dict, save: str | None
 ) -> dict:
-    from learning.callbacks import PeriodicAssessment, SafetyMonitor
-    from learning.squat_rl import compensator_config, train_compensator
+    from ocrl.learning.callbacks import PeriodicAssessment, SafetyMonitor
+    from ocrl.learning.squat_rl import compensator_config, train_compensator
 
     kwargs = {"mode": mode, "steps": steps, "seed": seed, "sigma": sigma, **hyper}
     cfg = compensator_config(**kwargs)
@@ -116,10 +116,10 @@ def _train(
 
 
 def _continue(run_dir: str, steps: int, every: int, ideal: dict, save: str) -> dict:
-    """Continue a saved run (weights, optimiser, replay buffer: :func:`learning.sb3.continue_training`)
+    """Continue a saved run (weights, optimiser, replay buffer: :func:`ocrl.learning.sb3.continue_training`)
     in chunks of ``every`` steps, assessing after each; chunk ``k`` is saved in ``save/chunk<k>``.
     The falls of the continued steps are not monitored (``continue_training`` takes no callback)."""
-    from learning.sb3 import continue_training, load, load_config
+    from ocrl.learning.sb3 import continue_training, load, load_config
 
     cfg = load_config(run_dir)
     mode, u_rl_max = cfg.env_kwargs["mode"], cfg.env_kwargs["u_rl_max"]
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
             ]
         report["train_over_env"] = [t["train_steps_per_s"] / report["env_steps_per_s"] for t in report["training"]]
     report["provenance"] = provenance(vars(args))
-    from ocp.closed_loop import _jsonable
+    from ocrl.ocp.closed_loop import _jsonable
 
     text = json.dumps(_jsonable(report), indent=2, default=float)  # strict JSON: an unreached L is null
     if args.out:

@@ -9,11 +9,11 @@ Prints one JSON object with, all measured in this process:
   on the stiff heel/toe contacts), and ``speedup_vs_rk4``;
 * ``env`` - ``ocrl/LeoWalk-v0`` steps per second (symmetric interface, random actions, falls and
   resets included);
-* ``sarsa`` - learning steps per second of :func:`learning.exploration_study.run_cell` (SARSA(lambda),
+* ``sarsa`` - learning steps per second of :func:`ocrl.learning.exploration_study.run_cell` (SARSA(lambda),
   tile coding, epsilon-greedy, fatigue monitor) and ``learner_over_env`` (its rate over the bare env's).
 
 CPU time (``time.process_time``) is used for the simulator so a shared machine's load matters
-less; the rates are wall-clock. Usage: ``python -m benchmarks.perf_walk [--quick] [--out FILE]``.
+less; the rates are wall-clock. Usage: ``python -m ocrl.benchmarks.perf_walk [--quick] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from benchmarks.provenance import emit_json, provenance
+from ocrl.benchmarks.provenance import emit_json, provenance
 
 
 def _episode_cpu(sim, seconds: float = 20.0, kp: float = 60.0, seed: int = 0) -> float | None:
@@ -44,7 +44,7 @@ def _episode_cpu(sim, seconds: float = 20.0, kp: float = 60.0, seed: int = 0) ->
 
 
 def bench_simulator(rk4_steps=(0.0005, 0.00025, 0.0001)) -> dict:
-    from models.leo_walk import LeoWalkSimulator
+    from ocrl.models.leo_walk import LeoWalkSimulator
 
     default = LeoWalkSimulator(dt=0.03)
     cpu = min(_episode_cpu(default) for _ in range(3))
@@ -63,7 +63,7 @@ def bench_simulator(rk4_steps=(0.0005, 0.00025, 0.0001)) -> dict:
 
 
 def bench_env(steps: int) -> float:
-    from learning.envs.leo_walk import LeoWalkEnv
+    from ocrl.learning.envs.leo_walk import LeoWalkEnv
 
     env = LeoWalkEnv(state="symmetric", seed=0)
     env.reset(seed=0)
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="learning steps of the SARSA measurement")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    from learning.exploration_study import ExploreConfig, run_cell
+    from ocrl.learning.exploration_study import ExploreConfig, run_cell
 
     steps = args.steps or (3000 if args.quick else 20_000)
     result = {"benchmark": "perf_walk", "simulator": bench_simulator()}

@@ -4,9 +4,9 @@ deterministic 15 s episode from either setpoint.
 
 Columns: squats (mean of the two starts), L_up and L_low (mean), RMSE of the leg angles against
 NMPC on the ideal plant from the same start, and L relative to ideal NMPC's - the thesis's L has
-another scale (see :class:`ocp.tasks.LeoSquatTask`), so the ratios are what compare.
+another scale (see :class:`ocrl.ocp.tasks.LeoSquatTask`), so the ratios are what compare.
 
-``python -m benchmarks.squat_table [--runs DIR ...] [--out FILE.json]``
+``python -m ocrl.benchmarks.squat_table [--runs DIR ...] [--out FILE.json]``
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.provenance import provenance
+from ocrl.benchmarks.provenance import provenance
 
 STARTS = ("lower", "upper")
 
 
 def _row(results: list, refs: list) -> dict:
-    from ocp.squat import squat_rmse
+    from ocrl.ocp.squat import squat_rmse
 
     return {
         "squats": float(np.mean([r.squats for r in results])),
@@ -37,9 +37,9 @@ def _row(results: list, refs: list) -> dict:
 
 def squat_table(runs: list[str | Path] = (), plant: str = "coulomb") -> dict:
     """Rows of NMPC (ideal, ``plant``) and of each trained run (tested on ``plant``)."""
-    from learning.sb3 import load_config
-    from learning.squat_rl import evaluate_compensator
-    from ocp.squat import THESIS_TABLE_4_1, run_squat, squat_nmpc, squat_system
+    from ocrl.learning.sb3 import load_config
+    from ocrl.learning.squat_rl import evaluate_compensator
+    from ocrl.ocp.squat import THESIS_TABLE_4_1, run_squat, squat_nmpc, squat_system
 
     system = squat_system()
     nmpc = squat_nmpc(system=system)
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     table = squat_table(args.runs, args.plant)
     table["provenance"] = provenance(vars(args))
-    from ocp.closed_loop import _jsonable
+    from ocrl.ocp.closed_loop import _jsonable
 
     text = json.dumps(_jsonable(table), indent=2, default=float)
     if args.out:

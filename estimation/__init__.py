@@ -1,8 +1,8 @@
 """State and parameter estimation: moving horizon estimation, EKF/UKF baselines, adaptive control."""
 
-from .adaptive import AdaptiveController
-from .kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
-from .mhe import MHEResult, MHETrajectory, MovingHorizonEstimator
+from ocrl.estimation.adaptive import AdaptiveController
+from ocrl.estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
+from ocrl.estimation.mhe import MHEResult, MHETrajectory, MovingHorizonEstimator
 
 __all__ = [
     "MovingHorizonEstimator",

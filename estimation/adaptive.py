@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from ocp.controller import ControllerBase
+from ocrl.ocp.controller import ControllerBase
 
 __all__ = ["AdaptiveController"]
 

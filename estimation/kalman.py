@@ -8,9 +8,8 @@ import casadi as ca
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from models.system import System
-
-from .mhe import MHEResult, _diag
+from ocrl.estimation.mhe import MHEResult, _diag
+from ocrl.models.system import System
 
 __all__ = ["ExtendedKalmanEstimator", "UnscentedKalmanEstimator"]
 

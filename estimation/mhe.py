@@ -25,7 +25,7 @@ Two modes solve that problem:
   solves the QP ``min 1/2 ||r + J d||^2  s.t.  g + G d = 0,  lb <= w + d <= ub`` (residuals
   ``r``, hard defects ``g``). One CasADi SX function of the full window, compiled to C when
   ``codegen`` is on and evaluated on preallocated buffers, returns that QP *condensed*: the
-  hard defects eliminated exactly by forward substitution (as in :mod:`ocp.rti`), which
+  hard defects eliminated exactly by forward substitution (as in :mod:`ocrl.ocp.rti`), which
   leaves the first state, the parameters and the soft-defect states. ProxSuite's dense ProxQP
   solves the condensed QP with the parameter bounds, warm-started.
 """
@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from models.system import System
-from ocp.qp import DenseProxQP, QPResult
+from ocrl.models.system import System
+from ocrl.ocp.qp import DenseProxQP, QPResult
 
 __all__ = ["MovingHorizonEstimator", "MHEResult", "MHETrajectory"]
 
@@ -115,7 +115,7 @@ class _Buffered:
 
 
 class _DenseQP(DenseProxQP):
-    """:class:`ocp.qp.DenseProxQP` (PrimalDualLDLT) whose ``solve`` returns a timed ``QPResult``
+    """:class:`ocrl.ocp.qp.DenseProxQP` (PrimalDualLDLT) whose ``solve`` returns a timed ``QPResult``
     (``y``: the multipliers of the ``C`` rows); warm-started when ``x0`` is given."""
 
     name = "proxsuite-dense"
@@ -130,7 +130,7 @@ class _DenseQP(DenseProxQP):
 
 
 class MovingHorizonEstimator:
-    """MHE of the state and chosen parameters of a :class:`models.System`.
+    """MHE of the state and chosen parameters of a :class:`ocrl.models.System`.
 
     Parameters
     ----------
@@ -167,7 +167,7 @@ class MovingHorizonEstimator:
     codegen : bool or "auto"
         Compile the full-window NLP (``"ideal"``; the shorter windows of the first samples use
         CasADi's virtual machine) or the Gauss-Newton linearisation (``"rti"``) to C, cached on
-        disk (see :mod:`ocp.codegen`).
+        disk (see :mod:`ocrl.ocp.codegen`).
     qp_max_iter : int
         ProxSuite iteration cap of one RTI step; a QP that needs more is a failure.
 
@@ -257,7 +257,7 @@ class MovingHorizonEstimator:
         self.max_iter = int(max_iter)
         self.qp_max_iter = int(qp_max_iter)
         self.param_walk_std = _diag(param_walk_std, len(self.idx), "param_walk_std")
-        from ocp.codegen import codegen_enabled
+        from ocrl.ocp.codegen import codegen_enabled
 
         self.codegen = codegen_enabled(codegen)
         self._F = system.rk4(self.dt, substeps)
@@ -371,7 +371,7 @@ class MovingHorizonEstimator:
             "error_on_fail": False,
         }
         if n == self.N and self.codegen:
-            from ocp.codegen import compile_nlpsol
+            from ocrl.ocp.codegen import compile_nlpsol
 
             self._solvers[n] = compile_nlpsol(f"mhe_{n}", "ipopt", nlp, opts, tag="mhe")
         else:
@@ -472,7 +472,7 @@ class MovingHorizonEstimator:
         x, u, pf = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pf", sys_.np)
         sim = ca.Function("mhe_sim", [x, u, pf], [self._F(x, u, pf)])
         if self.codegen:
-            from ocp.codegen import compile_functions
+            from ocrl.ocp.codegen import compile_functions
 
             fn, sim, fz = compile_functions([fn, sim, self._fz_fn], tag="mhe_gn")
             self._fz = _Buffered(fz)

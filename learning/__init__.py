@@ -4,4 +4,4 @@ Importing the package registers the environments ``ocrl/CartPendulumSwingUp-v0``
 ``ocrl/InvertedPendulum-v0`` with gymnasium.
 """
 
-from . import envs  # noqa: F401  (registers the environments)
+from ocrl.learning import envs  # noqa: F401  (registers the environments)

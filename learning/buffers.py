@@ -27,7 +27,7 @@ class MirroredReplayBuffer(ReplayBuffer):
     obs_sign, action_sign : array_like of +-1
         The symmetry: observation ``o -> obs_sign * o``, action ``a -> action_sign * a``; the
         reward and the done flag are unchanged. The environment must be invariant under it
-        (e.g. :attr:`learning.envs.CartPendulumSwingUpEnv.mirror_signs`).
+        (e.g. :attr:`ocrl.learning.envs.CartPendulumSwingUpEnv.mirror_signs`).
     *args, **kwargs
         Those of :class:`~stable_baselines3.common.buffers.ReplayBuffer`.
 

@@ -39,8 +39,8 @@ def _pendulum_kwargs(args) -> dict:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from .sb3 import RLConfig, train
-    from .swingup_rl import DEFAULT_STEPS, swingup_config
+    from ocrl.learning.sb3 import RLConfig, train
+    from ocrl.learning.swingup_rl import DEFAULT_STEPS, swingup_config
 
     try:
         hyper = json.loads(args.hyper) if args.hyper else {}
@@ -67,11 +67,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_adapt(args: argparse.Namespace) -> int:
-    from .sb3 import continue_training, load_config
+    from ocrl.learning.sb3 import continue_training, load_config
 
     base = load_config(args.from_dir)
     if base.env.endswith("CartPendulumSwingUp-v0"):
-        from .swingup_rl import adapt_swingup
+        from ocrl.learning.swingup_rl import adapt_swingup
 
         # the swing-up baseline's RL-adapt (its learning-rate restart included), as the regret suite runs it
         kw = {"mu": args.mu if args.mu is not None else float(base.env_kwargs.get("mu", 0.0))}
@@ -93,19 +93,19 @@ def _cmd_adapt(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from .sb3 import evaluate, load, load_config
+    from ocrl.learning.sb3 import evaluate, load, load_config
 
     cfg = load_config(args.from_dir)
     if cfg.env.endswith("CartPendulumSwingUp-v0"):
-        from .swingup_rl import evaluate_swingup
+        from ocrl.learning.swingup_rl import evaluate_swingup
 
         mu = args.mu if args.mu is not None else float(cfg.env_kwargs.get("mu", 0.0))
         res = evaluate_swingup(args.from_dir, mu=mu, seed=args.seed)
         if args.plot:
             import numpy as np
 
-            from ocp.plotting import plot_trajectory
-            from ocp.swingup import solve_swingup
+            from ocrl.ocp.plotting import plot_trajectory
+            from ocrl.ocp.swingup import solve_swingup
 
             oc = solve_swingup(mu)
             t = 0.05 * np.arange(len(res["x"]))
@@ -132,7 +132,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     """Register ``ocrl rl`` on the ``ocrl`` command's sub-parsers."""
-    from .sb3 import ALGORITHMS
+    from ocrl.learning.sb3 import ALGORITHMS
 
     p_rl = sub.add_parser("rl", help="train, adapt and assess the RL baselines (Stable-Baselines3)")
     rsub = p_rl.add_subparsers(dest="rl_command", required=True)

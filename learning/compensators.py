@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ocp.controller import ControllerBase, check_controller
+from ocrl.ocp.controller import ControllerBase, check_controller
 
 __all__ = [
     "CompensatedController",
@@ -46,7 +46,7 @@ def squat_observation(x_aug, task=None, temperature: float | None = None, t_ambi
     setpoint as -1 / +1 for the lower / upper one; rates divided by 5 rad/s, their order in a squat),
     float32. With the knee motors' ``temperature`` (degC, plants with motor heating) a tenth
     entry ``(temperature - t_ambient) / 20`` (the thesis's RL state holds it, Ch. 4.5.1)."""
-    from ocp.tasks import LEO_SQUAT
+    from ocrl.ocp.tasks import LEO_SQUAT
 
     task = task or LEO_SQUAT
     x = np.asarray(x_aug, float).reshape(-1)
@@ -59,7 +59,7 @@ def squat_observation(x_aug, task=None, temperature: float | None = None, t_ambi
 
 
 def episode_observation(episode, x_aug=None) -> np.ndarray:
-    """:func:`squat_observation` of a :class:`ocp.squat.SquatEpisode` (with its knee motors'
+    """:func:`squat_observation` of a :class:`ocrl.ocp.squat.SquatEpisode` (with its knee motors'
     temperature when the plant heats them); ``x_aug`` defaults to the episode's augmented state."""
     xa = episode.augmented if x_aug is None else x_aug
     if episode.heating is None:
@@ -81,7 +81,7 @@ class CompensatedController(ControllerBase):
     Parameters
     ----------
     nominal : Controller
-        The nominal controller (e.g. :func:`ocp.squat.squat_nmpc`); ``None`` for plain RL.
+        The nominal controller (e.g. :func:`ocrl.ocp.squat.squat_nmpc`); ``None`` for plain RL.
     policy : SB3 model or callable
         ``predict(obs, deterministic=True)`` or ``obs -> action`` with actions in ``[-1, 1]``.
     mode : {"cal", "mpml", "rl"}
@@ -145,7 +145,7 @@ class LeoSquatCompensationEnv(gym.Env):
     """Leo's squat with a nominal NMPC inside: the agent's action is the compensation ``u_RL``.
 
     One step: ``u_hat = NMPC([x, h_bar])``, ``u = clip(u_hat + u_rl_max a, +-u_max)``, the plant
-    advances 33.3 ms (:class:`ocp.squat.SquatEpisode`: setpoint switches, violations, falls).
+    advances 33.3 ms (:class:`ocrl.ocp.squat.SquatEpisode`: setpoint switches, violations, falls).
     Reward (before ``reward_scale``): CAL ``-L(x', u)`` (the NMPC's stage cost at the new state,
     this step's setpoint); MPML ``-||phi' - phi_hat'||_2`` over the leg joints (ankle, knee, hip),
     ``phi_hat'`` the idealized model's prediction from ``(x, u_hat)``; ``"rl"`` (no NMPC):
@@ -181,7 +181,7 @@ class LeoSquatCompensationEnv(gym.Env):
     fall_reward : float
     seed : int, optional
     nominal_kwargs : dict, optional
-        Keyword arguments of :func:`ocp.squat.squat_nmpc`.
+        Keyword arguments of :func:`ocrl.ocp.squat.squat_nmpc`.
     split_at_switch : bool
         One learner episode per reach (see above).
     """
@@ -199,7 +199,7 @@ class LeoSquatCompensationEnv(gym.Env):
         nominal_kwargs: dict | None = None,
         split_at_switch: bool = False,
     ) -> None:
-        from ocp.squat import LEO_SQUAT, SquatEpisode, squat_nmpc, squat_system
+        from ocrl.ocp.squat import LEO_SQUAT, SquatEpisode, squat_nmpc, squat_system
 
         super().__init__()
         if mode not in COMPENSATION_MODES:

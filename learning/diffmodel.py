@@ -205,7 +205,7 @@ class DiffModelConfig:
 
 
 def _make(cfg: DiffModelConfig, which: str, correction=None, seed: int = 0) -> gym.Env:
-    import learning  # noqa: F401 - registers the environments
+    import ocrl.learning  # noqa: F401 - registers the environments
 
     spec = SYSTEMS[cfg.system]
     kwargs = dict(spec[which])
@@ -254,7 +254,7 @@ def _collect(
 
 
 def _rl_config(cfg: DiffModelConfig, seed: int, steps: int, cold: bool = False):
-    from .sb3 import RLConfig
+    from ocrl.learning.sb3 import RLConfig
 
     spec = SYSTEMS[cfg.system]
     hyper = {**cfg.hyperparams, **(cfg.cold_hyperparams if cold else {})}
@@ -287,8 +287,8 @@ def run_seed(cfg: DiffModelConfig, seed: int, methods=METHODS, log=None) -> dict
     """All methods for one seed (they share the pre-trained policy). Returns curves
     ``[(true samples, return), ...]``, the samples each needs to reach the target return, and the
     difference model's MSE with and without correction on held-out true transitions."""
-    from .sb3 import make_algorithm
-    from .torch_cpu import configure_torch_cpu
+    from ocrl.learning.sb3 import make_algorithm
+    from ocrl.learning.torch_cpu import configure_torch_cpu
 
     configure_torch_cpu(1)
     unknown = [m for m in methods if m not in METHODS]
@@ -432,9 +432,9 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
     import json
     from pathlib import Path
 
-    from benchmarks.provenance import provenance
-    from benchmarks.regret.runner import run_json_cells
-    from benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.provenance import provenance
+    from ocrl.benchmarks.regret.runner import run_json_cells
+    from ocrl.benchmarks.regret.summary import mean_ci95
 
     cfg = cfg or DiffModelConfig()
     if int(seeds) < 1:

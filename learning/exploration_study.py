@@ -1,9 +1,9 @@
 """The Ch. 2 study: how exploration strategies damage a walking robot while it learns (Table 2.2).
 
-One cell is a (strategy, seed) pair: SARSA(lambda) with tile coding (:mod:`learning.sarsa`)
+One cell is a (strategy, seed) pair: SARSA(lambda) with tile coding (:mod:`ocrl.learning.sarsa`)
 learns to walk on ``ocrl/LeoWalk-v0`` in the symmetric 10-D state / 3-D action interface with
-7 voltages per joint, choosing its actions with the strategy (:mod:`learning.exploration`).
-While it learns, :class:`learning.damage.GearboxFatigue` accumulates the gearbox fatigue of the
+7 voltages per joint, choosing its actions with the strategy (:mod:`ocrl.learning.exploration`).
+While it learns, :class:`ocrl.learning.damage.GearboxFatigue` accumulates the gearbox fatigue of the
 hip and knee motors and the falls are counted; every ``test_every`` learning episodes a greedy
 test episode (no learning, no exploration) measures the return and, over the last tests, the
 fatigue rate of the final policy ("final MTBF").
@@ -13,7 +13,7 @@ gear to fail), MTBF at start (learning minutes until that fatigue reaches 1), fi
 (minutes to 1 at the greedy policy's fatigue rate), cumulative falls, return (mean undiscounted
 return of the last ``final_tests`` test episodes).
 
-Cells run through the regret suite's backends (:mod:`benchmarks.regret.runner`: a local process
+Cells run through the regret suite's backends (:mod:`ocrl.benchmarks.regret.runner`: a local process
 pool or a Dask cluster); each finished cell is written at once to ``out/cells/<strategy>_seed<k>.json``
 and a re-run skips it (same configuration), so a killed study resumes. The study writes
 ``out/explore.csv`` (one row per cell), ``out/explore.json`` (configuration, package versions,
@@ -102,12 +102,11 @@ def _greedy(q: np.ndarray) -> int:
 
 def run_cell(strategy: str, seed: int, cfg: ExploreConfig, progress=None) -> dict[str, Any]:
     """Learn with one strategy and seed; returns the cell's measures (JSON-able)."""
-    from models.leo_walk import LEO_WALK_JOINTS
-
-    from .damage import GearboxFatigue, SNCurve
-    from .envs.leo_walk import LeoWalkEnv
-    from .exploration import ActionGrid, make_strategy
-    from .sarsa import WALK_TILE_WIDTHS, SarsaLambda
+    from ocrl.learning.damage import GearboxFatigue, SNCurve
+    from ocrl.learning.envs.leo_walk import LeoWalkEnv
+    from ocrl.learning.exploration import ActionGrid, make_strategy
+    from ocrl.learning.sarsa import WALK_TILE_WIDTHS, SarsaLambda
+    from ocrl.models.leo_walk import LEO_WALK_JOINTS
 
     t0 = time.perf_counter()
     env = LeoWalkEnv(state="symmetric", episode_seconds=cfg.episode_seconds, dt=cfg.dt, reward=cfg.reward)
@@ -198,7 +197,7 @@ def calibrate_sn(
     """
     from dataclasses import replace
 
-    from .damage import SNCurve
+    from ocrl.learning.damage import SNCurve
 
     cfg = replace(cfg or ExploreConfig(), sn={}, test_every=10**9)
     cfg = replace(cfg, steps=int(round(minutes * 60 / cfg.dt)))
@@ -231,8 +230,8 @@ def _task(task: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
 
 
 def _ci95(values) -> tuple[float | None, float | None]:
-    """(mean, 95 % CI half-width) of the non-None values (:func:`benchmarks.regret.summary.mean_ci`)."""
-    from benchmarks.regret.summary import mean_ci95
+    """(mean, 95 % CI half-width) of the non-None values (:func:`ocrl.benchmarks.regret.summary.mean_ci`)."""
+    from ocrl.benchmarks.regret.summary import mean_ci95
 
     c = mean_ci95(values)
     return c["mean"], c["ci95"]
@@ -289,9 +288,8 @@ def exploration_study(
     log=print,
 ) -> dict[str, Any]:
     """Run (or resume) the study; returns the summary written to ``out/explore.json``."""
-    from benchmarks.provenance import provenance
-
-    from .exploration import STRATEGIES
+    from ocrl.benchmarks.provenance import provenance
+    from ocrl.learning.exploration import STRATEGIES
 
     strategies = tuple(strategies or STRATEGIES)
     unknown = [s for s in strategies if s not in STRATEGIES]
@@ -304,7 +302,7 @@ def exploration_study(
     out = Path(out)
     # seed-major order: a study stopped early still covers every strategy with its first seeds
     tasks = {_cell_name(s, k): (s, k, cdict) for k in range(int(seeds)) for s in strategies}
-    from benchmarks.regret.runner import run_json_cells
+    from ocrl.benchmarks.regret.runner import run_json_cells
 
     def describe(name, res):
         return f"fatigue {res['fatigue']:.3g}, falls {res['falls']}, return {res['return']:.0f}, {res['wall_s']:.0f} s "

@@ -4,8 +4,8 @@
   displaced tilings: tiling ``j`` is shifted by ``j (1 + 2 i) / n_tilings`` of a tile in
   dimension ``i``); ``Q(s, a)`` is the mean of the ``n_tilings`` active weights.
 * :class:`SarsaLambda` - on-policy TD(lambda) control with accumulating eligibility traces over
-  a discrete action set (:class:`learning.exploration.ActionGrid`), the action chosen by any
-  :class:`learning.exploration.ExplorationStrategy`. Parameters of the thesis: ``alpha = 0.2``
+  a discrete action set (:class:`ocrl.learning.exploration.ActionGrid`), the action chosen by any
+  :class:`ocrl.learning.exploration.ExplorationStrategy`. Parameters of the thesis: ``alpha = 0.2``
   (the step on ``Q``: each active weight moves by ``alpha * delta``), ``gamma = 0.9962``,
   ``lambda = 0.8582``, weights initialised uniformly in ``[0, 0.01]``. Falls are absorbing (no
   bootstrap), time-outs bootstrap.

@@ -11,7 +11,7 @@ environment steps and with which seed. :func:`train` runs it and saves a *run di
 :func:`load` gives the model back; :func:`continue_training` resumes it (weights and buffer) on
 another environment for more steps - the thesis's "RL-adapt". :class:`PolicyController` turns a
 policy into a controller of the toolbox's protocol, so it drops into
-:func:`ocp.closed_loop.simulate_closed_loop` beside NMPC.
+:func:`ocrl.ocp.closed_loop.simulate_closed_loop` beside NMPC.
 
 >>> from learning.sb3 import RLConfig
 >>> RLConfig(algo="td3", steps=1000).algo_kwargs()["learning_rate"]
@@ -31,7 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .torch_cpu import configure_torch_cpu
+from ocrl.learning.torch_cpu import configure_torch_cpu
 
 __all__ = [
     "ALGORITHMS",
@@ -103,7 +103,7 @@ class RLConfig:
     ----------
     env : str
         A gymnasium id (``"ocrl/CartPendulumSwingUp-v0"``) or a short name of
-        :data:`learning.envs.ENV_IDS` (``"cart_pendulum"``, ``"inverted_pendulum"``).
+        :data:`ocrl.learning.envs.ENV_IDS` (``"cart_pendulum"``, ``"inverted_pendulum"``).
     env_kwargs : dict
         Keyword arguments of the environment (e.g. ``{"mu": 0.1}``).
     algo : str
@@ -116,7 +116,7 @@ class RLConfig:
         Overrides of :data:`DEFAULT_HYPERPARAMS` (any SB3 constructor argument;
         ``action_noise_std`` gives TD3/DDPG Gaussian action noise of that standard deviation,
         ``ar1_noise = {"sigma": s, "rho": 0.5}`` the thesis's autoregressive ("OU") noise
-        (:class:`learning.exploration.AR1ActionNoise`) instead;
+        (:class:`ocrl.learning.exploration.AR1ActionNoise`) instead;
         ``critic_learning_rate`` (TD3/DDPG) gives the critic its own constant learning rate
         (``learning_rate`` then applies to the actor), as in the thesis's DDPG (1e-3 / 1e-4);
         ``warmup = "policy"`` makes the steps before ``learning_starts`` act with the untrained
@@ -134,13 +134,13 @@ class RLConfig:
     start_curriculum : dict, optional
         ``{"steps": N, "from": [half-widths]}``: random starts grow from the box ``from`` to the
         environment's ``random_start_box`` over the first ``N`` steps
-        (:class:`learning.callbacks.StartCurriculum`).
+        (:class:`ocrl.learning.callbacks.StartCurriculum`).
     keep_best : dict, optional
         ``{"every": N, "env_kwargs": {...}, "objective": "return" | "cost"}``: assess the
         deterministic policy every ``N`` steps on the environment with these overrides (e.g.
         without exploring starts) by its discounted return (default) or by the task's cost of its
         trajectory (the environment's ``trajectory_cost(x, u)``, no shaping) and keep the best policy
-        (:class:`learning.callbacks.KeepBestPolicy`); a
+        (:class:`ocrl.learning.callbacks.KeepBestPolicy`); a
         continued run assesses the policy it starts from and three times within its steps (at
         most every ``N``), on its new environment.
     """
@@ -157,7 +157,7 @@ class RLConfig:
     keep_best: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
-        from .envs import ENV_IDS
+        from ocrl.learning.envs import ENV_IDS
 
         self.algo = str(self.algo).lower()
         if self.algo not in ALGORITHMS:
@@ -243,10 +243,10 @@ def make_env(config: RLConfig, **overrides) -> gym.Env:
 
 
 def _keep_best(config: RLConfig, every: int | None = None, assess_at_start: bool = False):
-    """The :class:`~learning.callbacks.KeepBestPolicy` of ``config`` (or ``None``)."""
+    """The :class:`~ocrl.learning.callbacks.KeepBestPolicy` of ``config`` (or ``None``)."""
     if config.keep_best is None:
         return None
-    from .callbacks import KeepBestPolicy
+    from ocrl.learning.callbacks import KeepBestPolicy
 
     env = gym.make(config.env, **{**config.env_kwargs, **config.keep_best["env_kwargs"]})
     gamma = float(config.algo_kwargs().get("gamma", 0.99))
@@ -260,12 +260,12 @@ def _keep_best(config: RLConfig, every: int | None = None, assess_at_start: bool
 
 
 def _curriculum(config: RLConfig, model):
-    """The :class:`~learning.callbacks.StartCurriculum` of ``config`` (or ``None``), its box already
+    """The :class:`~ocrl.learning.callbacks.StartCurriculum` of ``config`` (or ``None``), its box already
     set on ``model``'s environments for the model's steps so far (``learn`` resets the environment
     before callbacks start: the first episode must already start from the scheduled box)."""
     if config.start_curriculum is None:
         return None
-    from .callbacks import StartCurriculum
+    from ocrl.learning.callbacks import StartCurriculum
 
     to = config.env_kwargs.get("random_start_box")
     if to is None:
@@ -342,7 +342,7 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     if ar1 is not None:
         if config.algo not in ("td3", "ddpg"):
             raise ValueError(f"ar1_noise is an action noise of td3/ddpg, not {config.algo}")
-        from .exploration import AR1ActionNoise
+        from ocrl.learning.exploration import AR1ActionNoise
 
         noise_std = None
         n = env.action_space.shape[0]
@@ -383,9 +383,9 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
 
 
 def _mirror_buffer_kwargs(config: RLConfig, env: gym.Env) -> dict[str, Any]:
-    """``replay_buffer_class`` / ``_kwargs`` of a :class:`~learning.buffers.MirroredReplayBuffer`
+    """``replay_buffer_class`` / ``_kwargs`` of a :class:`~ocrl.learning.buffers.MirroredReplayBuffer`
     with the environment's ``mirror_signs`` (``hyperparams["mirror_buffer"] = True``)."""
-    from .buffers import MirroredReplayBuffer
+    from ocrl.learning.buffers import MirroredReplayBuffer
 
     if config.algo == "ppo":
         raise ValueError("mirror_buffer needs an off-policy algorithm with a replay buffer (sac, td3, ddpg), not ppo")
@@ -414,7 +414,7 @@ def _progress(progress: bool):
 
         return None, True
     except ImportError:
-        from .callbacks import TqdmCallback
+        from ocrl.learning.callbacks import TqdmCallback
 
         return TqdmCallback(), False
 
@@ -461,7 +461,7 @@ def train(
 
 def save(model, out: str | Path, config: RLConfig, wall_s: float, parent: str | None = None, extra=None) -> Path:
     """Write ``model.zip``, the replay buffer (off-policy) and ``run.json`` into ``out``."""
-    from benchmarks.provenance import provenance
+    from ocrl.benchmarks.provenance import provenance
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -583,7 +583,7 @@ class PolicyController:
     model : SB3 model
         Anything with ``predict(obs, deterministic=True)``.
     observe : callable
-        Plant state ``x`` -> the policy's observation (e.g. :func:`learning.envs.swingup_observation`).
+        Plant state ``x`` -> the policy's observation (e.g. :func:`ocrl.learning.envs.swingup_observation`).
     u_scale : array_like
         Physical control per unit action (the environment's action scaling, e.g. 150 N).
     deterministic : bool

@@ -1,10 +1,10 @@
 """Learning the CAL / MPML compensators (and the plain-RL baseline) on Leo's squat (Ch. 4.5).
 
-* :func:`compensator_config` - the :class:`~learning.sb3.RLConfig` (TD3, the deterministic
+* :func:`compensator_config` - the :class:`~ocrl.learning.sb3.RLConfig` (TD3, the deterministic
   policy gradient family of the thesis's learner, with its autoregressive exploration noise);
 * :func:`train_compensator` - train and save a run;
 * :func:`evaluate_compensator` - one deterministic 15 s squat episode of the compensated NMPC
-  (:class:`learning.compensators.CompensatedController`) with the Ch. 4.5.4 measures, and the
+  (:class:`ocrl.learning.compensators.CompensatedController`) with the Ch. 4.5.4 measures, and the
   RMSE of its joint angles against NMPC on the ideal plant from the same start.
 """
 
@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from .compensators import COMPENSATION_MODES, CompensatedController
-from .sb3 import RLConfig, load, load_config, train
+from ocrl.learning.compensators import COMPENSATION_MODES, CompensatedController
+from ocrl.learning.sb3 import RLConfig, load, load_config, train
 
 __all__ = [
     "SQUAT_ENV",
@@ -123,16 +123,16 @@ def train_compensator(
     overwrite: bool = False,
     **kwargs,
 ) -> dict[str, Any]:
-    """Train :func:`compensator_config` (``kwargs``) into ``out`` (cached like :func:`learning.sb3.train`).
+    """Train :func:`compensator_config` (``kwargs``) into ``out`` (cached like :func:`ocrl.learning.sb3.train`).
 
-    The falls and constraint violations met while learning (:class:`learning.callbacks.SafetyMonitor`,
+    The falls and constraint violations met while learning (:class:`ocrl.learning.callbacks.SafetyMonitor`,
     the thesis's Fig. 4.4 counts) are written to ``out/safety.json`` and returned with the model:
     ``{"model", "config", "safety", "cached"}`` (``safety`` is ``None`` for a cached run trained
-    without this function). ``monitor`` is the :class:`~learning.callbacks.SafetyMonitor` to count
+    without this function). ``monitor`` is the :class:`~ocrl.learning.callbacks.SafetyMonitor` to count
     with (e.g. one a periodic assessment reads while training); ``overwrite`` retrains a finished run.
     """
-    from .callbacks import SafetyMonitor
-    from .sb3 import _write_json
+    from ocrl.learning.callbacks import SafetyMonitor
+    from ocrl.learning.sb3 import _write_json
 
     out = Path(out)
     cfg = compensator_config(**kwargs)
@@ -162,15 +162,14 @@ def evaluate_compensator(
     """One deterministic squat episode of the NMPC compensated by a trained policy.
 
     Give a run directory ``run`` (its mode and scale are read from its configuration) or a
-    ``model`` with ``mode``. Returns :meth:`ocp.squat.SquatResult.summary` plus ``rmse`` (against
+    ``model`` with ``mode``. Returns :meth:`ocrl.ocp.squat.SquatResult.summary` plus ``rmse`` (against
     NMPC on the ideal plant from the same start; ``rmse=False`` skips that second episode) and
     the result itself under ``"result"``. ``u_rl_max`` (with ``model``) is the volts of a full
     action it was trained with (default ``U_RL_MAX[mode]``). ``temperature``: the motors' at the
     start (degC), for plants with ``+thermal``.
     """
-    from ocp.squat import SquatEpisode, run_squat, squat_nmpc, squat_rmse, squat_system
-
-    from .compensators import episode_observation
+    from ocrl.learning.compensators import episode_observation
+    from ocrl.ocp.squat import SquatEpisode, run_squat, squat_nmpc, squat_rmse, squat_system
 
     if run is not None:
         cfg = load_config(run)

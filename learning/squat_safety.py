@@ -2,7 +2,7 @@
 while learning, for CAL, MPML (NMPC underneath) and plain RL (no NMPC), at several exploration
 levels sigma.
 
-Each cell (mode, sigma, seed) is one training run of :func:`learning.squat_rl.train_compensator`
+Each cell (mode, sigma, seed) is one training run of :func:`ocrl.learning.squat_rl.train_compensator`
 saved at once in ``out/cells/<cell>/`` (``run.json``, ``safety.json``): a killed sweep resumes
 with the finished cells loaded, not retrained. The sweep writes ``out/safety_sweep.json``
 (configuration, package versions, every cell's counts) and ``out/safety_sweep.png``.
@@ -35,7 +35,7 @@ def _cell_name(mode: str, sigma: float, seed: int) -> str:
 
 
 def _run_cell(args: dict[str, Any]) -> dict[str, Any]:
-    from .squat_rl import train_compensator
+    from ocrl.learning.squat_rl import train_compensator
 
     t0 = time.perf_counter()
     run_dir = Path(args.pop("run_dir"))
@@ -94,7 +94,7 @@ def safety_sweep(
     dict
         What ``out/safety_sweep.json`` holds: ``config``, ``provenance``, ``cells``.
     """
-    from benchmarks.provenance import provenance
+    from ocrl.benchmarks.provenance import provenance
 
     bad = [m for m in modes if m not in SAFETY_MODES]
     if bad or not modes:
@@ -153,7 +153,7 @@ def plot_safety_sweep(result: dict[str, Any], path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ocp.plotting import save_figure
+    from ocrl.ocp.plotting import save_figure
 
     cells = result["cells"]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))

@@ -12,7 +12,7 @@ The swing-up is symmetric: a policy may swing to the other side than OC does, wi
 cost. Trajectories are therefore returned *aligned* with OC's direction (mirrored
 ``s, phi, s_dot, phi_dot, F -> -s, 2 pi - phi, ...`` when that matches OC better) with the angle
 unwrapped from ``pi``; ``mirrored`` says when that happened. Costs never depend on it: the cost
-counts upright on either side (:func:`learning.envs.swingup_trajectory_cost`).
+counts upright on either side (:func:`ocrl.learning.envs.swingup_trajectory_cost`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .sb3 import PolicyController, RLConfig, continue_training, load, load_config, train
+from ocrl.learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, train
 
 __all__ = [
     "SWINGUP_ENV",
@@ -41,7 +41,7 @@ SWINGUP_ENV = "ocrl/CartPendulumSwingUp-v0"
 #: 300 000, the thesis used 2e7). With the curriculum below SAC first swung up after 30 000 -
 #: 60 000 steps in every run so far; ``benchmarks/perf_rl.py`` measures what this budget gives.
 DEFAULT_STEPS = 100_000
-#: Exploring starts while training (see :class:`learning.envs.CartPendulumSwingUpEnv`): 70 % of the
+#: Exploring starts while training (see :class:`ocrl.learning.envs.CartPendulumSwingUpEnv`): 70 % of the
 #: training episodes start from a random state, the others hanging at rest (the task itself);
 #: assessment always starts hanging at rest.
 TRAIN_RANDOM_START_PROB = 0.7
@@ -56,9 +56,9 @@ CURRICULUM_START_BOX = (0.2, 0.3, 0.2, 0.3)
 #: learner has no reason to keep a swinging pendulum on the track until it knows how to catch it
 #: at the top; started near the top it learns that first, then ever lower starts.
 CURRICULUM_STEPS = 60_000
-#: Reward scale of the learner (:attr:`learning.sb3.RLConfig.reward_scale`).
+#: Reward scale of the learner (:attr:`ocrl.learning.sb3.RLConfig.reward_scale`).
 REWARD_SCALE = 0.01
-#: Hyper-parameters of the swing-up baseline over :data:`learning.sb3.DEFAULT_HYPERPARAMS`: SAC
+#: Hyper-parameters of the swing-up baseline over :data:`ocrl.learning.sb3.DEFAULT_HYPERPARAMS`: SAC
 #: aims at a lower policy entropy than SB3's default (-dim(A) = -1). Measured on seed 0: regret
 #: 1.8-2.1 from 60 000 to 100 000 steps with -4, 2.0-3.2 with -1 (exploration noise left in a
 #: policy that has to time one pump to within a sample).
@@ -67,7 +67,7 @@ REWARD_SCALE = 0.01
 #: regret 2.4 - 5.7 from 45k to 100k steps, never below 2), decayed it settles (below 2 from
 #: 64k on, 1.6 - 1.7 at the end).
 #: The replay buffer also stores every transition's mirror image (``mirror_buffer``,
-#: :class:`learning.buffers.MirroredReplayBuffer`; the swing-up is symmetric under ``s, phi, F ->
+#: :class:`ocrl.learning.buffers.MirroredReplayBuffer`; the swing-up is symmetric under ``s, phi, F ->
 #: -s, -phi, -F``). Without it, 2 of 4 seeds settled in a "hard push" swing-up (one big push,
 #: twice OC's pendulum speed over the top; regret 5.85 and 4.76 at 100k steps); with it all four
 #: went below 2 (first at 67k / 77k / 67k / 53k steps, best 1.04 / 1.19 / 1.13 / 1.08) at the
@@ -77,8 +77,8 @@ SWINGUP_HYPERPARAMS: dict[str, dict] = {
 }
 #: Steps between the learner's assessments of its deterministic policy from the fixed start
 #: (no exploring starts), scored by the trajectory cost (3.6) of its own episode (the measure
-#: of the regret, :func:`learning.envs.swingup_trajectory_cost`); the best assessed policy is
-#: kept (:attr:`learning.sb3.RLConfig.keep_best`).
+#: of the regret, :func:`ocrl.learning.envs.swingup_trajectory_cost`); the best assessed policy is
+#: kept (:attr:`ocrl.learning.sb3.RLConfig.keep_best`).
 #: Scoring by the shaped return instead adds the shaping's terminal potential, which ranked an
 #: adapted policy ending a little off-centre below its starting policy although its cost was
 #: lower.
@@ -90,7 +90,7 @@ ADAPT_LEARNING_RATE: dict = {"linear": [3e-4, 3e-5]}
 
 
 def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, algo: str = "sac", **hyper) -> RLConfig:
-    """The :class:`~learning.sb3.RLConfig` of the swing-up baseline: exploring starts with a
+    """The :class:`~ocrl.learning.sb3.RLConfig` of the swing-up baseline: exploring starts with a
     start-state curriculum (:data:`CURRICULUM_STEPS`), rewards scaled by :data:`REWARD_SCALE`
     for the learner, the best of its periodically assessed policies kept (:data:`SELECT_EVERY`),
     ``hyper`` overriding the algorithm's defaults."""
@@ -165,7 +165,7 @@ def rollout_swingup(controller, mu: float, duration: float | None = None) -> dic
     what the policy was trained on. Returns ``x`` (K+1, 4, angle unwrapped), ``u`` (K, 1),
     ``violated`` and ``steps``. After a violation the episode ends (absorbing, as in training).
     """
-    from .envs import CartPendulumSwingUpEnv, wrap_angle
+    from ocrl.learning.envs import CartPendulumSwingUpEnv, wrap_angle
 
     env = CartPendulumSwingUpEnv(mu=mu)
     if duration is not None:
@@ -195,7 +195,7 @@ def align_to_reference(x, u, x_ref) -> tuple[np.ndarray, np.ndarray, bool]:
     The mirror image of ``(s, phi, s_dot, phi_dot, F)`` (angle unwrapped from ``pi``) is
     ``(-s, 2 pi - phi, -s_dot, -phi_dot, -F)``; it has the same cost. Returns ``(x, u, mirrored)``.
     """
-    from .envs import mirror_swingup
+    from ocrl.learning.envs import mirror_swingup
 
     x, u, x_ref = np.asarray(x, float), np.asarray(u, float), np.asarray(x_ref, float)
     k = min(len(x), len(x_ref))
@@ -214,11 +214,10 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
     ``cost``/``regret`` of the truncated episode and is excluded from means by the regret suite
     (the thesis does not draw it).
     """
-    from ocp.closed_loop import r_squared
-    from ocp.swingup import solve_swingup
-    from ocp.tasks import SWINGUP
-
-    from .envs import swingup_trajectory_cost
+    from ocrl.learning.envs import swingup_trajectory_cost
+    from ocrl.ocp.closed_loop import r_squared
+    from ocrl.ocp.swingup import solve_swingup
+    from ocrl.ocp.tasks import SWINGUP
 
     if model is None:
         model = load(run_dir)
@@ -254,6 +253,6 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
 
 
 def _observe(x):
-    from .envs import swingup_observation
+    from ocrl.learning.envs import swingup_observation
 
     return swingup_observation(x)

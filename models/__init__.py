@@ -10,13 +10,13 @@ from __future__ import annotations
 import difflib
 from collections.abc import Callable
 
-from .cart_pendulum import CartPendulumParams, build_cart_pendulum
-from .inverted_pendulum import InvertedPendulumParams, build_inverted_pendulum
-from .leo_squat import LeoSquatParams, build_leo_squat
-from .leo_walk import LeoWalkParams, build_leo_walk
-from .plant import PlantOptions
-from .rbd import SymbolicRigidBody, UnsupportedJointError
-from .system import System
+from ocrl.models.cart_pendulum import CartPendulumParams, build_cart_pendulum
+from ocrl.models.inverted_pendulum import InvertedPendulumParams, build_inverted_pendulum
+from ocrl.models.leo_squat import LeoSquatParams, build_leo_squat
+from ocrl.models.leo_walk import LeoWalkParams, build_leo_walk
+from ocrl.models.plant import PlantOptions
+from ocrl.models.rbd import SymbolicRigidBody, UnsupportedJointError
+from ocrl.models.system import System
 
 __all__ = [
     "System",

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .system import System
+from ocrl.models.system import System
 
 __all__ = ["CartPendulumParams", "build_cart_pendulum", "closed_form_ode"]
 

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .system import System
+from ocrl.models.system import System
 
 __all__ = ["twin_errors", "model_twin_errors"]
 
@@ -23,7 +23,7 @@ def model_twin_errors(model: pin.Model, n_samples: int = 20, seed: int = 0) -> d
 
     Errors are ``max |a - b| / (1 + |b|)`` over ``n_samples`` random states drawn with ``seed``.
     """
-    from .rbd import SymbolicRigidBody
+    from ocrl.models.rbd import SymbolicRigidBody
 
     tw = SymbolicRigidBody(model)
     q, v, a = ca.SX.sym("q", model.nq), ca.SX.sym("v", model.nv), ca.SX.sym("a", model.nv)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .system import System
+from ocrl.models.system import System
 
 __all__ = ["InvertedPendulumParams", "build_inverted_pendulum"]
 

@@ -29,13 +29,13 @@ from importlib import resources
 import numpy as np
 import pinocchio as pin
 
-from .system import System
-from .urdf_gen import urdf_joint as _joint
-from .urdf_gen import urdf_link as _link
+from ocrl.models.system import System
+from ocrl.models.urdf_gen import urdf_joint as _joint
+from ocrl.models.urdf_gen import urdf_link as _link
 
 __all__ = ["LeoSquatParams", "build_leo_squat", "leo_squat_urdf", "URDF_PATH"]
 
-URDF_PATH = resources.files("models") / "urdf" / "leo_squat.urdf"
+URDF_PATH = resources.files("ocrl.models") / "urdf" / "leo_squat.urdf"
 
 JOINTS = ("ankle", "knee", "hip", "shoulder")
 

@@ -4,9 +4,9 @@ The boom makes Leo's motion planar: the floating base is the hip point's ``x`` (
 ``z`` (up) and the torso ``pitch`` (positive leaning forward), three 1-DoF joints
 ``base_x -> base_z -> base_pitch``. From the torso hang two legs ``hip -> knee -> ankle`` (left,
 right) and the arm (``shoulder``). Each foot touches the ground at its heel and toe points
-(:mod:`models.contact`, compliant).
+(:mod:`ocrl.models.contact`, compliant).
 
-The bodies are those of the squatting Leo (:class:`models.leo_squat.LeoSquatParams`, the same
+The bodies are those of the squatting Leo (:class:`ocrl.models.leo_squat.LeoSquatParams`, the same
 parameter set and URDF conventions), with single (not doubled) legs: at zero joint angles the
 two models have the same geometry, and the joint angles keep the squat's signs (ankle positive
 tilts the shank forward, knee negative when bent, hip positive when the torso leans forward
@@ -28,10 +28,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .contact import CompliantContact, contact_forces
-from .leo_squat import LeoSquatParams
-from .system import System
-from .urdf_gen import urdf_joint, urdf_link
+from ocrl.models.contact import CompliantContact, contact_forces
+from ocrl.models.leo_squat import LeoSquatParams
+from ocrl.models.system import System
+from ocrl.models.urdf_gen import urdf_joint, urdf_link
 
 __all__ = [
     "LeoWalkParams",
@@ -43,7 +43,7 @@ __all__ = [
     "WALK_URDF_PATH",
 ]
 
-WALK_URDF_PATH = resources.files("models") / "urdf" / "leo_walk.urdf"
+WALK_URDF_PATH = resources.files("ocrl.models") / "urdf" / "leo_walk.urdf"
 
 #: The actuated joints, in the order of the controls.
 LEO_WALK_JOINTS = ("hip_left", "knee_left", "ankle_left", "hip_right", "knee_right", "ankle_right", "shoulder")
@@ -186,7 +186,7 @@ def leo_walk_urdf(par: LeoWalkParams = LeoWalkParams()) -> str:
 
 
 def build_leo_walk(**kwargs) -> System:
-    """The walking Leo as a :class:`~models.system.System` (free floating, motors, no contact).
+    """The walking Leo as a :class:`~ocrl.models.system.System` (free floating, motors, no contact).
 
     Keyword arguments override :class:`LeoWalkParams` (``body=LeoSquatParams(...)`` for the
     bodies). The contact forces are added by :class:`LeoWalkSimulator`.
@@ -253,7 +253,7 @@ class LeoWalkSimulator:
         Largest integration step (s). The default resolves the contact's normal frequency
         ``sqrt(k / m)`` and the regularised friction (see the README's measurements).
     codegen : bool or "auto"
-        Compile the step function to C (cached, :mod:`ocp.codegen`); else CasADi's VM.
+        Compile the step function to C (cached, :mod:`ocrl.ocp.codegen`); else CasADi's VM.
     """
 
     def __init__(
@@ -408,7 +408,7 @@ class LeoWalkSimulator:
             ["x", "u", "p"],
             ["x_next", "work", "torque"],
         )
-        from ocp.codegen import codegen_enabled, compile_functions
+        from ocrl.ocp.codegen import codegen_enabled, compile_functions
 
         if codegen_enabled(self.codegen):
             (F,) = compile_functions([F], "leo_walk")

@@ -10,8 +10,8 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .plant import PlantOptions
-from .rbd import SymbolicRigidBody
+from ocrl.models.plant import PlantOptions
+from ocrl.models.rbd import SymbolicRigidBody
 
 __all__ = ["System", "Actuation", "rk4_steps"]
 
@@ -57,7 +57,7 @@ class System:
     Attributes
     ----------
     name : str
-        Registry name (see :func:`models.get_system`).
+        Registry name (see :func:`ocrl.models.get_system`).
     pin_model : pinocchio.Model
         The nominal rigid-body model.
     actuation : Actuation

@@ -1,6 +1,6 @@
 """Text snippets of planar URDF models (links with one inertia, joints about +-y).
 
-Shared by the generated Leo models (:mod:`models.leo_squat`, :mod:`models.leo_walk`), so both
+Shared by the generated Leo models (:mod:`ocrl.models.leo_squat`, :mod:`ocrl.models.leo_walk`), so both
 are written from the same parameter set and in the same conventions.
 """
 

@@ -18,11 +18,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from models.plant import PlantOptions
-from models.system import System
-
-from .controller import REQUIRED_STATS, check_controller
-from .cost import QuadraticCost, trajectory_cost
+from ocrl.models.plant import PlantOptions
+from ocrl.models.system import System
+from ocrl.ocp.controller import REQUIRED_STATS, check_controller
+from ocrl.ocp.cost import QuadraticCost, trajectory_cost
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared"]
 
@@ -70,7 +69,7 @@ class ClosedLoopResult:
         ``max`` (largest distance outside a bound, 0 if none), and ``controls`` (name -> number of
         applied controls outside ``[u_min, u_max]``; the plant does not clip).
     cost : float or None
-        :func:`~ocp.cost.trajectory_cost` of the run when a cost was given.
+        :func:`~ocrl.ocp.cost.trajectory_cost` of the run when a cost was given.
     timing : dict
         Per phase key ``*_ms`` found in the stats: ``{"median", "p95", "max"}`` in milliseconds.
     """
@@ -188,7 +187,7 @@ def simulate_closed_loop(
     ----------
     system : System
     controller : Controller
-        Follows :class:`ocp.controller.Controller`.
+        Follows :class:`ocrl.ocp.controller.Controller`.
     x0 : array_like, shape (nx,)
         Initial plant state.
     duration : float

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .solution import OCPSolution
-from .transcription import MultipleShooting
+from ocrl.ocp.solution import OCPSolution
+from ocrl.ocp.transcription import MultipleShooting
 
 __all__ = ["rest_guess", "interpolation_guess", "structured_guesses", "solve_multistart"]
 
@@ -37,7 +37,7 @@ def rest_guess(ms: MultipleShooting, x0=None) -> tuple[np.ndarray, np.ndarray]:
 def interpolation_guess(ms: MultipleShooting, fraction: float, x0=None, x_goal=None) -> tuple[np.ndarray, np.ndarray]:
     """Straight line from ``x0`` to ``x_goal`` (default: the cost's ``x_ref``) over ``fraction`` of the horizon.
 
-    Requires the state to be ``[q, v]`` with ``v = dq/dt`` (as every :class:`models.System`); the
+    Requires the state to be ``[q, v]`` with ``v = dq/dt`` (as every :class:`ocrl.models.System`); the
     rates of the guess are the finite differences of the interpolated positions.
     """
     if not 0 < fraction <= 1:

@@ -33,15 +33,15 @@ def leo_stick_points(system, q) -> dict[str, np.ndarray]:
 
 
 def plot_squat(result, path: str | Path, system=None, title: str = "", reference=None) -> Path:
-    """Root height, setpoints and voltages of a :class:`~ocp.squat.SquatResult` (``reference``: a
+    """Root height, setpoints and voltages of a :class:`~ocrl.ocp.squat.SquatResult` (``reference``: a
     second result drawn dashed, e.g. NMPC on the ideal plant)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plotting import save_figure
-    from .squat import squat_functions, squat_system
+    from ocrl.ocp.plotting import save_figure
+    from ocrl.ocp.squat import squat_functions, squat_system
 
     system = system or squat_system()
     height = squat_functions(system)["height"]
@@ -74,7 +74,7 @@ def animate_squat(result, path: str | Path, system=None, fps: int = 15, title: s
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from .squat import squat_system
+    from ocrl.ocp.squat import squat_system
 
     system = system or squat_system()
     dt = float(result.t[1] - result.t[0]) if len(result.t) > 1 else 1 / 30

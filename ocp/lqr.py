@@ -17,9 +17,8 @@ import control
 import numpy as np
 import scipy.linalg
 
-from models.system import System
-
-from .controller import LinearFeedback
+from ocrl.models.system import System
+from ocrl.ocp.controller import LinearFeedback
 
 __all__ = ["linearize", "discretize", "dlqr", "LQRController"]
 
@@ -149,7 +148,7 @@ class LQRController(LinearFeedback):
     """Discrete LQR of ``system.ode`` linearized at ``(x_eq, u_eq)`` and held with zero order.
 
     ``u = clip(u_eq - K (x - x_eq), system.u_min, system.u_max)`` with ``K`` from ``control.dlqr`` on
-    :func:`discretize` ``(A, B, dt)``. Follows the :class:`~ocp.controller.Controller` protocol.
+    :func:`discretize` ``(A, B, dt)``. Follows the :class:`~ocrl.ocp.controller.Controller` protocol.
 
     Parameters
     ----------

@@ -6,10 +6,10 @@ import time
 
 import numpy as np
 
-from .controller import ControllerBase
-from .guesses import solve_multistart
-from .ipopt import IpoptSolver
-from .problem import OCP
+from ocrl.ocp.controller import ControllerBase
+from ocrl.ocp.guesses import solve_multistart
+from ocrl.ocp.ipopt import IpoptSolver
+from ocrl.ocp.problem import OCP
 
 __all__ = ["IdealNMPC"]
 

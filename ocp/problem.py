@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from .cost import QuadraticCost
+from ocrl.ocp.cost import QuadraticCost
 
 __all__ = ["OCP"]
 
@@ -164,7 +164,7 @@ class OCP:
     # ---------------------------------------------------------------- helpers
     @classmethod
     def from_system(cls, system, horizon: float, dt: float, x0, **kwargs) -> OCP:
-        """An OCP on a :class:`models.System` (its ode, bounds, names and nominal parameters)."""
+        """An OCP on a :class:`ocrl.models.System` (its ode, bounds, names and nominal parameters)."""
         kwargs.setdefault("p", system.p0)
         for name in ("x_min", "x_max", "u_min", "u_max"):
             kwargs.setdefault(name, getattr(system, name))

@@ -29,11 +29,11 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from .codegen import codegen_enabled, compile_functions
-from .controller import ControllerBase
-from .problem import OCP
-from .qp import DenseProxQP, make_qp
-from .transcription import MultipleShooting
+from ocrl.ocp.codegen import codegen_enabled, compile_functions
+from ocrl.ocp.controller import ControllerBase
+from ocrl.ocp.problem import OCP
+from ocrl.ocp.qp import DenseProxQP, make_qp
+from ocrl.ocp.transcription import MultipleShooting
 
 __all__ = ["RealTimeIteration", "RTI_QP_BACKENDS"]
 
@@ -109,7 +109,7 @@ class RealTimeIteration(ControllerBase):
         Compile the linearisation function (cached on disk).
     init_solver : object, optional
         Solver used by :meth:`reset` to initialise the trajectory (default: IPOPT with the
-        structured multistart of :mod:`ocp.guesses`).
+        structured multistart of :mod:`ocrl.ocp.guesses`).
     init_multistart : bool
         Initialise with the structured multistart (default) or with one solve of
         ``init_solver`` from its default guess (rest at ``x0``).
@@ -125,7 +125,7 @@ class RealTimeIteration(ControllerBase):
     1..N-1, and node 0 when they depend on the control) and softened with the state bounds in
     the slack QP; with them, ``"auto"`` falls back to the slack QP instead of HPIPM (the sparse
     backends refuse them). A least-squares OCP (``stage_residual``) gets the Gauss-Newton
-    Hessian ``2 J^T J``; a :class:`~ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
+    Hessian ``2 J^T J``; a :class:`~ocrl.ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
 
     Notes
     -----
@@ -256,8 +256,8 @@ class RealTimeIteration(ControllerBase):
         self.init_time_s = time.perf_counter() - t0
 
     def _reinit(self, x0) -> None:
-        from .guesses import solve_multistart
-        from .ipopt import IpoptSolver
+        from ocrl.ocp.guesses import solve_multistart
+        from ocrl.ocp.ipopt import IpoptSolver
 
         if self._init_solver is None:
             self._init_solver = IpoptSolver(self.ocp)

@@ -1,9 +1,9 @@
 """SQP with a Gauss-Newton Hessian; the QPs go to OSQP or ProxSuite.
 
-For least-squares costs (every :class:`~ocp.cost.QuadraticCost`) the Hessian of the objective
+For least-squares costs (every :class:`~ocrl.ocp.cost.QuadraticCost`) the Hessian of the objective
 is the Gauss-Newton Hessian and constant; the curvature of the dynamics is neglected. The
 step is globalised with an l1 merit function and Armijo backtracking. The same evaluation
-and QP-assembly code serves the real-time iteration of :mod:`ocp.rti`.
+and QP-assembly code serves the real-time iteration of :mod:`ocrl.ocp.rti`.
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from .codegen import codegen_enabled, compile_functions
-from .problem import OCP
-from .qp import QPBackend, make_qp
-from .solution import OCPSolution
-from .transcription import MultipleShooting
+from ocrl.ocp.codegen import codegen_enabled, compile_functions
+from ocrl.ocp.problem import OCP
+from ocrl.ocp.qp import QPBackend, make_qp
+from ocrl.ocp.solution import OCPSolution
+from ocrl.ocp.transcription import MultipleShooting
 
 __all__ = ["SQPSolver", "GaussNewtonFunctions"]
 
@@ -73,7 +73,7 @@ class SQPSolver:
         Convergence: step ``||d||_inf`` and constraint violation below ``tol``.
     max_iter : int
     codegen : bool or "auto"
-        Compile the evaluation functions (cached; see :mod:`ocp.codegen`).
+        Compile the evaluation functions (cached; see :mod:`ocrl.ocp.codegen`).
     qp_options : dict, optional
         Passed to the QP backend.
     """

@@ -27,13 +27,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-import models
-from models.plant import PlantOptions
-from models.system import System
-
-from .controller import REQUIRED_STATS, check_controller
-from .problem import OCP
-from .tasks import LEO_SQUAT, LeoSquatTask
+from ocrl import models
+from ocrl.models.plant import PlantOptions
+from ocrl.models.system import System
+from ocrl.ocp.controller import REQUIRED_STATS, check_controller
+from ocrl.ocp.problem import OCP
+from ocrl.ocp.tasks import LEO_SQUAT, LeoSquatTask
 
 __all__ = [
     "SQUAT_PLANTS",
@@ -55,7 +54,7 @@ __all__ = [
 
 #: Table 4.1 of the thesis (simulation; L x 10, RMSE x 1e4), for the comparison in reports. The
 #: thesis's L has its own scale (its NMPC and reward weights are 1000x the printed ones, see
-#: :class:`~ocp.tasks.LeoSquatTask`); ratios between its rows are what compares.
+#: :class:`~ocrl.ocp.tasks.LeoSquatTask`); ratios between its rows are what compares.
 THESIS_TABLE_4_1: dict[str, dict[str, float]] = {
     "nmpc_ideal": {"L_up_x10": 5.2, "L_low_x10": 4.0, "squats": 3.0, "rmse_x1e4": 0.0},
     "cal_g0.97_ideal": {"L_up_x10": 5.4, "L_low_x10": 4.4, "squats": 3.0, "rmse_x1e4": 6.4},
@@ -84,7 +83,7 @@ SQUAT_PLANTS: dict[str, PlantOptions] = {
 
 def squat_system(**params) -> System:
     """The squatting Leo of Ch. 4.5 with the shoulder held by its PD controller (the thesis's
-    NMPC controls ankle, knee and hip; ``params`` override :class:`models.LeoSquatParams`).
+    NMPC controls ankle, knee and hip; ``params`` override :class:`ocrl.models.LeoSquatParams`).
 
     Without ``params`` one shared instance is returned, so that environments, controllers and
     assessments reuse its symbolic functions (cached in ``extras``) instead of rebuilding them.
@@ -184,7 +183,7 @@ def _upper_hip_angle() -> float:
 
 
 def squat_plant(plant: str | PlantOptions) -> PlantOptions:
-    """:class:`~models.plant.PlantOptions` of a named plant (:data:`SQUAT_PLANTS`, with
+    """:class:`~ocrl.models.plant.PlantOptions` of a named plant (:data:`SQUAT_PLANTS`, with
     ``+``-joined :data:`SQUAT_VARIANTS`, e.g. ``"coulomb+springs+delay"``) or the options given.
     ``"thermal"`` is not in the options (see :func:`squat_heating`)."""
     if isinstance(plant, PlantOptions):
@@ -211,7 +210,7 @@ def squat_functions(system: System, task: LeoSquatTask = LEO_SQUAT) -> dict[str,
     ``height(q)`` root point height, ``com_x(q)`` horizontal centre of mass, ``pose(q)`` torso
     pitch (ankle + knee + hip), ``support(q)`` = (x_toe - x_c, x_c - x_heel) (>= 0: statically
     stable), ``residual(x, u, h_bar)`` and ``L = |residual|^2`` the stage cost of Ch. 4.5.2
-    (``x`` the 8 plant states; see :class:`~ocp.tasks.LeoSquatTask` for the weights).
+    (``x`` the 8 plant states; see :class:`~ocrl.ocp.tasks.LeoSquatTask` for the weights).
     """
     key = ("squat_functions", task)
     if key in system.extras:
@@ -307,16 +306,16 @@ def squat_nmpc(
     """The squat's NMPC on the idealized model.
 
     ``"rti"`` (default; the thesis's controller, as MUSCOD's real-time iterations): one
-    Gauss-Newton QP per sample (:class:`~ocp.rti.RealTimeIteration`, path constraints
+    Gauss-Newton QP per sample (:class:`~ocrl.ocp.rti.RealTimeIteration`, path constraints
     linearised), initialised by one IPOPT solve; ``"inmpc"``: IPOPT to convergence at every
-    sample (:class:`~ocp.nmpc.IdealNMPC`; about 10 iterations, ~50x slower). ``kwargs`` go to the
+    sample (:class:`~ocrl.ocp.nmpc.IdealNMPC`; about 10 iterations, ~50x slower). ``kwargs`` go to the
     controller.
     """
-    from .ipopt import IpoptSolver
+    from ocrl.ocp.ipopt import IpoptSolver
 
     ocp = squat_ocp(task, system)
     if kind == "rti":
-        from .rti import RealTimeIteration
+        from ocrl.ocp.rti import RealTimeIteration
 
         init = IpoptSolver(ocp, tol=1e-6, codegen=False)
         # OSQP on the condensed QP: with exploring compensations (random +-2 V on top of the
@@ -325,7 +324,7 @@ def squat_nmpc(
         kwargs.setdefault("qp", "osqp")
         return RealTimeIteration(ocp, codegen=codegen, init_solver=init, init_multistart=False, **kwargs)
     if kind == "inmpc":
-        from .nmpc import IdealNMPC
+        from ocrl.ocp.nmpc import IdealNMPC
 
         return IdealNMPC(ocp, solver=IpoptSolver(ocp, tol=1e-6, codegen=codegen), multistart_on_reset=False, **kwargs)
     raise ValueError(f"unknown squat controller {kind!r}; choose 'rti' or 'inmpc'")
@@ -474,7 +473,7 @@ def _phase_costs(L: np.ndarray, h_bar: np.ndarray, switches: list[int], level: f
 
 class SquatEpisode:
     """The squat episode's bookkeeping, one plant step at a time (shared by :func:`run_squat` and
-    the RL environments of :mod:`learning.compensators`).
+    the RL environments of :mod:`ocrl.learning.compensators`).
 
     ``reset`` puts the robot at rest at a setpoint aiming at the other; ``step(u)`` advances the
     plant by one sample, counts constraint violations, switches the setpoint when the root point

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-import models
-
-from .cost import trajectory_cost
-from .problem import OCP
-from .tasks import SWINGUP, SwingUpTask
+from ocrl import models
+from ocrl.ocp.cost import trajectory_cost
+from ocrl.ocp.problem import OCP
+from ocrl.ocp.tasks import SWINGUP, SwingUpTask
 
 __all__ = ["swingup_ocp", "hanging_cost", "make_solver", "solve_swingup"]
 
@@ -38,7 +37,7 @@ def swingup_ocp(
     if terminal == "lqr":
         import casadi as ca
 
-        from .lqr import LQRController
+        from ocrl.ocp.lqr import LQRController
 
         dt_ = task.dt if dt is None else dt
         P = ca.DM(LQRController(system, task.W * dt_, task.V * dt_, dt_, p=[mu]).P)
@@ -67,13 +66,13 @@ def hanging_cost(ocp: OCP) -> float:
 
 
 def make_solver(ocp: OCP, solver: str = "ipopt", qp: str = "osqp", **kwargs):
-    """An :class:`~ocp.ipopt.IpoptSolver` or :class:`~ocp.sqp.SQPSolver` for ``ocp``."""
+    """An :class:`~ocrl.ocp.ipopt.IpoptSolver` or :class:`~ocrl.ocp.sqp.SQPSolver` for ``ocp``."""
     if solver == "ipopt":
-        from .ipopt import IpoptSolver
+        from ocrl.ocp.ipopt import IpoptSolver
 
         return IpoptSolver(ocp, **kwargs)
     if solver == "sqp":
-        from .sqp import SQPSolver
+        from ocrl.ocp.sqp import SQPSolver
 
         return SQPSolver(ocp, qp=qp, **kwargs)
     raise ValueError(f"unknown solver {solver!r}; choose 'ipopt' or 'sqp'")
@@ -91,10 +90,10 @@ def solve_swingup(
 ):
     """Solve the swing-up from the default (structured-multistart) initialisation.
 
-    Returns the :class:`~ocp.solution.OCPSolution`; ``info`` also holds ``hanging_cost`` and
+    Returns the :class:`~ocrl.ocp.solution.OCPSolution`; ``info`` also holds ``hanging_cost`` and
     ``regret_hanging`` (hanging still minus the optimum; thesis: 11.73 at mu = 0).
     """
-    from .guesses import solve_multistart
+    from ocrl.ocp.guesses import solve_multistart
 
     ocp = swingup_ocp(mu, horizon, dt, integrator=integrator)
     s = make_solver(ocp, solver, qp, **solver_kwargs)
@@ -111,11 +110,11 @@ def nmpc_controller(kind: str, model_mu: float = 0.0, qp: str = "auto", horizon:
     """The thesis's NMPC controllers on the swing-up: ``"inmpc"`` (IPOPT to convergence every
     sample, horizon 5 s) or ``"rti"`` (real-time iteration, horizon 3 s = 60 intervals)."""
     if kind == "inmpc":
-        from .nmpc import IdealNMPC
+        from ocrl.ocp.nmpc import IdealNMPC
 
         return IdealNMPC(swingup_ocp(model_mu, horizon=horizon or SWINGUP.horizon))
     if kind == "rti":
-        from .rti import RealTimeIteration
+        from ocrl.ocp.rti import RealTimeIteration
 
         return RealTimeIteration(swingup_ocp(model_mu, horizon=horizon or 3.0), qp=qp)
     raise ValueError(f"unknown controller {kind!r}; choose 'inmpc' or 'rti'")
@@ -145,7 +144,7 @@ def run_nmpc_swingup(
     against OC re-solved with the true ``mu``, ``r2`` (per component, vs the OC trajectory, over
     the common horizon) and the OC cost.
     """
-    from .closed_loop import r_squared, simulate_closed_loop
+    from ocrl.ocp.closed_loop import r_squared, simulate_closed_loop
 
     if not np.isfinite(duration) or duration <= 0:
         raise ValueError(f"duration must be a positive number, got {duration!r}")
@@ -155,9 +154,9 @@ def run_nmpc_swingup(
     system = models.get_system("cart_pendulum")
     ctrl = nmpc_controller(controller, model_mu, qp, horizon)
     if estimator is not None:
-        from estimation.adaptive import AdaptiveController
-        from estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
-        from estimation.mhe import MovingHorizonEstimator
+        from ocrl.estimation.adaptive import AdaptiveController
+        from ocrl.estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
+        from ocrl.estimation.mhe import MovingHorizonEstimator
 
         std = max(noise, 1e-3)
         if estimator == "mhe":

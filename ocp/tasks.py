@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cost import QuadraticCost
+from ocrl.ocp.cost import QuadraticCost
 
 __all__ = ["SwingUpTask", "SWINGUP", "LeoSquatTask", "LEO_SQUAT"]
 

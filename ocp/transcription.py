@@ -1,4 +1,4 @@
-"""Direct multiple shooting (Bock & Plitt 1984) of an :class:`~ocp.problem.OCP`.
+"""Direct multiple shooting (Bock & Plitt 1984) of an :class:`~ocrl.ocp.problem.OCP`.
 
 Variables are interleaved, ``w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N]``, so the
 KKT matrices are banded. Controls are piecewise constant; the interval map ``F(x, u, p)``
@@ -12,9 +12,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from models.system import rk4_steps
-
-from .problem import OCP
+from ocrl.models.system import rk4_steps
+from ocrl.ocp.problem import OCP
 
 __all__ = ["MultipleShooting"]
 

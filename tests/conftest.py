@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-import models
+from ocrl import models
 
 
 @pytest.fixture(scope="session")

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-import models
-from benchmarks.cli import main
-from estimation.kalman import ExtendedKalmanEstimator
-from estimation.mhe import MovingHorizonEstimator
-from ocp.swingup import run_nmpc_swingup, solve_swingup
+from ocrl import models
+from ocrl.benchmarks.cli import main
+from ocrl.estimation.kalman import ExtendedKalmanEstimator
+from ocrl.estimation.mhe import MovingHorizonEstimator
+from ocrl.ocp.swingup import run_nmpc_swingup, solve_swingup
 
 
 def test_adaptive_rti_regret_is_small_where_the_frozen_one_is_large():

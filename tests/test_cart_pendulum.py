@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import models
-from models.cart_pendulum import CartPendulumParams, closed_form_ode
+from ocrl import models
+from ocrl.models.cart_pendulum import CartPendulumParams, closed_form_ode
 
 
 def test_issue_one_liner_prints_the_ode():
     out = subprocess.run(
-        [sys.executable, "-c", "import models; s = models.get_system('cart_pendulum', mu=0.1); print(s.ode)"],
+        [sys.executable, "-c", "from ocrl import models; s = models.get_system('cart_pendulum', mu=0.1); print(s.ode)"],
         capture_output=True,
         text=True,
         check=True,

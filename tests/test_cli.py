@@ -4,11 +4,13 @@ import json
 import subprocess
 import sys
 
-from benchmarks.cli import main
+from ocrl.benchmarks.cli import main
 
 
 def test_help_lists_subcommands():
-    out = subprocess.run([sys.executable, "-m", "benchmarks.cli", "--help"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "ocrl.benchmarks.cli", "--help"], capture_output=True, text=True, check=True
+    )
     for command in ("models", "ocp", "nmpc"):
         assert command in out.stdout
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from stable_baselines3.common.env_checker import check_env
 
-import learning  # noqa: F401  (registers the environments)
-from learning.compensators import CompensatedController, LeoSquatCompensationEnv, squat_observation
-from learning.exploration import AR1ActionNoise
-from ocp.squat import run_squat, squat_functions, squat_nmpc, squat_system
+import ocrl.learning  # noqa: F401  (registers the environments)
+from ocrl.learning.compensators import CompensatedController, LeoSquatCompensationEnv, squat_observation
+from ocrl.learning.exploration import AR1ActionNoise
+from ocrl.ocp.squat import run_squat, squat_functions, squat_nmpc, squat_system
 
 
 @pytest.fixture(scope="module")
@@ -105,8 +105,8 @@ def test_plain_rl_without_the_nmpc_falls_when_it_does_nothing():
 
 def test_safety_monitor_counts_what_the_environment_reports():
     """SafetyMonitor's falls and violations equal an independent count taken inside the env."""
-    from learning.callbacks import SafetyMonitor
-    from learning.sb3 import RLConfig, make_algorithm
+    from ocrl.learning.callbacks import SafetyMonitor
+    from ocrl.learning.sb3 import RLConfig, make_algorithm
 
     class Counting(gym.Wrapper):
         falls = violations = 0
@@ -131,7 +131,7 @@ def test_safety_monitor_counts_what_the_environment_reports():
 
 
 def test_evaluate_compensator_with_a_zero_policy_is_the_nominal_nmpc():
-    from learning.squat_rl import compensator_config, evaluate_compensator
+    from ocrl.learning.squat_rl import compensator_config, evaluate_compensator
 
     out = evaluate_compensator(model=lambda obs: np.zeros(3), mode="mpml", plant="coulomb", start="upper", duration=1.0)
     ref = run_squat(squat_nmpc(), "coulomb", start="upper", duration=1.0)
@@ -184,7 +184,7 @@ def test_safety_sweep_counts_falls_only_without_the_nmpc_and_resumes_from_saved_
     (no NMPC) falls; a second call loads the finished cells instead of retraining them."""
     import json
 
-    from learning.squat_safety import safety_sweep
+    from ocrl.learning.squat_safety import safety_sweep
 
     kw = dict(modes=["mpml", "rl"], sigmas=[0.1], steps=200, progress=False)
     first = safety_sweep(tmp_path, **kw)
@@ -206,7 +206,7 @@ def test_safety_sweep_counts_falls_only_without_the_nmpc_and_resumes_from_saved_
 def test_cli_squat_trains_a_compensator_once_and_reports_the_issue_keys(tmp_path, capsys):
     import json
 
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     argv = ["squat", "--controller", "mpml", "--train-steps", "200", "--duration", "1.0", "--start", "upper",
             "--json", "--run-dir", str(tmp_path / "run")]

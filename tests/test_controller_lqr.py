@@ -6,9 +6,9 @@ import pytest
 import scipy.linalg
 import scipy.signal
 
-from models.system import System
-from ocp.closed_loop import simulate_closed_loop
-from ocp.controller import (
+from ocrl.models.system import System
+from ocrl.ocp.closed_loop import simulate_closed_loop
+from ocrl.ocp.controller import (
     ConstantController,
     Controller,
     ControllerBase,
@@ -16,7 +16,7 @@ from ocp.controller import (
     check_controller,
     wrap_angles,
 )
-from ocp.lqr import LQRController, discretize, dlqr, linearize
+from ocrl.ocp.lqr import LQRController, discretize, dlqr, linearize
 
 Q_CART = np.diag([2.0, 1.0, 0.2, 0.5])
 R_CART = np.array([[5e-4]])

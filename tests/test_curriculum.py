@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from learning.curriculum.runner import CurriculumConfig, _rebuffer, parse_options, run_curriculum
-from learning.curriculum.study import TARGET_FRACTION, reach, summarize
-from learning.curriculum.tasks import make_task, reward_difference
-from learning.envs.leo_walk import LOWER_BODY
+from ocrl.learning.curriculum.runner import CurriculumConfig, _rebuffer, parse_options, run_curriculum
+from ocrl.learning.curriculum.study import TARGET_FRACTION, reach, summarize
+from ocrl.learning.curriculum.tasks import make_task, reward_difference
+from ocrl.learning.envs.leo_walk import LOWER_BODY
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_upper_body_task_locks_knees_and_ankles(leo_tasks):
 
 
 def test_lock_rejects_unknown_joint():
-    from models.leo_walk import LeoWalkParams
+    from ocrl.models.leo_walk import LeoWalkParams
 
     with pytest.raises(ValueError, match="unknown joints"):
         LeoWalkParams(locked=("elbow",))
@@ -203,7 +203,7 @@ def test_summary_target_time_and_falls_match_hand_computation():
 
 def test_given_target_replaces_the_63_percent_target(tmp_path, capsys):
     """Curriculum runs without direct runs beside them, against an earlier study's target."""
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     c0 = _fake_run("2task", 0, [0, 0, 0, 60, 70, 80, 100, 100, 100, 100], [50, 150, 650])
     c1 = _fake_run("2task", 1, [0, 10, 20, 30, 40, 40, 40, 40, 40, 40], [50])
@@ -229,8 +229,8 @@ def test_given_target_replaces_the_63_percent_target(tmp_path, capsys):
 
 def test_testing_windows_match_hand_counts(tmp_path, capsys):
     """Per-window falls and testing means of a hand-built 2-task run (switch at step 300)."""
-    from benchmarks.cli import main
-    from learning.curriculum.study import testing_windows
+    from ocrl.benchmarks.cli import main
+    from ocrl.learning.curriculum.study import testing_windows
 
     # tests: [step, task, return, length, fell, 3 indicators, distance]
     tests = [[100, 0, -10.0, 20, 1, 0, 0, 0, 0.0], [250, 0, -30.0, 40, 0, 0, 0, 0, 0.5],
@@ -265,7 +265,7 @@ def test_testing_windows_match_hand_counts(tmp_path, capsys):
 
 
 def test_direct_return_is_the_best_window_not_the_collapsed_end():
-    from learning.curriculum.study import final_return, peak_return
+    from ocrl.learning.curriculum.study import final_return, peak_return
 
     # learns, then collapses: the final 10 % say -50, the best 20 % window (two tests) 100
     r = _fake_run("direct", 0, [0, 50, 100, 100, 100, 100, -50, -50, -50, -50], [10])
@@ -320,8 +320,8 @@ def test_falls_per_phase_and_success_match_hand_counts():
 
 
 def test_status_summary_over_finished_cells_and_mixed_folders(tmp_path, capsys):
-    from benchmarks.cli import main
-    from learning.curriculum.study import finished_summary
+    from ocrl.benchmarks.cli import main
+    from ocrl.learning.curriculum.study import finished_summary
 
     cells = tmp_path / "cells"
     cells.mkdir()
@@ -347,7 +347,7 @@ def test_status_summary_over_finished_cells_and_mixed_folders(tmp_path, capsys):
 
 
 def test_study_writes_results_and_resumes(tmp_path):
-    from learning.curriculum.study import curriculum_study
+    from ocrl.learning.curriculum.study import curriculum_study
 
     base = CurriculumConfig(system="leo", total_steps=300, tim_steps=(100,), test_every=3, hyper=_SMALL)
     variants = [("direct", "", "tim"), ("2task", "pv,rb", "tim")]
@@ -368,7 +368,7 @@ def test_study_writes_results_and_resumes(tmp_path):
 
 
 def test_cli_rejects_bad_curriculum_arguments(tmp_path):
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     assert main(["curriculum", "--system", "hopper", "--curriculum", "3task", "--out", str(tmp_path)]) == 2
     assert main(["curriculum", "--options", "pv,zz", "--seeds", "1", "--out", str(tmp_path)]) == 2
@@ -392,8 +392,8 @@ def test_mujoco_two_task_run_with_reevaluated_buffer(system):
 def test_switch_dataset_search_trains_a_usable_rnn_switch(tmp_path):
     """CE over TIM durations with real (tiny) runs, resumable; the GRU trained on its dataset
     drives an RNN-switched run."""
-    from learning.curriculum.cem import CEConfig
-    from learning.curriculum.dataset import switch_dataset, train_switch_model
+    from ocrl.learning.curriculum.cem import CEConfig
+    from ocrl.learning.curriculum.dataset import switch_dataset, train_switch_model
 
     base = CurriculumConfig(system="leo", curriculum="2task", total_steps=240, test_every=2, hyper=_SMALL)
     ce = CEConfig(iterations=1, n_runs=3, elite=0.5, quantum=60, seed=0)
@@ -419,7 +419,7 @@ def test_switch_dataset_search_trains_a_usable_rnn_switch(tmp_path):
 
 
 def test_cli_curriculum_rnn_rejects_bad_durations(tmp_path):
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     args = ["curriculum-rnn", "--target", "0", "--steps", "1000", "--out", str(tmp_path)]
     assert main(args + ["--max-steps", "500"]) == 2  # 3task needs two durations
@@ -429,7 +429,7 @@ def test_cli_curriculum_rnn_rejects_bad_durations(tmp_path):
 def test_policy_transfer_without_buffer_waits_for_new_samples(monkeypatch):
     """PV alone: the new task's buffer starts empty and no update happens before learning_starts
     new samples; PV with RB keeps updating at once."""
-    import learning.curriculum.runner as runner
+    import ocrl.learning.curriculum.runner as runner
 
     seen = {}
     real = runner._callback
@@ -450,7 +450,7 @@ def test_policy_transfer_without_buffer_waits_for_new_samples(monkeypatch):
 
 
 def test_cli_curriculum_prints_both_tables(tmp_path, capsys):
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     args = ["curriculum", "--steps", "150", "--tim-steps", "60", "--seeds", "1", "--out", str(tmp_path)]
     assert main(args) == 0
@@ -467,7 +467,7 @@ def test_cli_curriculum_prints_both_tables(tmp_path, capsys):
 
 
 def test_thesis_ddpg_critic_rate_and_l2_reach_only_the_critic(leo_tasks):
-    from learning.curriculum.runner import _new_model
+    from ocrl.learning.curriculum.runner import _new_model
 
     cfg = CurriculumConfig(system="leo", curriculum="direct", hyper={**_SMALL, "learning_starts": 20})
     model = _new_model(cfg, leo_tasks["walk"], 1000, seed=0)
@@ -483,7 +483,7 @@ def test_fused_and_single_tensor_adam_make_the_same_updates():
     updates moved the networks; the run records which one it used."""
     import torch
 
-    from learning.curriculum.runner import _adam_of, _new_model
+    from ocrl.learning.curriculum.runner import _adam_of, _new_model
 
     cfg = CurriculumConfig(system="leo", curriculum="direct", hyper={**_SMALL, "learning_starts": 20})
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from learning.curriculum.mujoco_tasks import (
+from ocrl.learning.curriculum.mujoco_tasks import (
     MUJOCO_SYSTEMS,
     Ch6LocomotionWrapper,
     make_mujoco_task,

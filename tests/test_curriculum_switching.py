@@ -6,20 +6,20 @@ import numpy as np
 import pytest
 import torch
 
-from learning.curriculum.cem import (
+from ocrl.learning.curriculum.cem import (
     CEConfig,
     bit_layout,
     cross_entropy_durations,
     decode_durations,
     encode_durations,
 )
-from learning.curriculum.indicators import (
+from ocrl.learning.curriculum.indicators import (
     INDICATOR_NAMES,
     critic_norm_indicator,
     indicator_vector,
     td_error_indicator,
 )
-from learning.curriculum.switching import (
+from ocrl.learning.curriculum.switching import (
     BalanceSwitch,
     RNNSwitch,
     TaskSwitchGRU,

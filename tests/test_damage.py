@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from gymnasium.spaces import Box
 
-from learning.damage import DamageCallback, DamageMonitor, GearboxFatigue, SNCurve, reversal_amplitudes
+from ocrl.learning.damage import DamageCallback, DamageMonitor, GearboxFatigue, SNCurve, reversal_amplitudes
 
 # Default curve: N(a) = 1000 * (1 / a) ** 10, so N(1) = 1000, N(2) = 1000 / 1024, N(3) = 1000 / 59049.
 P2, P3 = 2.0**10, 3.0**10  # 1024, 59049

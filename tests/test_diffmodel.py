@@ -5,8 +5,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import learning  # noqa: F401 - registers the environments
-from learning.diffmodel import DifferenceModel, DiffModelConfig, run_seed
+import ocrl.learning  # noqa: F401 - registers the environments
+from ocrl.learning.diffmodel import DifferenceModel, DiffModelConfig, run_seed
 
 
 def test_difference_model_learns_a_known_difference():
@@ -81,8 +81,8 @@ def test_pretraining_restarts_until_the_idealised_return_is_reached():
 def test_thesis_ddpg_preset_and_collection_noise_memory():
     """The thesis preset configures DDPG with its own critic rate, OU (AR1) noise of rho 0.85 for
     warm start and a wider one for cold start; the collection noise has the recursion's memory."""
-    from learning.diffmodel import THESIS_DDPG, _collect, _make, _rl_config
-    from learning.sb3 import make_algorithm
+    from ocrl.learning.diffmodel import THESIS_DDPG, _collect, _make, _rl_config
+    from ocrl.learning.sb3 import make_algorithm
 
     cfg = DiffModelConfig(**THESIS_DDPG, pretrain_steps=10, budget=10)
     warm, cold = _rl_config(cfg, 0, 10), _rl_config(cfg, 0, 10, cold=True)

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from stable_baselines3.common.env_checker import check_env
 
-import learning  # noqa: F401  (registers the environments)
-import models
-from learning.envs import CartPendulumSwingUpEnv, InvertedPendulumEnv, swingup_observation, wrap_angle
-from ocp.tasks import SWINGUP
+import ocrl.learning  # noqa: F401  (registers the environments)
+from ocrl import models
+from ocrl.learning.envs import CartPendulumSwingUpEnv, InvertedPendulumEnv, swingup_observation, wrap_angle
+from ocrl.ocp.tasks import SWINGUP
 
 
 @pytest.mark.parametrize("env_id", ["ocrl/CartPendulumSwingUp-v0", "ocrl/InvertedPendulum-v0"])
@@ -137,7 +137,7 @@ def test_random_start_box_is_respected_and_checked():
 
 
 def test_observation_is_the_scaled_state_with_the_angle_as_sine_and_cosine():
-    from learning.envs.cart_pendulum import OBSERVATION_SCALE
+    from ocrl.learning.envs.cart_pendulum import OBSERVATION_SCALE
 
     x = np.array([1.2, 2.5, -3.0, 7.0])
     obs = swingup_observation(x)

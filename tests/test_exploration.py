@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 
-from learning.exploration import (
+from ocrl.learning.exploration import (
     STRATEGIES,
     TABLE_2_1,
     ActionGrid,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-import models
+from ocrl import models
 
 
 def closed_form(x, u, b, m=0.055, l=0.042, J=1.91e-4, K=0.0536, R=9.5, g=9.81):

@@ -4,8 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import models
-from models.leo_squat import URDF_PATH, LeoSquatParams, leo_squat_urdf
+from ocrl import models
+from ocrl.models.leo_squat import URDF_PATH, LeoSquatParams, leo_squat_urdf
 
 KT, KG, R = 6.33e-3, 212.6, 4.6  # App. A.1
 

@@ -5,9 +5,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import models
-from models.contact import CompliantContact
-from models.leo_walk import (
+from ocrl import models
+from ocrl.models.contact import CompliantContact
+from ocrl.models.leo_walk import (
     LEO_WALK_CONTACTS,
     WALK_URDF_PATH,
     LeoWalkParams,
@@ -187,7 +187,7 @@ def test_bad_input_is_named(sim):
 # ---------------------------------------------------------------------- the gymnasium environment
 @pytest.fixture(scope="module")
 def walk_env():
-    from learning.envs.leo_walk import LeoWalkEnv
+    from ocrl.learning.envs.leo_walk import LeoWalkEnv
 
     return LeoWalkEnv(state="symmetric", seed=0, simulator=LeoWalkSimulator(dt=0.03))
 
@@ -196,7 +196,7 @@ def test_env_passes_the_gymnasium_checker():
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
-    import learning  # noqa: F401 - registers the environments
+    import ocrl.learning  # noqa: F401 - registers the environments
 
     env = gym.make("ocrl/LeoWalk-v0", state="full").unwrapped
     check_env(env, skip_render_check=True)
@@ -225,7 +225,7 @@ def test_env_reward_is_the_sum_of_its_terms(walk_env):
 def test_ch2_reward_pays_the_swing_ankle_lead():
     """The authors' Ch. 2 reward: 300 per metre of swing-ankle lead gained (continuous over a leg
     swap), -1 per step, -3 per joule of the hips' and knees' work, -125 on a fall."""
-    from learning.envs.leo_walk import LeoWalkEnv
+    from ocrl.learning.envs.leo_walk import LeoWalkEnv
 
     env = LeoWalkEnv(state="symmetric", reward="ch2", seed=0, simulator=LeoWalkSimulator(dt=0.03))
     env.reset(seed=3)
@@ -267,7 +267,7 @@ def test_symmetric_observation_follows_the_stance_leg(walk_env):
 
 
 def test_env_rejects_bad_actions_and_options(walk_env):
-    from learning.envs.leo_walk import LeoWalkEnv
+    from ocrl.learning.envs.leo_walk import LeoWalkEnv
 
     walk_env.reset(seed=0)
     with pytest.raises(ValueError, match="shape"):

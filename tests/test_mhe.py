@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-import models
-from estimation.mhe import MovingHorizonEstimator
-from ocp.qp import QPResult
-from ocp.swingup import solve_swingup
+from ocrl import models
+from ocrl.estimation.mhe import MovingHorizonEstimator
+from ocrl.ocp.qp import QPResult
+from ocrl.ocp.swingup import solve_swingup
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,14 @@ import json
 import numpy as np
 import pytest
 
-import models
-from benchmarks.cli import main
-from ocp.closed_loop import simulate_closed_loop
-from ocp.controller import Controller
-from ocp.nmpc import IdealNMPC
-from ocp.rti import RealTimeIteration
-from ocp.swingup import run_nmpc_swingup, swingup_ocp
-from ocp.tasks import SWINGUP
+from ocrl import models
+from ocrl.benchmarks.cli import main
+from ocrl.ocp.closed_loop import simulate_closed_loop
+from ocrl.ocp.controller import Controller
+from ocrl.ocp.nmpc import IdealNMPC
+from ocrl.ocp.rti import RealTimeIteration
+from ocrl.ocp.swingup import run_nmpc_swingup, swingup_ocp
+from ocrl.ocp.tasks import SWINGUP
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +135,7 @@ def test_lqr_terminal_cost_is_the_riccati_cost_to_go():
     import casadi as ca
     import control
 
-    from ocp.lqr import discretize, linearize
+    from ocrl.ocp.lqr import discretize, linearize
 
     ocp = swingup_ocp(0.0, horizon=1.0, terminal="lqr")
     cart = models.get_system("cart_pendulum")
@@ -151,7 +151,7 @@ def test_lqr_terminal_cost_is_the_riccati_cost_to_go():
 def test_dense_osqp_reports_data_it_refuses_as_a_failed_solve_instead_of_raising():
     """OSQP raises on a non-convex Hessian (the RTI's condensed GN Hessian can look so when badly
     conditioned): the RTI's backend returns a failed, NaN solve so the shifted-plan fallback runs."""
-    from ocp.rti import _DenseOSQP
+    from ocrl.ocp.rti import _DenseOSQP
 
     qp = _DenseOSQP(2, 2)
     z, y, ok, status, _ = qp.solve(np.diag([1.0, -1.0]), np.zeros(2), np.eye(2), -np.ones(2), np.ones(2))

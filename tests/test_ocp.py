@@ -7,15 +7,15 @@ import control
 import numpy as np
 import pytest
 
-import models
-from benchmarks.cli import main
-from ocp.cost import QuadraticCost, trajectory_cost
-from ocp.guesses import interpolation_guess, structured_guesses
-from ocp.ipopt import IpoptSolver
-from ocp.problem import OCP
-from ocp.sqp import SQPSolver
-from ocp.swingup import hanging_cost, solve_swingup, swingup_ocp
-from ocp.transcription import MultipleShooting
+from ocrl import models
+from ocrl.benchmarks.cli import main
+from ocrl.ocp.cost import QuadraticCost, trajectory_cost
+from ocrl.ocp.guesses import interpolation_guess, structured_guesses
+from ocrl.ocp.ipopt import IpoptSolver
+from ocrl.ocp.problem import OCP
+from ocrl.ocp.sqp import SQPSolver
+from ocrl.ocp.swingup import hanging_cost, solve_swingup, swingup_ocp
+from ocrl.ocp.transcription import MultipleShooting
 
 
 # ---------------------------------------------------------------------------- LQ vs python-control

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-import models
-from models import PlantOptions
+from ocrl import models
+from ocrl.models import PlantOptions
 
 
 def test_viscous_plant_option_equals_the_parametric_friction(cart):

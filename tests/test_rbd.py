@@ -5,9 +5,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import models
-from models.check import model_twin_errors, twin_errors
-from models.robots import list_example_robots, load_example_robot
+from ocrl import models
+from ocrl.models.check import model_twin_errors, twin_errors
+from ocrl.models.robots import list_example_robots, load_example_robot
 
 TOL = 1e-9
 
@@ -68,7 +68,7 @@ def test_unknown_example_robot_is_named():
 def test_twin_includes_armature_like_pinocchio():
     """Rotor inertia (``model.armature``, used by the walking Leo's locked joints) enters the
     twin's RNEA, CRBA and ABA as in Pinocchio's."""
-    from models.leo_walk import build_leo_walk
+    from ocrl.models.leo_walk import build_leo_walk
 
     s = build_leo_walk(locked=("knee_left", "ankle_right"))
     assert sorted(np.flatnonzero(s.pin_model.armature)) == [4, 8]

@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from benchmarks.cli import main
-from benchmarks.regret import methods as M
-from benchmarks.regret import runner as R
-from benchmarks.regret.profiles import PROFILES, Profile, parse_mu_range
-from benchmarks.regret.store import CellStore, ConfigMismatch
-from benchmarks.regret.study import prepare_study, run_study
-from benchmarks.regret.summary import (
+from ocrl.benchmarks.cli import main
+from ocrl.benchmarks.regret import methods as M
+from ocrl.benchmarks.regret import runner as R
+from ocrl.benchmarks.regret.profiles import PROFILES, Profile, parse_mu_range
+from ocrl.benchmarks.regret.store import CellStore, ConfigMismatch
+from ocrl.benchmarks.regret.study import prepare_study, run_study
+from ocrl.benchmarks.regret.summary import (
     below_up_to,
     energy_consumed,
     energy_difference_pct,
@@ -168,7 +168,7 @@ def test_r2_at_zero_mean_trajectory_and_mean_r2():
         x, u = trajs[(m, s)]
         return {"x": x, "u": u, "dt": 0.05}
 
-    from ocp.closed_loop import r_squared
+    from ocrl.ocp.closed_loop import r_squared
 
     r2 = r2_at_zero(rows, ["OC", "iNMPC", "RL"], load)
     assert r2["iNMPC"]["r2"] == dict.fromkeys(M.R2_KEYS, 1.0)
@@ -387,7 +387,7 @@ def test_cli_end_to_end_writes_the_contract(reference_run):
 def test_resume_after_kill_matches_uninterrupted_run(reference_run, tmp_path):
     _, ref = reference_run
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "benchmarks.cli", "regret", *SUBSET, "--out", str(out), "--workers", "2"]
+    cmd = [sys.executable, "-m", "ocrl.benchmarks.cli", "regret", *SUBSET, "--out", str(out), "--workers", "2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.time() + 120
@@ -422,7 +422,7 @@ def test_dask_cluster_gives_the_local_results(reference_run, tmp_path):
 def test_swing_up_rate_counts_runs_ending_upright():
     """Upright is the angle wrapped near 0 (a full turn counts too); hanging and violating-free
     runs that end down do not count; a method without cells gives None."""
-    from benchmarks.regret.summary import swing_up_rate
+    from ocrl.benchmarks.regret.summary import swing_up_rate
 
     trajs = {
         ("RL", 0.0, 0): [[0, np.pi, 0, 0], [0.1, 0.05, 0, 0]],  # swung up
@@ -440,7 +440,7 @@ def test_swing_up_rate_counts_runs_ending_upright():
 
 
 def test_mean_ci95_skips_missing_values():
-    from benchmarks.regret.summary import mean_ci, mean_ci95
+    from ocrl.benchmarks.regret.summary import mean_ci, mean_ci95
 
     c = mean_ci95([1.0, None, 2.0, 4.0])
     ref = mean_ci([1.0, 2.0, 4.0])
@@ -452,7 +452,7 @@ def test_mean_ci95_skips_missing_values():
 
 _ORPHAN_SCRIPT = """
 import os, signal, time
-from benchmarks.regret.runner import LocalBackend
+from ocrl.benchmarks.regret.runner import LocalBackend
 
 b = LocalBackend(1)
 pid = b._pool.submit(os.getpid).result()

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from learning.envs import CartPendulumSwingUpEnv, swingup_observation
-from learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, make_algorithm, train
-from learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup, swingup_config
+from ocrl.learning.envs import CartPendulumSwingUpEnv, swingup_observation
+from ocrl.learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, make_algorithm, train
+from ocrl.learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup, swingup_config
 
 TINY = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000, "policy_kwargs": {"net_arch": [16, 16]}}
 
@@ -32,7 +32,7 @@ def test_config_names_bad_input():
 
 
 def test_reward_scale_reaches_the_learner_but_not_the_monitor():
-    from learning.sb3 import make_env
+    from ocrl.learning.sb3 import make_env
 
     returns, rewards = {}, {}
     for scale in (1.0, 0.01):
@@ -54,7 +54,7 @@ def test_reward_scale_reaches_the_learner_but_not_the_monitor():
 def test_start_curriculum_widens_the_start_box_on_schedule():
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from learning.callbacks import StartCurriculum
+    from ocrl.learning.callbacks import StartCurriculum
 
     cur = StartCurriculum(100, [0.0, 0.0, 0.0, 0.0], [1.0, 2.0, 1.0, 4.0])
     np.testing.assert_allclose(cur.box(50), [0.5, 1.0, 0.5, 2.0])
@@ -148,7 +148,7 @@ class _ControllerAsModel:
         self.t = 0.0
 
     def predict(self, obs, deterministic=True):
-        from learning.envs.cart_pendulum import OBSERVATION_SCALE
+        from ocrl.learning.envs.cart_pendulum import OBSERVATION_SCALE
 
         obs = np.asarray(obs, float) * OBSERVATION_SCALE
         phi = np.arctan2(obs[1], obs[2])
@@ -162,7 +162,7 @@ class _ControllerAsModel:
 
 @pytest.fixture(scope="module")
 def rti():
-    from ocp.swingup import nmpc_controller
+    from ocrl.ocp.swingup import nmpc_controller
 
     return nmpc_controller("rti")
 
@@ -170,7 +170,7 @@ def rti():
 def test_rollout_and_assessment_agree_with_the_closed_loop_simulator(rti):
     """The env-based assessment of a controller gives the same trajectory and regret as the
     toolbox's closed-loop simulator (two code paths: gymnasium env vs simulate_closed_loop)."""
-    from ocp.swingup import run_nmpc_swingup
+    from ocrl.ocp.swingup import run_nmpc_swingup
 
     ref = run_nmpc_swingup("rti", mu=0.0)
     ctrl = _ControllerAsModel(rti)
@@ -207,7 +207,7 @@ def test_mirrored_swingup_is_aligned_and_costs_the_same(rti):
 
 def test_cli_train_adapt_eval(tmp_path, capsys):
     """ocrl rl train | adapt | eval end to end on a tiny budget; eval's JSON has the issue's keys."""
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     hyper = json.dumps(TINY)
     base, adapted = tmp_path / "base", tmp_path / "adapt"
@@ -250,9 +250,9 @@ def test_policy_network_imitating_lqr_balances_through_the_env_interfaces():
     to LQR actions (supervised, no RL) balances the cart-pendulum in the environment."""
     import torch
 
-    import models
-    from ocp.lqr import LQRController
-    from ocp.tasks import SwingUpTask
+    from ocrl import models
+    from ocrl.ocp.lqr import LQRController
+    from ocrl.ocp.tasks import SwingUpTask
 
     torch.manual_seed(0)
     cart = models.get_system("cart_pendulum")
@@ -294,7 +294,7 @@ def test_keep_best_policy_restores_the_best_assessed_policy():
     return again when re-assessed (the restore is exact)."""
     import gymnasium as gym
 
-    from learning.callbacks import KeepBestPolicy
+    from ocrl.learning.callbacks import KeepBestPolicy
 
     cfg = _tiny(steps=600)
     model = make_algorithm(cfg)
@@ -344,8 +344,8 @@ def test_keep_best_cost_objective_is_the_task_cost_and_fails_violations():
     gamma^k L(x_{k+1}, u_k) plus gamma^K P(x_K) - P(x_0). A run off the track scores -inf."""
     import gymnasium as gym
 
-    from learning.callbacks import KeepBestPolicy
-    from learning.envs import wrap_angle
+    from ocrl.learning.callbacks import KeepBestPolicy
+    from ocrl.learning.envs import wrap_angle
 
     g, dt = 0.99, 0.05
     W, V = np.diag([2.0, 1.0, 0.2, 0.5]), 0.0005
@@ -400,7 +400,7 @@ def test_keep_best_cost_objective_is_the_task_cost_and_fails_violations():
 
 
 def test_learning_rate_schedule_goes_linearly_and_reaches_the_model():
-    from learning.sb3 import learning_rate_schedule
+    from ocrl.learning.sb3 import learning_rate_schedule
 
     rate = learning_rate_schedule({"linear": [1e-3, 1e-4], "until": 0.5})
     assert rate(1.0) == pytest.approx(1e-3) and rate(0.75) == pytest.approx(5.5e-4)
@@ -455,7 +455,7 @@ def test_mirror_buffer_stores_each_transition_and_its_mirror_image(tmp_path):
     assert type(load(tmp_path / "run", with_buffer=True).replay_buffer).__name__ == "MirroredReplayBuffer"
     with pytest.raises(ValueError, match="off-policy"):
         make_algorithm(_tiny("ppo", extra_hyper={"mirror_buffer": True}))
-    from learning.buffers import MirroredReplayBuffer
+    from ocrl.learning.buffers import MirroredReplayBuffer
 
     with pytest.raises(ValueError, match=r"\+1 or -1"):
         MirroredReplayBuffer(10, model.observation_space, model.action_space, obs_sign=[2, 1, 1, 1, 1], action_sign=[1])
@@ -466,7 +466,7 @@ def test_policy_warmup_acts_with_the_untrained_policy_instead_of_uniform_actions
     policy's own, not SB3's uniform samples; ``"uniform"`` keeps SB3's behaviour."""
     import gymnasium as gym
 
-    from learning.sb3 import make_env
+    from ocrl.learning.sb3 import make_env
 
     taken = {}
     for warmup in ("policy", "uniform"):

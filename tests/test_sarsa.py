@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from learning.exploration import ActionGrid, make_strategy
-from learning.sarsa import SarsaConfig, SarsaLambda, TileCoder
+from ocrl.learning.exploration import ActionGrid, make_strategy
+from ocrl.learning.sarsa import SarsaConfig, SarsaLambda, TileCoder
 
 
 def test_tilings_are_displaced_by_a_fraction_of_a_tile():

@@ -6,9 +6,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ocp.problem import OCP
-from ocp.squat import rest_pose, run_squat, squat_functions, squat_nmpc, squat_ocp, squat_system
-from ocp.tasks import LEO_SQUAT, LeoSquatTask
+from ocrl.ocp.problem import OCP
+from ocrl.ocp.squat import rest_pose, run_squat, squat_functions, squat_nmpc, squat_ocp, squat_system
+from ocrl.ocp.tasks import LEO_SQUAT, LeoSquatTask
 
 KT, KG, R = 6.33e-3, 212.6, 4.6  # App. A.1
 
@@ -73,7 +73,7 @@ def test_task_and_plant_input_is_checked(leo_pd):
         LeoSquatTask(setpoints=(0.35, 0.28))
     with pytest.raises(ValueError, match="dt"):
         LeoSquatTask(dt=0.0)
-    from ocp.controller import ConstantController
+    from ocrl.ocp.controller import ConstantController
 
     with pytest.raises(ValueError, match="unknown squat plant"):
         run_squat(ConstantController(np.zeros(3)), "icy", system=leo_pd)
@@ -89,8 +89,8 @@ def test_plant_variants_hip_springs_delay_and_names(leo_pd):
     """``+springs`` is App. B.2's K_hip = 3.5 N m/rad unloaded at the upper setpoint's hip angle:
     from the upper rest pose the robot stays put as on the plain plant; from the lower one the
     spring pulls the hip back, by the acceleration M^-1 tau_spring that Pinocchio gives."""
-    from models.plant import PlantOptions
-    from ocp.squat import CONTROL_DELAY, HIP_SPRING, squat_plant
+    from ocrl.models.plant import PlantOptions
+    from ocrl.ocp.squat import CONTROL_DELAY, HIP_SPRING, squat_plant
 
     opts = squat_plant("coulomb+springs+delay")
     hip_up = rest_pose(0.35, leo_pd)[0][2]
@@ -116,7 +116,7 @@ def test_coulomb_plant_is_integrated_accurately_where_friction_is_stiff(leo_pd):
     stiff solver (LSODA, tighter tolerances) where fixed-step RK4 at 1 ms chatters."""
     from dataclasses import replace
 
-    from ocp.squat import squat_plant
+    from ocrl.ocp.squat import squat_plant
 
     x, u = rest_pose(0.30, leo_pd)
     u = u + np.array([0.1, -0.1, 0.05])  # a small push that friction holds
@@ -147,8 +147,8 @@ def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(le
     model); the friction then acts as a plain Coulomb plant with c (1 + alpha (T - t_ref))."""
     from dataclasses import replace
 
-    from models.plant import PlantOptions
-    from ocp.squat import MotorHeating, SquatEpisode, squat_plant
+    from ocrl.models.plant import PlantOptions
+    from ocrl.ocp.squat import MotorHeating, SquatEpisode, squat_plant
 
     assert SquatEpisode(leo_pd, "coulomb+thermal").heating == MotorHeating()
     heat = MotorHeating(tau_th=1.0)  # fast, so that 3 s show the exponential approach
@@ -208,8 +208,8 @@ def test_rti_with_path_constraints_solves_a_linear_least_squares_ocp_exactly(qp)
     """Linear dynamics, linear residuals and a linear path constraint: one Gauss-Newton QP from any
     linearisation point is the exact optimum, so RTI's first feedback from a new state must be IPOPT's
     solution for that state, with the path constraint active."""
-    from ocp.ipopt import IpoptSolver
-    from ocp.rti import RealTimeIteration
+    from ocrl.ocp.ipopt import IpoptSolver
+    from ocrl.ocp.rti import RealTimeIteration
 
     ocp = _double_integrator_ocp([0.0, 0.0])
     rti = RealTimeIteration(ocp, qp=qp, codegen=False, init_multistart=False)
@@ -260,7 +260,7 @@ def test_nmpc_squats_on_the_ideal_plant_and_stalls_on_the_coulomb_plant(leo_pd, 
 def test_cli_squat_json_has_the_issue_keys_and_writes_figures(tmp_path, capsys):
     import json
 
-    from benchmarks.cli import main
+    from ocrl.benchmarks.cli import main
 
     gif, png = tmp_path / "leo.gif", tmp_path / "leo.png"
     argv = ["squat", "--plant", "coulomb", "--duration", "1.0", "--start", "upper", "--json"]

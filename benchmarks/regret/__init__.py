@@ -6,6 +6,6 @@ Modules: :mod:`.methods` (method registry), :mod:`.profiles` (smoke / quick / pa
 :mod:`.cli` (the sub-command). Only light modules are imported here: workers import this package.
 """
 
-from .methods import FROZEN, METHODS, STOCHASTIC
+from ocrl.benchmarks.regret.methods import FROZEN, METHODS, STOCHASTIC
 
 __all__ = ["METHODS", "FROZEN", "STOCHASTIC"]

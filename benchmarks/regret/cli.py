@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .methods import METHODS
-from .profiles import PROFILES
+from ocrl.benchmarks.regret.methods import METHODS
+from ocrl.benchmarks.regret.profiles import PROFILES
 
 __all__ = ["add_parser", "cmd_regret", "profile_from_args"]
 
@@ -58,8 +58,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def profile_from_args(args: argparse.Namespace):
     """The profile named by ``--profile`` with the command-line overrides applied (validated)."""
-    from .methods import check_methods
-    from .profiles import get_profile, parse_mu_range
+    from ocrl.benchmarks.regret.methods import check_methods
+    from ocrl.benchmarks.regret.profiles import get_profile, parse_mu_range
 
     prof = get_profile(args.profile)
     methods = None
@@ -82,7 +82,7 @@ def profile_from_args(args: argparse.Namespace):
 
 def cmd_regret(args: argparse.Namespace) -> int:
     """Run the study; exit code 0 when every cell finished, 1 with failed or missing cells, 130 on Ctrl-C."""
-    from .study import open_backend, prepare_study, run_study
+    from ocrl.benchmarks.regret.study import open_backend, prepare_study, run_study
 
     profile = profile_from_args(args)
     study = prepare_study(profile, args.out)

@@ -90,7 +90,7 @@ class CellContext:
     rl_steps : int or None
         Environment steps of the RL training at ``mu = 0``.
     rl_algo : str
-        The RL algorithm handed to :func:`learning.swingup_rl.train_swingup`.
+        The RL algorithm handed to :func:`ocrl.learning.swingup_rl.train_swingup`.
     adapt_fraction : float
         ``RL-adapt`` continues training for ``adapt_fraction * rl_steps`` steps on the plant.
     eval_seed : int
@@ -173,8 +173,8 @@ def check_methods(names) -> tuple[str, ...]:
 def _oc(mu: float, seed: int, ctx: CellContext) -> dict[str, Any]:
     import numpy as np
 
-    from ocp.swingup import solve_swingup
-    from ocp.tasks import SWINGUP
+    from ocrl.ocp.swingup import solve_swingup
+    from ocrl.ocp.tasks import SWINGUP
 
     sol = solve_swingup(mu, horizon=ctx.duration)
     if not sol.success:
@@ -196,7 +196,7 @@ def _oc(mu: float, seed: int, ctx: CellContext) -> dict[str, Any]:
 
 # --- NMPC -------------------------------------------------------------------------------------
 
-#: method -> keyword arguments of :func:`ocp.swingup.run_nmpc_swingup` (besides ``mu`` and
+#: method -> keyword arguments of :func:`ocrl.ocp.swingup.run_nmpc_swingup` (besides ``mu`` and
 #: ``duration``): the one place that defines the NMPC methods. Frozen: the ideal model mu = 0;
 #: adaptive: MHE estimates mu starting from 0. These arguments are part of the method's
 #: configuration hash, so changing one (e.g. ``"mhe_mode": "rti"`` for NMPC-adapt) recomputes
@@ -211,7 +211,7 @@ NMPC_CALLS: dict[str, dict[str, Any]] = {
 
 def _nmpc(method: str) -> Callable[[float, int, CellContext], dict[str, Any]]:
     def run(mu: float, seed: int, ctx: CellContext) -> dict[str, Any]:
-        from ocp.swingup import run_nmpc_swingup
+        from ocrl.ocp.swingup import run_nmpc_swingup
 
         res = run_nmpc_swingup(mu=mu, duration=ctx.duration, **NMPC_CALLS[method])
         samples = int(res["violations"]["samples"])
@@ -239,7 +239,7 @@ def _nmpc(method: str) -> Callable[[float, int, CellContext], dict[str, Any]]:
 
 def _rl_module():
     try:
-        from learning import swingup_rl
+        from ocrl.learning import swingup_rl
     except ImportError as exc:  # pragma: no cover - depends on the learning layer being present
         raise RuntimeError(f"the RL methods need learning.swingup_rl: {exc}") from exc
     return swingup_rl

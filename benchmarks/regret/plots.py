@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .methods import METHODS, STOCHASTIC
+from ocrl.benchmarks.regret.methods import METHODS, STOCHASTIC
 
 __all__ = ["STYLE", "plot_regret", "plot_trajectories", "REGRET_FLOOR"]
 

@@ -24,7 +24,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from .methods import METHODS, check_methods
+from ocrl.benchmarks.regret.methods import METHODS, check_methods
 
 __all__ = ["Profile", "PROFILES", "get_profile", "parse_mu_range", "mu_grid"]
 
@@ -46,13 +46,13 @@ class Profile:
     mu : tuple of float
         Pendulum friction values (N s m^-2), increasing.
     methods : tuple of str
-        Methods to run (names of :data:`~benchmarks.regret.methods.METHODS`).
+        Methods to run (names of :data:`~ocrl.benchmarks.regret.methods.METHODS`).
     seeds : int
         Seeds of the stochastic methods (``RL``, ``RL-adapt``); the others use seed 0 only.
     rl_steps : int or None
         RL training budget at mu = 0 in environment steps (``RL-adapt`` adds ``adapt_fraction`` of it).
     rl_algo : str
-        RL algorithm of :func:`learning.swingup_rl.train_swingup`.
+        RL algorithm of :func:`ocrl.learning.swingup_rl.train_swingup`.
     adapt_fraction : float
         Extra experience of ``RL-adapt`` relative to ``rl_steps`` (thesis: 5 %).
     duration : float

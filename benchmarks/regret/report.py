@@ -7,8 +7,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from .methods import R2_KEYS, STOCHASTIC
-from .summary import THESIS
+from ocrl.benchmarks.regret.methods import R2_KEYS, STOCHASTIC
+from ocrl.benchmarks.regret.summary import THESIS
 
 __all__ = ["write_report", "render_report"]
 

@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .methods import (
+from ocrl.benchmarks.regret.methods import (
     METHODS,
     RL_METHODS,
     STOCHASTIC,
@@ -34,7 +34,7 @@ from .methods import (
     run_method,
     train_policy,
 )
-from .store import CellStore, cell_key
+from ocrl.benchmarks.regret.store import CellStore, cell_key
 
 #: Sampling time of every method's trajectory (``ocp.tasks.SWINGUP.dt``; not imported here to keep
 #: the main process light).
@@ -129,7 +129,7 @@ class LocalBackend:
     """A ``ProcessPoolExecutor`` with ``workers`` processes (spawned).
 
     ``fn`` is the picklable task function the workers run (default: the regret study's
-    :func:`execute`; other studies, e.g. :mod:`learning.exploration_study`, pass their own).
+    :func:`execute`; other studies, e.g. :mod:`ocrl.learning.exploration_study`, pass their own).
     """
 
     def __init__(self, workers: int, fn: Callable[[Any], dict[str, Any]] | None = None) -> None:
@@ -419,7 +419,7 @@ def run_json_cells(
     import json
     from pathlib import Path
 
-    from .store import write_atomic
+    from ocrl.benchmarks.regret.store import write_atomic
 
     cells_dir = Path(cells_dir)
     cells_dir.mkdir(parents=True, exist_ok=True)

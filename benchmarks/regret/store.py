@@ -9,7 +9,7 @@ removed by :meth:`CellStore.compact`, which rewrites the file atomically in cano
 end of a run.
 
 Each row carries ``config_hash``, the hash of the method's result-affecting configuration
-(:func:`~benchmarks.regret.methods.method_config`); ``cells.meta.json`` maps every hash to its
+(:func:`~ocrl.benchmarks.regret.methods.method_config`); ``cells.meta.json`` maps every hash to its
 configuration and records provenance. Opening a store whose rows for a selected method have a
 different hash is refused (:class:`ConfigMismatch`) instead of silently mixing budgets.
 """
@@ -25,7 +25,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from .methods import METHODS, mu_tag
+from ocrl.benchmarks.regret.methods import METHODS, mu_tag
 
 __all__ = ["COLUMNS", "CellStore", "ConfigMismatch", "cell_key", "write_atomic"]
 

@@ -15,12 +15,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmarks.provenance import provenance
-
-from .methods import RL_METHODS, CellContext
-from .profiles import Profile
-from .runner import Cell, DaskBackend, LocalBackend, RunReport, method_hashes, plan_cells, run_cells
-from .store import CellStore
+from ocrl.benchmarks.provenance import provenance
+from ocrl.benchmarks.regret.methods import RL_METHODS, CellContext
+from ocrl.benchmarks.regret.profiles import Profile
+from ocrl.benchmarks.regret.runner import (
+    Cell,
+    DaskBackend,
+    LocalBackend,
+    RunReport,
+    method_hashes,
+    plan_cells,
+    run_cells,
+)
+from ocrl.benchmarks.regret.store import CellStore
 
 __all__ = ["Study", "prepare_study", "open_backend", "run_study", "write_outputs"]
 
@@ -45,10 +52,10 @@ def prepare_study(profile: Profile, out_dir: str | os.PathLike) -> Study:
     ------
     ValueError
         Bad profile values, RL methods without ``learning.swingup_rl``, or an output folder holding
-        cells of another configuration (:class:`~benchmarks.regret.store.ConfigMismatch`).
+        cells of another configuration (:class:`~ocrl.benchmarks.regret.store.ConfigMismatch`).
     """
     profile.validate()
-    if any(m in RL_METHODS for m in profile.methods) and importlib.util.find_spec("learning.swingup_rl") is None:
+    if any(m in RL_METHODS for m in profile.methods) and importlib.util.find_spec("ocrl.learning.swingup_rl") is None:
         raise ValueError(
             "the methods RL and RL-adapt need learning.swingup_rl, which is not installed yet; "
             "leave them out with --methods OC iNMPC NMPC iNMPC-adapt NMPC-adapt"
@@ -88,9 +95,9 @@ def _jsonable(v: Any) -> Any:
 def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float) -> dict[str, Any]:
     """Compute the summary from the stored cells of the selection and write ``summary.json``,
     ``regret.png``, ``trajectories.png`` and ``report.md``. Returns the summary."""
-    from .plots import plot_regret, plot_trajectories
-    from .report import write_report
-    from .summary import build_summary
+    from ocrl.benchmarks.regret.plots import plot_regret, plot_trajectories
+    from ocrl.benchmarks.regret.report import write_report
+    from ocrl.benchmarks.regret.summary import build_summary
 
     store = study.store
     finished = store.finished(study.hashes)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .methods import FROZEN, METHODS, R2_KEYS, STOCHASTIC
+from ocrl.benchmarks.regret.methods import FROZEN, METHODS, R2_KEYS, STOCHASTIC
 
 __all__ = [
     "THESIS",
@@ -177,7 +177,7 @@ def energy_difference_pct(e_mu: float, e_0: float) -> float:
 
 
 def _r2(traj_x, traj_u, oc_x, oc_u) -> dict[str, float]:
-    from ocp.closed_loop import r_squared
+    from ocrl.ocp.closed_loop import r_squared
 
     k = min(len(traj_u), len(oc_u), len(traj_x) - 1, len(oc_x) - 1)
     rx = np.atleast_1d(r_squared(np.asarray(traj_x)[: k + 1], np.asarray(oc_x)[: k + 1]))

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from .cem import CEConfig, cross_entropy_durations
-from .runner import CurriculumConfig, run_curriculum
-from .study import reach
+from ocrl.learning.curriculum.cem import CEConfig, cross_entropy_durations
+from ocrl.learning.curriculum.runner import CurriculumConfig, run_curriculum
+from ocrl.learning.curriculum.study import reach
 
 __all__ = ["switch_dataset", "run_indicator_sequences", "train_switch_model"]
 
@@ -112,7 +112,7 @@ def switch_dataset(
 
 def train_switch_model(dataset: dict[str, Any], path, **train_kw) -> dict[str, Any]:
     """Train the task-switch GRU on :func:`switch_dataset`'s result and save it to ``path``."""
-    from .switching import save_task_switch_gru, train_task_switch_gru
+    from ocrl.learning.curriculum.switching import save_task_switch_gru, train_task_switch_gru
 
     runs = [(np.asarray(i, float).reshape(-1, 3), np.asarray(k, int)) for i, k in dataset["dataset"]]
     if not runs:

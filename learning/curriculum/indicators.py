@@ -2,7 +2,7 @@
 
 Three numbers describe how far an off-policy actor-critic agent (Stable-Baselines3 TD3 or DDPG) has
 come on its current task; concatenated they form the indicator vector ``I`` that the RNN switching
-strategy (:class:`learning.curriculum.switching.RNNSwitch`) reads:
+strategy (:class:`ocrl.learning.curriculum.switching.RNNSwitch`) reads:
 
 1. ``length`` - the testing episode's length divided by the maximum episode length (1 when the
    robot survives the whole episode);

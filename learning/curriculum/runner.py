@@ -38,7 +38,15 @@ from typing import Any
 
 import numpy as np
 
-from .tasks import CURRICULA, SYSTEM_TASKS, SYSTEMS, TOTAL_STEPS, control_dt, make_task, reward_difference
+from ocrl.learning.curriculum.tasks import (
+    CURRICULA,
+    SYSTEM_TASKS,
+    SYSTEMS,
+    TOTAL_STEPS,
+    control_dt,
+    make_task,
+    reward_difference,
+)
 
 __all__ = ["CurriculumConfig", "run_curriculum", "parse_options", "THESIS_HYPER", "TRANSFER_OPTIONS"]
 
@@ -190,7 +198,7 @@ class CurriculumConfig:
 def _algo_class(name: str, critic_lr: float, critic_weight_decay: float):
     from stable_baselines3 import DDPG, TD3
 
-    from learning.sb3 import _critic_lr_class, _policy_warmup_class
+    from ocrl.learning.sb3 import _critic_lr_class, _policy_warmup_class
 
     warm = _policy_warmup_class({"ddpg": DDPG, "td3": TD3}[name])
     base = _critic_lr_class(warm, critic_lr, critic_weight_decay)
@@ -224,7 +232,7 @@ ADAM_IMPLEMENTATIONS = {"fused": {"fused": True}, "single": {"foreach": False}}
 def _new_model(cfg: CurriculumConfig, env, buffer_size: int, seed: int, adam: str = "fused"):
     from stable_baselines3.common.logger import Logger
 
-    from learning.exploration import ThesisOUNoise
+    from ocrl.learning.exploration import ThesisOUNoise
 
     h = cfg.hyperparams
     # critic L2 0.001 ||theta||^2 is Adam weight decay 0.002
@@ -329,7 +337,7 @@ class _Run:
 def _callback(run: _Run, task_index: int, model_ref: dict, test_env, max_len: int):
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from .indicators import indicator_vector
+    from ocrl.learning.curriculum.indicators import indicator_vector
 
     cfg = run.cfg
 
@@ -421,9 +429,8 @@ def run_curriculum(
         for the start and one per resumption), ``adam`` (the implementation of the optimisers, read
         from them at the end: ``"fused"`` or ``"single"``) and the run's configuration (``run_config``).
     """
-    from benchmarks.provenance import provenance
-
-    from ..torch_cpu import configure_torch_cpu
+    from ocrl.benchmarks.provenance import provenance
+    from ocrl.learning.torch_cpu import configure_torch_cpu
 
     flushed = configure_torch_cpu(1)
     say = log or (lambda *_: None)
@@ -520,7 +527,7 @@ def _adam_of(model) -> str | None:
 
 
 def _fresh_state(cfg: CurriculumConfig, say) -> dict[str, Any]:
-    from .switching import make_switch
+    from ocrl.learning.curriculum.switching import make_switch
 
     tasks = cfg.tasks
     if cfg.switch == "tim":
@@ -528,7 +535,7 @@ def _fresh_state(cfg: CurriculumConfig, say) -> dict[str, Any]:
     elif cfg.switch.startswith("bal"):
         switch = make_switch(cfg.switch, success_seconds=cfg.success_seconds)
     elif cfg.switch == "rnn":
-        from .switching import load_task_switch_gru
+        from ocrl.learning.curriculum.switching import load_task_switch_gru
 
         gru, gru_tasks = load_task_switch_gru(cfg.rnn_model)
         if tuple(gru_tasks) != tuple(tasks):
@@ -554,9 +561,8 @@ _CHECKPOINT_FORMAT = 1
 def _save_checkpoint(path, cfg: CurriculumConfig, st: dict[str, Any], elapsed: float) -> None:
     """Pickle the run's whole state to ``path`` atomically (write, fsync, rename); ``elapsed``:
     wall time of this process's part of the run."""
-    from benchmarks.regret.store import write_atomic
-
-    from .checkpoint import dumps_state
+    from ocrl.benchmarks.regret.store import write_atomic
+    from ocrl.learning.curriculum.checkpoint import dumps_state
 
     run = st["run"]
     log, run.log = run.log, None
@@ -582,7 +588,7 @@ def _save_checkpoint(path, cfg: CurriculumConfig, st: dict[str, Any], elapsed: f
 def _load_checkpoint(path, cfg: CurriculumConfig) -> dict[str, Any] | None:
     """The state saved in ``path`` (``None`` if there is no such file), with the global random
     generators restored. Raises ``ValueError`` for a checkpoint of another configuration or format."""
-    from .checkpoint import loads_state
+    from ocrl.learning.curriculum.checkpoint import loads_state
 
     path = Path(path)
     if not path.exists():

@@ -1,7 +1,7 @@
 """``ocrl curriculum``: direct learning against curricula over seeds (Ch. 6, Table 6.4).
 
 Every (curriculum, options, switch, seed) is one cell of the regret suite's runner
-(:func:`benchmarks.regret.runner.run_json_cells`: saved as it finishes, resumable, local pool or
+(:func:`ocrl.benchmarks.regret.runner.run_json_cells`: saved as it finishes, resumable, local pool or
 Dask); a running cell writes a checkpoint every :data:`CHECKPOINT_EVERY` steps and a killed study
 resumes it from there, exactly as if uninterrupted. The summary follows Table 6.4:
 
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .runner import CurriculumConfig, run_curriculum
+from ocrl.learning.curriculum.runner import CurriculumConfig, run_curriculum
 
 __all__ = [
     "curriculum_study", "summarize", "falls_budget", "study_status", "finished_summary", "THESIS_TABLE_6_4",
@@ -203,7 +203,7 @@ def _target(direct: list[dict[str, Any]]) -> tuple[float | None, str | None, lis
 def _table(groups: dict[str, list[dict[str, Any]]], target: float | None, system: str) -> dict[str, Any]:
     from scipy import stats
 
-    from benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.regret.summary import mean_ci95
 
     table: dict[str, Any] = {}
     direct_falls = None
@@ -275,7 +275,7 @@ def falls_budget(groups: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """
     from scipy import stats
 
-    from benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.regret.summary import mean_ci95
 
     def compare(cur: list[int], dire: list[int]) -> dict[str, Any]:
         e: dict[str, Any] = {"curriculum": mean_ci95(cur), "direct": mean_ci95(dire)}
@@ -314,7 +314,7 @@ def summarize(runs: list[dict[str, Any]], system: str, target: float | None = No
     ``target``, if given, replaces the 63 % target (``target_rule = "given"``): for runs compared
     with an earlier study's direct learning, whose target is known but whose runs are not here.
     """
-    from benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.regret.summary import mean_ci95
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in runs:
@@ -361,14 +361,14 @@ def curriculum_study(
     existed used ``"single"``), recorded per run, not part of the cells' configuration. Writes
     ``out/curriculum.json``, ``out/curriculum.csv`` (cumulative falls and testing returns per run)
     and ``out/curriculum.png``."""
-    from benchmarks.provenance import provenance
-    from benchmarks.regret.runner import run_json_cells
+    from ocrl.benchmarks.provenance import provenance
+    from ocrl.benchmarks.regret.runner import run_json_cells
 
     if int(seeds) < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds!r}")
     if int(checkpoint_every) < 1:
         raise ValueError(f"checkpoint_every must be >= 1 step, got {checkpoint_every!r}")
-    from .runner import ADAM_IMPLEMENTATIONS
+    from ocrl.learning.curriculum.runner import ADAM_IMPLEMENTATIONS
 
     if adam not in ADAM_IMPLEMENTATIONS:
         raise ValueError(f"unknown Adam implementation {adam!r}; known: {tuple(ADAM_IMPLEMENTATIONS)}")

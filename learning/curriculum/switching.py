@@ -8,7 +8,7 @@ A curriculum is a sequence of task names, e.g. ``("balance", "walk")`` or
   (``None``: until the strategy says so or the budget ends);
 * after every testing episode (every 31st episode, no exploration noise):
   :meth:`SwitchingStrategy.on_test_episode` with the performance indicators
-  (:mod:`learning.curriculum.indicators`) - the index of the task to switch to, or ``None``.
+  (:mod:`ocrl.learning.curriculum.indicators`) - the index of the task to switch to, or ``None``.
 
 Strategies:
 
@@ -18,7 +18,7 @@ Strategies:
 * :class:`RNNSwitch` (RNN) - a GRU classifier :class:`TaskSwitchGRU` maps the run's indicator
   history to task probabilities ``p`` and switches when ``J = max p - p_current > 0``, to the
   most probable task. :func:`train_task_switch_gru` trains it on runs (e.g. collected with the
-  cross-entropy search of :mod:`learning.curriculum.cem`).
+  cross-entropy search of :mod:`ocrl.learning.curriculum.cem`).
 
 >>> s = make_switch("bal2")
 >>> s.reset(("balance", "walk"))
@@ -149,7 +149,7 @@ class SwitchingStrategy(ABC):
         steps_in_task
             Learning steps done on this task so far (since entering it).
         indicators
-            The indicator vector of the testing episode (:func:`~learning.curriculum.indicators.indicator_vector`).
+            The indicator vector of the testing episode (:func:`~ocrl.learning.curriculum.indicators.indicator_vector`).
         survived_seconds
             How long the robot stayed up in the testing episode, in seconds.
         fell

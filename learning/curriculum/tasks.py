@@ -7,7 +7,7 @@ from one task to the next (Algorithm 3's options PV and RB). The walking reward 
 reward plus ``Delta r`` (Table 6.2); :func:`reward_difference` gives ``Delta r`` from stored
 transitions (option RR, re-evaluating the buffer).
 
-* Leo (:class:`learning.envs.leo_walk.LeoWalkEnv`, ``state="ch6"``: torso pitch, the six leg
+* Leo (:class:`ocrl.learning.envs.leo_walk.LeoWalkEnv`, ``state="ch6"``: torso pitch, the six leg
   joints and their rates, and the hip's forward velocity; six leg voltages; the shoulder P-held):
   ``r_b = -0.014 ||u||^2 - 75 [fall]``, ``r_l = r_b + 10 sdot - 1.5`` with ``sdot`` the hip's
   forward velocity at the end of the step, 20 s episodes at 0.03 s. Balancing tasks start standing
@@ -73,7 +73,7 @@ def make_task(system: str, task: str, seed: int | None = None, **kwargs: Any) ->
     """
     _check(system, task)
     if system == "leo":
-        from learning.envs.leo_walk import LOWER_BODY, LeoWalkEnv
+        from ocrl.learning.envs.leo_walk import LOWER_BODY, LeoWalkEnv
 
         locked = LOWER_BODY if task == "upper" else ()
         if task == "upper" and "simulator" in kwargs:
@@ -88,7 +88,7 @@ def make_task(system: str, task: str, seed: int | None = None, **kwargs: Any) ->
             seed=seed,
             **kwargs,
         )
-    from .mujoco_tasks import make_mujoco_task
+    from ocrl.learning.curriculum.mujoco_tasks import make_mujoco_task
 
     return make_mujoco_task(system, task, seed=seed, **kwargs)
 
@@ -100,7 +100,7 @@ def reward_difference(system: str, obs, action, next_obs) -> np.ndarray:
     if system == "leo":
         nxt = np.asarray(next_obs, float)
         return 10.0 * nxt[..., _LEO_VELOCITY_OBS] - 1.5
-    from .mujoco_tasks import reward_difference as mujoco_difference
+    from ocrl.learning.curriculum.mujoco_tasks import reward_difference as mujoco_difference
 
     return mujoco_difference(system, obs, action, next_obs)
 

@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .cart_pendulum import (
+from ocrl.learning.envs.cart_pendulum import (
     CartPendulumSwingUpEnv,
     mirror_swingup,
     swingup_observation,
     swingup_trajectory_cost,
     wrap_angle,
 )
-from .inverted_pendulum import InvertedPendulumEnv
-from .leo_walk import LeoWalkEnv, WalkReward
+from ocrl.learning.envs.inverted_pendulum import InvertedPendulumEnv
+from ocrl.learning.envs.leo_walk import LeoWalkEnv, WalkReward
 
 __all__ = [
     "CartPendulumSwingUpEnv",
@@ -46,10 +46,10 @@ ENV_IDS = {
 def register_envs() -> None:
     """Register the environments with gymnasium (idempotent)."""
     specs = {
-        "ocrl/CartPendulumSwingUp-v0": "learning.envs.cart_pendulum:CartPendulumSwingUpEnv",
-        "ocrl/InvertedPendulum-v0": "learning.envs.inverted_pendulum:InvertedPendulumEnv",
-        "ocrl/LeoSquatCompensation-v0": "learning.compensators:LeoSquatCompensationEnv",
-        "ocrl/LeoWalk-v0": "learning.envs.leo_walk:LeoWalkEnv",
+        "ocrl/CartPendulumSwingUp-v0": "ocrl.learning.envs.cart_pendulum:CartPendulumSwingUpEnv",
+        "ocrl/InvertedPendulum-v0": "ocrl.learning.envs.inverted_pendulum:InvertedPendulumEnv",
+        "ocrl/LeoSquatCompensation-v0": "ocrl.learning.compensators:LeoSquatCompensationEnv",
+        "ocrl/LeoWalk-v0": "ocrl.learning.envs.leo_walk:LeoWalkEnv",
     }
     for env_id, entry in specs.items():
         if env_id not in gym.registry:

@@ -1,6 +1,6 @@
 """``ocrl/CartPendulumSwingUp-v0``: the thesis's RL formulation of the cart-pendulum swing-up.
 
-SPEC.md / Ch. 3.4: the plant is :meth:`models.System.simulate` (Pinocchio, RK4 at 5 ms) with the
+SPEC.md / Ch. 3.4: the plant is :meth:`ocrl.models.System.simulate` (Pinocchio, RK4 at 5 ms) with the
 pendulum friction ``mu``; one step is ``T_s = 0.05 s`` of zero-order-hold force; an episode is 5 s
 (100 steps, then ``truncated``). Reward
 
@@ -29,9 +29,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-import models
-from models.plant import PlantOptions
-from ocp.tasks import SWINGUP, SwingUpTask
+from ocrl import models
+from ocrl.models.plant import PlantOptions
+from ocrl.ocp.tasks import SWINGUP, SwingUpTask
 
 __all__ = [
     "CartPendulumSwingUpEnv",
@@ -84,7 +84,7 @@ def swingup_trajectory_cost(x, u, task: SwingUpTask = SWINGUP) -> float:
         Forces (N).
     task : SwingUpTask
     """
-    from ocp.cost import trajectory_cost
+    from ocrl.ocp.cost import trajectory_cost
 
     x = np.array(x, float).reshape(-1, 4)
     u = np.asarray(u, float).reshape(-1, 1)
@@ -128,7 +128,7 @@ class CartPendulumSwingUpEnv(gym.Env):
     metadata = {"render_modes": []}
     #: The task's mirror symmetry on observations and actions: ``s, phi, s_dot, phi_dot, F ->
     #: -s, -phi, -s_dot, -phi_dot, -F`` leaves the dynamics, the cost, the shaping and the
-    #: hanging start unchanged (used by :class:`learning.buffers.MirroredReplayBuffer`).
+    #: hanging start unchanged (used by :class:`ocrl.learning.buffers.MirroredReplayBuffer`).
     mirror_signs = (np.array([-1.0, -1.0, 1.0, -1.0, -1.0]), np.array([-1.0]))
 
     def __init__(
@@ -192,7 +192,7 @@ class CartPendulumSwingUpEnv(gym.Env):
     def trajectory_cost(self, x, u) -> float:
         """The task's trajectory cost (3.6) of an episode (:func:`swingup_trajectory_cost`): ``x``
         the states from the reset on (``info["x"]``, K+1 of them), ``u`` the forces applied
-        (``info["u"]``, K). What :class:`learning.callbacks.KeepBestPolicy` ranks policies by."""
+        (``info["u"]``, K). What :class:`ocrl.learning.callbacks.KeepBestPolicy` ranks policies by."""
         return swingup_trajectory_cost(x, u, self.task)
 
     def action_to_force(self, action) -> np.ndarray:

@@ -5,7 +5,7 @@ voltage ``|U| <= 3 V`` (too weak to swing up in one go), reward
 ``-5 phi^2 - 0.1 phi_dot^2 - 0.01 U^2`` per 0.05 s step on the *next* state, 20 s episodes
 (400 steps, then ``truncated``; there is no terminal failure). Actions are scaled to ``[-1, 1]``
 (times 3 V). Observations are ``[sin phi, cos phi, phi_dot]`` for the reason given in
-:mod:`learning.envs.cart_pendulum` (the start is the wrap point); the reward uses the angle
+:mod:`ocrl.learning.envs.cart_pendulum` (the start is the wrap point); the reward uses the angle
 wrapped into ``(-pi, pi]``. The plant's mass can differ from the nominal 0.055 kg through
 ``added_mass`` (the Ch. 5 "true" pendulum has 0.090 kg: ``added_mass=0.035``).
 """
@@ -18,10 +18,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-import models
-from models.plant import PlantOptions
-
-from .cart_pendulum import wrap_angle
+from ocrl import models
+from ocrl.learning.envs.cart_pendulum import wrap_angle
+from ocrl.models.plant import PlantOptions
 
 __all__ = ["InvertedPendulumEnv"]
 
@@ -43,7 +42,7 @@ class InvertedPendulumEnv(gym.Env):
         Standard deviation (rad) of a random initial angle offset from hanging.
     correction : callable, optional
         ``(x, u) -> dx`` added to the plant's next state (before the angle is wrapped): the
-        augmented model ``f + D`` of a learned difference model (:mod:`learning.diffmodel`).
+        augmented model ``f + D`` of a learned difference model (:mod:`ocrl.learning.diffmodel`).
     """
 
     metadata = {"render_modes": []}

@@ -1,6 +1,6 @@
 """``ocrl/LeoWalk-v0``: Leo walking on the boom (thesis Ch. 2, 5, 6) as a gymnasium environment.
 
-The plant is :class:`models.leo_walk.LeoWalkSimulator` (planar floating base, compliant heel and
+The plant is :class:`ocrl.models.leo_walk.LeoWalkSimulator` (planar floating base, compliant heel and
 toe contact, XM-430 motor model). Choices, where the thesis leaves them open (see the README):
 
 * **Reward** (SPEC.md; the thesis states numbers only in Ch. 5.5.2): ``+300`` per metre the hip
@@ -30,15 +30,15 @@ Two interfaces:
   reward's extra term a function of the observation, so a replay buffer can be re-evaluated),
   action the 6 leg voltages; the shoulder is P-held at -15 deg.
 
-Ch. 6's tasks (:mod:`learning.curriculum`) use ``start="stand"`` (both feet flat, legs straight,
+Ch. 6's tasks (:mod:`ocrl.learning.curriculum`) use ``start="stand"`` (both feet flat, legs straight,
 torso upright, joint angles perturbed by ``init_noise``: the authors' balancing start) for the
 balancing tasks, ``start="step"`` (the pose above) for walking, the rewards
 :meth:`WalkReward.ch6_balance` / :meth:`WalkReward.ch6_walk` (Table 6.2) and, for upper-body
 balancing, ``locked=("knee_left", "ankle_left", "knee_right", "ankle_right")``.
 
 Actions are in ``[-1, 1]`` times ``u_max`` (10.7 V: the Ch. 2 voltage range, whose 7 grid values
-are :class:`learning.exploration.ActionGrid`'s default). ``info`` carries what the damage monitors
-of :mod:`learning.damage` need: ``torque`` (each motor's mean torque over the step, N m),
+are :class:`ocrl.learning.exploration.ActionGrid`'s default). ``info`` carries what the damage monitors
+of :mod:`ocrl.learning.damage` need: ``torque`` (each motor's mean torque over the step, N m),
 ``work`` (J), ``fell``, plus ``x`` (the full state), ``stance`` and ``distance`` (m walked).
 """
 
@@ -51,7 +51,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from models.leo_walk import LeoWalkParams, LeoWalkSimulator
+from ocrl.models.leo_walk import LeoWalkParams, LeoWalkSimulator
 
 __all__ = ["LeoWalkEnv", "WalkReward", "WALK_STATES", "WALK_STARTS", "LOWER_BODY"]
 
@@ -141,13 +141,13 @@ class LeoWalkEnv(gym.Env):
     start : {"step", "stand"}
         Initial pose: one leg forward (Ch. 2, walking) or standing on both feet (Ch. 6 balancing).
     locked : tuple of str
-        Joints locked by a large rotor inertia (:class:`models.leo_walk.LeoWalkParams`).
+        Joints locked by a large rotor inertia (:class:`ocrl.models.leo_walk.LeoWalkParams`).
     seed : int, optional
     simulator : LeoWalkSimulator, optional
         Share one compiled simulator between environments (its parameters win).
     correction : callable, optional
         ``(x, u) -> dx`` added to the simulator's next state (``u`` the 7 voltages): the
-        augmented model ``f + D`` of a learned difference model (:mod:`learning.diffmodel`).
+        augmented model ``f + D`` of a learned difference model (:mod:`ocrl.learning.diffmodel`).
     """
 
     metadata = {"render_modes": []}

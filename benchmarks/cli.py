@@ -265,9 +265,9 @@ def _cmd_squat(args: argparse.Namespace) -> int:
         animate_squat(run, args.animate, system, title=f"{args.controller}, {args.plant} plant")
         out["animation"] = args.animate
     if args.json:
-        from ocrl.ocp.closed_loop import _jsonable
+        from ocrl.io import jsonable
 
-        print(json.dumps(_jsonable(out)))
+        print(json.dumps(jsonable(out)))
     else:
         print(
             f"{args.controller} on the {args.plant} plant: {out['squats']:g} squats in {run.t[-1]:.1f} s, "

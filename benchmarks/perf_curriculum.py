@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 
 
 def bench(system: str = "hopper", steps: int = 5000, repeats: int = 2, seed: int = 0) -> dict:

@@ -20,7 +20,7 @@ import argparse
 import sys
 import time
 
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 
 
 def _time_us(fn, repeats: int) -> float:

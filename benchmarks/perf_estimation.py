@@ -26,9 +26,9 @@ import time
 import numpy as np
 
 from ocrl import models
-from ocrl.benchmarks.provenance import emit_json, provenance
 from ocrl.estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
 from ocrl.estimation.mhe import MovingHorizonEstimator
+from ocrl.io import emit_json, provenance
 from ocrl.ocp.swingup import solve_swingup
 
 

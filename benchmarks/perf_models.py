@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from ocrl import models
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 
 
 def _rate(fn, n_items: int, seconds: float) -> float:

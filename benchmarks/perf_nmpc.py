@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from ocrl import models
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 from ocrl.ocp.closed_loop import r_squared, simulate_closed_loop
 from ocrl.ocp.cost import trajectory_cost
 from ocrl.ocp.rti import RTI_QP_BACKENDS

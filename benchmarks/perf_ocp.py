@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from ocrl import models
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 from ocrl.ocp.guesses import interpolation_guess, solve_multistart
 from ocrl.ocp.ipopt import IpoptSolver
 from ocrl.ocp.sqp import SQPSolver

@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 
 
 def _env_speed(n: int = 3000) -> float:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocrl.benchmarks.provenance import provenance
+from ocrl.io import provenance
 
 
 def _nmpc_rows() -> dict:
@@ -170,9 +170,9 @@ def main(argv: list[str] | None = None) -> int:
             ]
         report["train_over_env"] = [t["train_steps_per_s"] / report["env_steps_per_s"] for t in report["training"]]
     report["provenance"] = provenance(vars(args))
-    from ocrl.ocp.closed_loop import _jsonable
+    from ocrl.io import jsonable
 
-    text = json.dumps(_jsonable(report), indent=2, default=float)  # strict JSON: an unreached L is null
+    text = json.dumps(jsonable(report), indent=2, default=float)  # strict JSON: an unreached L is null
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text + "\n")

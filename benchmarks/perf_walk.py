@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from ocrl.benchmarks.provenance import emit_json, provenance
+from ocrl.io import emit_json, provenance
 
 
 def _episode_cpu(sim, seconds: float = 20.0, kp: float = 60.0, seed: int = 0) -> float | None:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocrl.benchmarks.provenance import provenance
+from ocrl.io import provenance
 
 STARTS = ("lower", "upper")
 
@@ -100,9 +100,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     table = squat_table(args.runs, args.plant)
     table["provenance"] = provenance(vars(args))
-    from ocrl.ocp.closed_loop import _jsonable
+    from ocrl.io import jsonable
 
-    text = json.dumps(_jsonable(table), indent=2, default=float)
+    text = json.dumps(jsonable(table), indent=2, default=float)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text + "\n")

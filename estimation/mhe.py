@@ -167,7 +167,7 @@ class MovingHorizonEstimator:
     codegen : bool or "auto"
         Compile the full-window NLP (``"ideal"``; the shorter windows of the first samples use
         CasADi's virtual machine) or the Gauss-Newton linearisation (``"rti"``) to C, cached on
-        disk (see :mod:`ocrl.ocp.codegen`).
+        disk (see :mod:`ocrl.models.codegen`).
     qp_max_iter : int
         ProxSuite iteration cap of one RTI step; a QP that needs more is a failure.
 
@@ -257,7 +257,7 @@ class MovingHorizonEstimator:
         self.max_iter = int(max_iter)
         self.qp_max_iter = int(qp_max_iter)
         self.param_walk_std = _diag(param_walk_std, len(self.idx), "param_walk_std")
-        from ocrl.ocp.codegen import codegen_enabled
+        from ocrl.models.codegen import codegen_enabled
 
         self.codegen = codegen_enabled(codegen)
         self._F = system.rk4(self.dt, substeps)
@@ -371,7 +371,7 @@ class MovingHorizonEstimator:
             "error_on_fail": False,
         }
         if n == self.N and self.codegen:
-            from ocrl.ocp.codegen import compile_nlpsol
+            from ocrl.models.codegen import compile_nlpsol
 
             self._solvers[n] = compile_nlpsol(f"mhe_{n}", "ipopt", nlp, opts, tag="mhe")
         else:
@@ -472,7 +472,7 @@ class MovingHorizonEstimator:
         x, u, pf = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pf", sys_.np)
         sim = ca.Function("mhe_sim", [x, u, pf], [self._F(x, u, pf)])
         if self.codegen:
-            from ocrl.ocp.codegen import compile_functions
+            from ocrl.models.codegen import compile_functions
 
             fn, sim, fz = compile_functions([fn, sim, self._fz_fn], tag="mhe_gn")
             self._fz = _Buffered(fz)

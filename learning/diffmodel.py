@@ -432,9 +432,9 @@ def diffmodel_study(out, cfg: DiffModelConfig | None = None, seeds: int = 3, wor
     import json
     from pathlib import Path
 
-    from ocrl.benchmarks.provenance import provenance
-    from ocrl.benchmarks.regret.runner import run_json_cells
-    from ocrl.benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.engine.cells import run_json_cells
+    from ocrl.benchmarks.engine.stats import mean_ci95
+    from ocrl.io import provenance
 
     cfg = cfg or DiffModelConfig()
     if int(seeds) < 1:

@@ -231,7 +231,7 @@ def _task(task: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
 
 def _ci95(values) -> tuple[float | None, float | None]:
     """(mean, 95 % CI half-width) of the non-None values (:func:`ocrl.benchmarks.regret.summary.mean_ci`)."""
-    from ocrl.benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.engine.stats import mean_ci95
 
     c = mean_ci95(values)
     return c["mean"], c["ci95"]
@@ -288,7 +288,7 @@ def exploration_study(
     log=print,
 ) -> dict[str, Any]:
     """Run (or resume) the study; returns the summary written to ``out/explore.json``."""
-    from ocrl.benchmarks.provenance import provenance
+    from ocrl.io import provenance
     from ocrl.learning.exploration import STRATEGIES
 
     strategies = tuple(strategies or STRATEGIES)
@@ -302,7 +302,7 @@ def exploration_study(
     out = Path(out)
     # seed-major order: a study stopped early still covers every strategy with its first seeds
     tasks = {_cell_name(s, k): (s, k, cdict) for k in range(int(seeds)) for s in strategies}
-    from ocrl.benchmarks.regret.runner import run_json_cells
+    from ocrl.benchmarks.engine.cells import run_json_cells
 
     def describe(name, res):
         return f"fatigue {res['fatigue']:.3g}, falls {res['falls']}, return {res['return']:.0f}, {res['wall_s']:.0f} s "

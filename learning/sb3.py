@@ -399,12 +399,6 @@ def _mirror_buffer_kwargs(config: RLConfig, env: gym.Env) -> dict[str, Any]:
     }
 
 
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
-    tmp.replace(path)
-
-
 def _progress(progress: bool):
     """SB3's rich progress bar when ``rich`` is installed, else a tqdm callback."""
     if not progress:
@@ -461,7 +455,7 @@ def train(
 
 def save(model, out: str | Path, config: RLConfig, wall_s: float, parent: str | None = None, extra=None) -> Path:
     """Write ``model.zip``, the replay buffer (off-policy) and ``run.json`` into ``out``."""
-    from ocrl.benchmarks.provenance import provenance
+    from ocrl.io import provenance, write_json
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -476,7 +470,7 @@ def save(model, out: str | Path, config: RLConfig, wall_s: float, parent: str | 
         "finished": True,
         **(extra or {}),
     }
-    _write_json(out / "run.json", info)
+    write_json(out / "run.json", info)
     return out
 
 

@@ -94,7 +94,7 @@ def safety_sweep(
     dict
         What ``out/safety_sweep.json`` holds: ``config``, ``provenance``, ``cells``.
     """
-    from ocrl.benchmarks.provenance import provenance
+    from ocrl.io import provenance
 
     bad = [m for m in modes if m not in SAFETY_MODES]
     if bad or not modes:

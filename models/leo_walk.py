@@ -253,7 +253,7 @@ class LeoWalkSimulator:
         Largest integration step (s). The default resolves the contact's normal frequency
         ``sqrt(k / m)`` and the regularised friction (see the README's measurements).
     codegen : bool or "auto"
-        Compile the step function to C (cached, :mod:`ocrl.ocp.codegen`); else CasADi's VM.
+        Compile the step function to C (cached, :mod:`ocrl.models.codegen`); else CasADi's VM.
     """
 
     def __init__(
@@ -408,7 +408,7 @@ class LeoWalkSimulator:
             ["x", "u", "p"],
             ["x_next", "work", "torque"],
         )
-        from ocrl.ocp.codegen import codegen_enabled, compile_functions
+        from ocrl.models.codegen import codegen_enabled, compile_functions
 
         if codegen_enabled(self.codegen):
             (F,) = compile_functions([F], "leo_walk")

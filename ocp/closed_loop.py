@@ -18,27 +18,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from ocrl.io import jsonable
 from ocrl.models.plant import PlantOptions
 from ocrl.models.system import System
 from ocrl.ocp.controller import REQUIRED_STATS, check_controller
 from ocrl.ocp.cost import QuadraticCost, trajectory_cost
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared"]
-
-
-def _jsonable(value: Any) -> Any:
-    """Convert NumPy scalars/arrays (also nested in dicts and lists) to plain Python for ``json``."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
-    return value
 
 
 @dataclass
@@ -104,7 +90,7 @@ class ClosedLoopResult:
         }
         if include_stats:
             out["stats"] = self.stats
-        return _jsonable(out)
+        return jsonable(out)
 
 
 def _positive(name: str, value) -> float:

@@ -7,7 +7,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from ocrl.ocp.codegen import codegen_enabled, compile_nlpsol
+from ocrl.models.codegen import codegen_enabled, compile_nlpsol
 from ocrl.ocp.problem import OCP
 from ocrl.ocp.solution import OCPSolution
 from ocrl.ocp.transcription import MultipleShooting
@@ -25,7 +25,7 @@ class IpoptSolver:
         IPOPT's KKT tolerance (SPEC: 1e-7).
     max_iter : int
     codegen : bool or "auto"
-        Compile the NLP functions to C (cached on disk; see :mod:`ocrl.ocp.codegen`). ``"auto"``: when
+        Compile the NLP functions to C (cached on disk; see :mod:`ocrl.models.codegen`). ``"auto"``: when
         a compiler exists and the integrator is RK4. Otherwise CasADi's virtual machine evaluates it.
     print_level : int
         IPOPT verbosity (0: silent).

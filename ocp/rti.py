@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from ocrl.ocp.codegen import codegen_enabled, compile_functions
+from ocrl.models.codegen import codegen_enabled, compile_functions
 from ocrl.ocp.controller import ControllerBase
 from ocrl.ocp.problem import OCP
 from ocrl.ocp.qp import DenseProxQP, make_qp

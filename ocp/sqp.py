@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from ocrl.ocp.codegen import codegen_enabled, compile_functions
+from ocrl.models.codegen import codegen_enabled, compile_functions
 from ocrl.ocp.problem import OCP
 from ocrl.ocp.qp import QPBackend, make_qp
 from ocrl.ocp.solution import OCPSolution
@@ -73,7 +73,7 @@ class SQPSolver:
         Convergence: step ``||d||_inf`` and constraint violation below ``tol``.
     max_iter : int
     codegen : bool or "auto"
-        Compile the evaluation functions (cached; see :mod:`ocrl.ocp.codegen`).
+        Compile the evaluation functions (cached; see :mod:`ocrl.models.codegen`).
     qp_options : dict, optional
         Passed to the QP backend.
     """

@@ -440,7 +440,7 @@ def test_swing_up_rate_counts_runs_ending_upright():
 
 
 def test_mean_ci95_skips_missing_values():
-    from ocrl.benchmarks.regret.summary import mean_ci, mean_ci95
+    from ocrl.benchmarks.engine.stats import mean_ci, mean_ci95
 
     c = mean_ci95([1.0, None, 2.0, 4.0])
     ref = mean_ci([1.0, 2.0, 4.0])
@@ -452,9 +452,9 @@ def test_mean_ci95_skips_missing_values():
 
 _ORPHAN_SCRIPT = """
 import os, signal, time
-from ocrl.benchmarks.regret.runner import LocalBackend
+from ocrl.benchmarks.engine.backends import LocalBackend
 
-b = LocalBackend(1)
+b = LocalBackend(1, fn=os.getpid)
 pid = b._pool.submit(os.getpid).result()
 b._pool.submit(time.sleep, 600)  # the worker is busy for ten minutes
 time.sleep(1.0)

@@ -26,12 +26,12 @@ training seed of the policy learned at ``mu = 0``.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
+
+from ocrl.benchmarks.engine.store import config_hash
 
 __all__ = [
     "METHODS",
@@ -130,12 +130,6 @@ def rl_config(ctx: CellContext) -> dict[str, Any]:
             learner.pop(own_key)
         cfg["learner"] = learner
     return cfg
-
-
-def config_hash(cfg: dict[str, Any]) -> str:
-    """A short stable hash of a JSON-able configuration."""
-    text = json.dumps(cfg, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def mu_tag(mu: float) -> str:

@@ -16,7 +16,6 @@ thread-count environment is set.
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 import traceback
@@ -40,7 +39,7 @@ from ocrl.benchmarks.regret.store import CellStore, cell_key
 #: the main process light).
 SAMPLE_TIME = 0.05
 
-__all__ = ["Cell", "plan_cells", "LocalBackend", "DaskBackend", "RunReport", "run_cells", "execute"]
+__all__ = ["Cell", "plan_cells", "RunReport", "run_cells", "execute"]
 
 
 @dataclass(frozen=True, order=True)
@@ -71,36 +70,6 @@ def plan_cells(methods: Iterable[str], mu: Iterable[float], seeds: int) -> list[
 # --- worker side ------------------------------------------------------------------------------
 
 
-def _worker_init(parent: int | None = None) -> None:
-    """One thread per worker process (the machine's cores are shared by the pool); with ``parent``
-    (the pid of the process that owns the pool) the worker ends when that process is gone."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    if parent is not None:
-        _exit_with_parent(int(parent))
-
-
-def _exit_with_parent(parent: int, period_s: float = 1.0) -> None:
-    """End this worker process when ``parent`` dies.
-
-    ``kill <pid>`` of a study (or its parent being killed) would otherwise leave the pool's worker
-    training on as an orphan, holding a core, until its cell ends. A daemon thread checks the parent
-    pid once per ``period_s`` (not the kernel's ``PR_SET_PDEATHSIG``: that fires when the *thread*
-    that started the worker ends, which need not be the process). Nothing is lost that a resumed
-    study would need: the cells and their mid-run checkpoints are written atomically.
-    """
-    import threading
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(period_s)
-        os._exit(1)
-
-    if os.getppid() != parent:  # the parent died before this worker got here
-        os._exit(1)
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
 def execute(task: tuple[str, Any, CellContext]) -> dict[str, Any]:
     """Run one task in a worker; never raises (errors are returned as ``status="failed"``).
 
@@ -120,88 +89,6 @@ def execute(task: tuple[str, Any, CellContext]) -> dict[str, Any]:
         result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
     result["wall_s"] = time.perf_counter() - t0
     return result
-
-
-# --- backends ---------------------------------------------------------------------------------
-
-
-class LocalBackend:
-    """A ``ProcessPoolExecutor`` with ``workers`` processes (spawned).
-
-    ``fn`` is the picklable task function the workers run (default: the regret study's
-    :func:`execute`; other studies, e.g. :mod:`ocrl.learning.exploration_study`, pass their own).
-    """
-
-    def __init__(self, workers: int, fn: Callable[[Any], dict[str, Any]] | None = None) -> None:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        if not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"--workers must be an integer >= 1, got {workers!r}")
-        self.workers = workers
-        self.fn = fn or execute
-        self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                         initargs=(os.getpid(),))
-
-    def describe(self) -> str:
-        return f"local process pool ({self.workers} workers)"
-
-    def submit(self, task):
-        return self._pool.submit(self.fn, task)
-
-    def wait(self, pending):
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        return wait(pending, return_when=FIRST_COMPLETED)
-
-    def result(self, future) -> dict[str, Any]:
-        return future.result()
-
-    def shutdown(self, cancel: bool = False, wait: bool = True) -> None:
-        self._pool.shutdown(wait=wait, cancel_futures=cancel)
-
-
-class DaskBackend:
-    """Tasks on an existing Dask ``distributed`` cluster.
-
-    Connecting is the check: an unreachable address or a scheduler without workers raises
-    ``ValueError`` naming the address, before any work starts.
-    """
-
-    def __init__(self, address: str, timeout: float = 10.0, fn: Callable[[Any], dict[str, Any]] | None = None) -> None:
-        self.fn = fn or execute
-        try:
-            from distributed import Client
-        except ImportError as exc:
-            raise ValueError(f"--dask needs the 'distributed' package (pip install 'ocrl[dask]'): {exc}") from None
-        try:
-            self.client = Client(address, timeout=timeout)
-        except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, ...
-            raise ValueError(f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s: {exc}") from None
-        self.address = address
-        try:
-            self.client.wait_for_workers(1, timeout=timeout)
-        except Exception:  # noqa: BLE001
-            self.client.close()
-            raise ValueError(f"the Dask scheduler at {address!r} has no workers (waited {timeout:g} s)") from None
-
-    def describe(self) -> str:
-        n = len(self.client.scheduler_info().get("workers", {}))
-        return f"Dask cluster at {self.address} ({n} workers)"
-
-    def submit(self, task):
-        return self.client.submit(self.fn, task, pure=False)
-
-    def wait(self, pending):
-        from distributed import wait
-
-        return wait(list(pending), return_when="FIRST_COMPLETED")
-
-    def result(self, future) -> dict[str, Any]:
-        return future.result()
-
-    def shutdown(self, cancel: bool = False, wait: bool = True) -> None:
-        self.client.close()
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -391,76 +278,3 @@ def _log_error(store: CellStore, what: str, res: dict[str, Any]) -> None:
     with open(store.dir / "errors.log", "a") as fh:
         fh.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {what}: {res.get('error')}\n")
         fh.write(res.get("traceback", "") + "\n")
-
-
-# --- resumable JSON cells for other studies ----------------------------------------------------
-
-
-def run_json_cells(
-    tasks: dict[str, Any],
-    fn: Callable[[Any], dict[str, Any]],
-    cells_dir,
-    config: dict[str, Any],
-    workers: int = 1,
-    dask: str | None = None,
-    log: Callable[[str], None] = print,
-    describe: Callable[[str, dict[str, Any]], str] | None = None,
-    on_saved: Callable[[str], None] | None = None,
-) -> tuple[dict[str, dict[str, Any]], list[dict[str, Any]]]:
-    """Run ``fn(task)`` for every named task not finished yet, on the local pool or Dask.
-
-    Each finished cell is written at once to ``cells_dir/<name>.json`` (atomically, with
-    ``config``); a cell file of the same ``config`` is loaded instead of recomputed, one of another
-    configuration raises ``ValueError``. ``fn`` returns a dict with ``status`` ``"ok"`` or
-    ``"failed"`` (with ``error``) and never raises. ``on_saved(name)`` is called for every cell
-    found done or just written (e.g. to remove the cell's mid-run checkpoint). Returns
-    ``(results by name, failures)``.
-    """
-    import json
-    from pathlib import Path
-
-    from ocrl.benchmarks.regret.store import write_atomic
-
-    cells_dir = Path(cells_dir)
-    cells_dir.mkdir(parents=True, exist_ok=True)
-    done: dict[str, dict[str, Any]] = {}
-    todo = []
-    for name in tasks:
-        f = cells_dir / f"{name}.json"
-        if f.exists():
-            row = json.loads(f.read_text())
-            if row.get("config") != config:
-                raise ValueError(
-                    f"{f} was computed with another configuration ({row.get('config')}); use another --out"
-                )
-            done[name] = row
-            if on_saved is not None:
-                on_saved(name)
-        else:
-            todo.append(name)
-    log(f"{len(done)} cells done, {len(todo)} to run")
-    failures: list[dict[str, Any]] = []
-    if todo:
-        backend = DaskBackend(dask, fn=fn) if dask else LocalBackend(int(workers), fn=fn)
-        log(f"running on {backend.describe()}")
-        pending = {backend.submit(tasks[name]): name for name in todo}
-        try:
-            while pending:
-                finished, _ = backend.wait(pending)
-                for fut in finished:
-                    name = pending.pop(fut)
-                    res = backend.result(fut)
-                    if res.get("status") != "ok":
-                        failures.append({"cell": name, **res})
-                        log(f"cell {name} FAILED: {res.get('error')}")
-                        continue
-                    res["config"] = config
-                    write_atomic(cells_dir / f"{name}.json", json.dumps(res).encode())
-                    done[name] = res
-                    if on_saved is not None:
-                        on_saved(name)
-                    extra = describe(name, res) if describe else ""
-                    log(f"cell {name} done {extra}({len(done)}/{len(done) + len(pending)})")
-        finally:
-            backend.shutdown(cancel=True, wait=True)
-    return done, failures

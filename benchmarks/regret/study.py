@@ -8,26 +8,25 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import math
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ocrl.benchmarks.provenance import provenance
+from ocrl.benchmarks.engine.backends import DaskBackend, LocalBackend
 from ocrl.benchmarks.regret.methods import RL_METHODS, CellContext
 from ocrl.benchmarks.regret.profiles import Profile
 from ocrl.benchmarks.regret.runner import (
     Cell,
-    DaskBackend,
-    LocalBackend,
     RunReport,
+    execute,
     method_hashes,
     plan_cells,
     run_cells,
 )
 from ocrl.benchmarks.regret.store import CellStore
+from ocrl.io import jsonable, provenance
 
 __all__ = ["Study", "prepare_study", "open_backend", "run_study", "write_outputs"]
 
@@ -76,20 +75,8 @@ def open_backend(workers: int | None = None, dask: str | None = None, timeout: f
     """A :class:`LocalBackend` (``workers``, default the CPU count) or, with ``dask``, a
     :class:`DaskBackend` connected to that scheduler address (raises ``ValueError`` if unreachable)."""
     if dask:
-        return DaskBackend(dask, timeout=timeout)
-    return LocalBackend(workers if workers is not None else (os.cpu_count() or 1))
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if hasattr(v, "item"):
-        return _jsonable(v.item())
-    return v
+        return DaskBackend(dask, fn=execute, timeout=timeout)
+    return LocalBackend(workers if workers is not None else (os.cpu_count() or 1), fn=execute)
 
 
 def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float) -> dict[str, Any]:
@@ -146,7 +133,7 @@ def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float) ->
             "provenance": prov,
         }
     )
-    summary = _jsonable(summary)
+    summary = jsonable(summary, nonfinite="null")
     (study.out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     plot_regret(summary, study.out_dir / "regret.png", prov)
     plot_trajectories(summary, rows, load, study.out_dir / "trajectories.png", prov)

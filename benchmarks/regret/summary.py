@@ -8,17 +8,16 @@ not draw such runs); their number per method and mu is reported as ``n_violated`
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
+from ocrl.benchmarks.engine.stats import mean_ci
 from ocrl.benchmarks.regret.methods import FROZEN, METHODS, R2_KEYS, STOCHASTIC
 
 __all__ = [
     "THESIS",
-    "mean_ci",
     "regret_table",
     "first_below",
     "below_up_to",
@@ -43,47 +42,6 @@ THESIS: dict[str, Any] = {
     "energy_difference_pct": 6.1,
     "similarity_RL_iNMPC_pct": 90.3,
 }
-
-
-def mean_ci(values: Sequence[float], confidence: float = 0.95) -> dict[str, Any]:
-    """Mean and two-sided ``confidence`` interval of the mean with Student's t distribution.
-
-    Parameters
-    ----------
-    values : sequence of float
-        Samples (non-finite ones are ignored).
-    confidence : float
-        Coverage of the interval.
-
-    Returns
-    -------
-    dict
-        ``mean``, ``ci_low``, ``ci_high``, ``n``; ``mean`` is ``None`` for no samples and the
-        interval is ``None`` for fewer than two samples.
-    """
-    from scipy import stats
-
-    a = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
-    n = int(a.size)
-    if n == 0:
-        return {"mean": None, "ci_low": None, "ci_high": None, "n": 0}
-    m = float(a.mean())
-    if n < 2:
-        return {"mean": m, "ci_low": None, "ci_high": None, "n": 1}
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * a.std(ddof=1) / math.sqrt(n))
-    return {"mean": m, "ci_low": m - half, "ci_high": m + half, "n": n}
-
-
-def mean_ci95(values: Sequence[float | None]) -> dict[str, Any]:
-    """Mean and 95 % CI half-width of the values that are not ``None`` (:func:`mean_ci`).
-
-    Returns ``{"mean", "ci95", "n", "of"}``: ``n`` of the ``of`` values given were used; ``mean``
-    is ``None`` without values and ``ci95`` below two.
-    """
-    vals = list(values)
-    c = mean_ci([float(v) for v in vals if v is not None])
-    half = None if c["ci_high"] is None else c["ci_high"] - c["mean"]
-    return {"mean": c["mean"], "ci95": half, "n": c["n"], "of": len(vals)}
 
 
 def regret_table(rows: Sequence[dict[str, Any]], methods: Sequence[str], mus: Sequence[float]) -> dict[str, Any]:

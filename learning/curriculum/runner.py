@@ -429,7 +429,7 @@ def run_curriculum(
         for the start and one per resumption), ``adam`` (the implementation of the optimisers, read
         from them at the end: ``"fused"`` or ``"single"``) and the run's configuration (``run_config``).
     """
-    from ocrl.benchmarks.provenance import provenance
+    from ocrl.io import provenance
     from ocrl.learning.torch_cpu import configure_torch_cpu
 
     flushed = configure_torch_cpu(1)
@@ -561,7 +561,7 @@ _CHECKPOINT_FORMAT = 1
 def _save_checkpoint(path, cfg: CurriculumConfig, st: dict[str, Any], elapsed: float) -> None:
     """Pickle the run's whole state to ``path`` atomically (write, fsync, rename); ``elapsed``:
     wall time of this process's part of the run."""
-    from ocrl.benchmarks.regret.store import write_atomic
+    from ocrl.io import write_atomic
     from ocrl.learning.curriculum.checkpoint import dumps_state
 
     run = st["run"]

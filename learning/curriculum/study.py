@@ -203,7 +203,7 @@ def _target(direct: list[dict[str, Any]]) -> tuple[float | None, str | None, lis
 def _table(groups: dict[str, list[dict[str, Any]]], target: float | None, system: str) -> dict[str, Any]:
     from scipy import stats
 
-    from ocrl.benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.engine.stats import mean_ci95
 
     table: dict[str, Any] = {}
     direct_falls = None
@@ -275,7 +275,7 @@ def falls_budget(groups: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """
     from scipy import stats
 
-    from ocrl.benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.engine.stats import mean_ci95
 
     def compare(cur: list[int], dire: list[int]) -> dict[str, Any]:
         e: dict[str, Any] = {"curriculum": mean_ci95(cur), "direct": mean_ci95(dire)}
@@ -314,7 +314,7 @@ def summarize(runs: list[dict[str, Any]], system: str, target: float | None = No
     ``target``, if given, replaces the 63 % target (``target_rule = "given"``): for runs compared
     with an earlier study's direct learning, whose target is known but whose runs are not here.
     """
-    from ocrl.benchmarks.regret.summary import mean_ci95
+    from ocrl.benchmarks.engine.stats import mean_ci95
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in runs:
@@ -361,8 +361,8 @@ def curriculum_study(
     existed used ``"single"``), recorded per run, not part of the cells' configuration. Writes
     ``out/curriculum.json``, ``out/curriculum.csv`` (cumulative falls and testing returns per run)
     and ``out/curriculum.png``."""
-    from ocrl.benchmarks.provenance import provenance
-    from ocrl.benchmarks.regret.runner import run_json_cells
+    from ocrl.benchmarks.engine.cells import run_json_cells
+    from ocrl.io import provenance
 
     if int(seeds) < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds!r}")

@@ -29,7 +29,7 @@ from ocrl import models
 from ocrl.estimation.kalman import ExtendedKalmanEstimator, UnscentedKalmanEstimator
 from ocrl.estimation.mhe import MovingHorizonEstimator
 from ocrl.io import emit_json, provenance
-from ocrl.ocp.swingup import solve_swingup
+from ocrl.ocp.problems.swingup import solve_swingup
 
 
 def main(argv: list[str] | None = None) -> int:

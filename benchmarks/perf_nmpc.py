@@ -3,7 +3,7 @@
 Everything runs in this process on the SPEC swing-up (x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5),
 V = 0.0005, dt = 0.05 s, |s| <= 2.4 m, |F| <= 150 N), 5 s closed loops on the cart-pendulum plant:
 
-* ``rti`` - :func:`ocrl.ocp.swingup.run_nmpc_swingup` (horizon 3 s = 60 intervals, RK4, Gauss-Newton,
+* ``rti`` - :func:`ocrl.ocp.problems.swingup.run_nmpc_swingup` (horizon 3 s = 60 intervals, RK4, Gauss-Newton,
   one QP per sample) for each QP backend. Per backend one warm-up run (compiles or loads the C
   code) and ``--repeats`` timed runs at mu = 0: the median over the runs of the per-run median and
   p95 of ``feedback_ms`` (state known -> control out: the latency) and ``preparation_ms`` (shift,
@@ -47,12 +47,12 @@ import casadi as ca
 import numpy as np
 
 from ocrl import models
+from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
 from ocrl.io import emit_json, provenance
 from ocrl.ocp.closed_loop import r_squared, simulate_closed_loop
 from ocrl.ocp.cost import trajectory_cost
+from ocrl.ocp.problems.swingup import SWINGUP, solve_swingup
 from ocrl.ocp.rti import RTI_QP_BACKENDS
-from ocrl.ocp.swingup import run_nmpc_swingup, solve_swingup
-from ocrl.ocp.tasks import SWINGUP
 
 TARGETS = {
     "rti_feedback_median_ms_max": 0.5,
@@ -179,7 +179,7 @@ class DoMPCController:
         self._seed = None
         if seed_guess:
             from ocrl.ocp.ipopt import IpoptSolver
-            from ocrl.ocp.swingup import swingup_ocp
+            from ocrl.ocp.problems.swingup import swingup_ocp
 
             self._seed = IpoptSolver(swingup_ocp(0.0, horizon=n_horizon * task.dt))
             self._tau = np.array(ca.collocation_points(mpc.settings.collocation_deg, mpc.settings.collocation_type))

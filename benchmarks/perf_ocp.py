@@ -24,9 +24,8 @@ from ocrl import models
 from ocrl.io import emit_json, provenance
 from ocrl.ocp.guesses import interpolation_guess, solve_multistart
 from ocrl.ocp.ipopt import IpoptSolver
+from ocrl.ocp.problems.swingup import SWINGUP, swingup_ocp
 from ocrl.ocp.sqp import SQPSolver
-from ocrl.ocp.swingup import swingup_ocp
-from ocrl.ocp.tasks import SWINGUP
 
 
 def plain_opti(mu: float, substeps: int, guess: tuple[np.ndarray, np.ndarray]):

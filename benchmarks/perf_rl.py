@@ -49,8 +49,8 @@ def _env_speed(n: int = 3000) -> float:
 
 
 def _train_speed(n: int = 3000, seed: int = 0) -> float:
+    from ocrl.benchmarks.studies.swingup.rl import swingup_config
     from ocrl.learning.sb3 import make_algorithm
-    from ocrl.learning.swingup_rl import swingup_config
 
     cfg = swingup_config(steps=n, seed=seed)
     model = make_algorithm(cfg)
@@ -63,7 +63,7 @@ def _train_speed(n: int = 3000, seed: int = 0) -> float:
 
 def _adapt_check(run_dir, seed: int, mu: float) -> dict:
     """RL-adapt at ``mu`` against the frozen policy of ``run_dir`` there (the issue's criterion)."""
-    from ocrl.learning.swingup_rl import adapt_swingup, evaluate_swingup
+    from ocrl.benchmarks.studies.swingup.rl import adapt_swingup, evaluate_swingup
 
     frozen = evaluate_swingup(run_dir, mu=mu)
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,9 +78,9 @@ def _adapt_check(run_dir, seed: int, mu: float) -> dict:
 def _steps_to_target(seed: int, target: float, max_steps: int, every: int, adapt_mu: float | None = None) -> dict:
     """Train the default configuration (budget ``max_steps``, so its curriculum is the default's)
     and assess it every ``every`` steps; the first assessment below ``target`` gives ``steps``."""
+    from ocrl.benchmarks.studies.swingup.rl import evaluate_swingup, swingup_config
     from ocrl.learning.callbacks import PeriodicAssessment, TqdmCallback
     from ocrl.learning.sb3 import train
-    from ocrl.learning.swingup_rl import evaluate_swingup, swingup_config
 
     cfg = swingup_config(steps=max_steps, seed=seed)
 
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out")
     args = ap.parse_args(argv)
 
-    from ocrl.learning.swingup_rl import DEFAULT_STEPS, swingup_config
+    from ocrl.benchmarks.studies.swingup.rl import DEFAULT_STEPS, swingup_config
 
     args.max_steps = args.max_steps or DEFAULT_STEPS
     env_sps = _env_speed()

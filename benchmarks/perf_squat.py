@@ -28,7 +28,8 @@ from ocrl.io import provenance
 
 
 def _nmpc_rows() -> dict:
-    from ocrl.ocp.squat import run_squat, squat_nmpc, squat_system
+    from ocrl.benchmarks.studies.squat.episode import run_squat
+    from ocrl.ocp.problems.squat import squat_nmpc, squat_system
 
     system = squat_system()
     nmpc = squat_nmpc(system=system)
@@ -47,7 +48,7 @@ def _nmpc_rows() -> dict:
 
 
 def _env_speed(n: int = 300) -> float:
-    from ocrl.learning.compensators import LeoSquatCompensationEnv
+    from ocrl.learning.envs.leo_squat import LeoSquatCompensationEnv
 
     env = LeoSquatCompensationEnv(mode="mpml", seed=0, u_rl_max=2.0)
     rng = np.random.default_rng(0)
@@ -60,7 +61,7 @@ def _env_speed(n: int = 300) -> float:
 
 
 def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
-    from ocrl.learning.squat_rl import evaluate_compensator
+    from ocrl.benchmarks.studies.squat.rl import evaluate_compensator
 
     rows = [
         evaluate_compensator(model=model, mode=mode, start=start, rmse=False, u_rl_max=u_rl_max)
@@ -76,8 +77,8 @@ def _assess(model, mode: str, ideal: dict, u_rl_max: float) -> dict:
 def _train(
     mode: str, steps: int, every: int, seed: int, sigma: float, ideal: dict, hyper: dict, save: str | None
 ) -> dict:
+    from ocrl.benchmarks.studies.squat.rl import compensator_config, train_compensator
     from ocrl.learning.callbacks import PeriodicAssessment, SafetyMonitor
-    from ocrl.learning.squat_rl import compensator_config, train_compensator
 
     kwargs = {"mode": mode, "steps": steps, "seed": seed, "sigma": sigma, **hyper}
     cfg = compensator_config(**kwargs)
@@ -150,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sigma", type=float, default=None, help="default: the mode's (MODE_DEFAULTS)")
     ap.add_argument("--hyper", default="{}", help='JSON overrides of compensator_config, e.g. \'{"gamma": 0.99}\'')
-    ap.add_argument("--save", help="keep the trained runs in this folder (for benchmarks.squat_table)")
+    ap.add_argument("--save", help="keep the trained runs in this folder (for python -m ocrl.benchmarks.studies.squat.table)")
     ap.add_argument("--continue-from", metavar="RUN_DIR",
                     help="continue this saved run for --steps more (chunks of --every, assessed; needs --save)")
     ap.add_argument("--out")

@@ -9,7 +9,7 @@ Prints one JSON object with, all measured in this process:
   on the stiff heel/toe contacts), and ``speedup_vs_rk4``;
 * ``env`` - ``ocrl/LeoWalk-v0`` steps per second (symmetric interface, random actions, falls and
   resets included);
-* ``sarsa`` - learning steps per second of :func:`ocrl.learning.exploration_study.run_cell` (SARSA(lambda),
+* ``sarsa`` - learning steps per second of :func:`ocrl.benchmarks.studies.walking.study.run_cell` (SARSA(lambda),
   tile coding, epsilon-greedy, fatigue monitor) and ``learner_over_env`` (its rate over the bare env's).
 
 CPU time (``time.process_time``) is used for the simulator so a shared machine's load matters
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="learning steps of the SARSA measurement")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    from ocrl.learning.exploration_study import ExploreConfig, run_cell
+    from ocrl.benchmarks.studies.walking.study import ExploreConfig, run_cell
 
     steps = args.steps or (3000 if args.quick else 20_000)
     result = {"benchmark": "perf_walk", "simulator": bench_simulator()}

@@ -7,9 +7,10 @@ import pytest
 
 from ocrl import models
 from ocrl.benchmarks.cli import main
+from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
 from ocrl.estimation.kalman import ExtendedKalmanEstimator
 from ocrl.estimation.mhe import MovingHorizonEstimator
-from ocrl.ocp.swingup import run_nmpc_swingup, solve_swingup
+from ocrl.ocp.problems.swingup import solve_swingup
 
 
 def test_adaptive_rti_regret_is_small_where_the_frozen_one_is_large():

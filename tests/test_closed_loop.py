@@ -9,7 +9,7 @@ from ocrl.models.plant import PlantOptions
 from ocrl.ocp.closed_loop import r_squared, simulate_closed_loop
 from ocrl.ocp.controller import ConstantController, ControllerBase
 from ocrl.ocp.lqr import LQRController
-from ocrl.ocp.tasks import SWINGUP
+from ocrl.ocp.problems.swingup import SWINGUP
 
 Q_CART = np.diag([2.0, 1.0, 0.2, 0.5])
 

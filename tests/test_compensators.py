@@ -7,9 +7,11 @@ import pytest
 from stable_baselines3.common.env_checker import check_env
 
 import ocrl.learning  # noqa: F401  (registers the environments)
-from ocrl.learning.compensators import CompensatedController, LeoSquatCompensationEnv, squat_observation
+from ocrl.benchmarks.studies.squat.episode import run_squat
+from ocrl.learning.compensators import CompensatedController
+from ocrl.learning.envs.leo_squat import LeoSquatCompensationEnv, squat_observation
 from ocrl.learning.exploration import AR1ActionNoise
-from ocrl.ocp.squat import run_squat, squat_functions, squat_nmpc, squat_system
+from ocrl.ocp.problems.squat import squat_functions, squat_nmpc, squat_system
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +133,7 @@ def test_safety_monitor_counts_what_the_environment_reports():
 
 
 def test_evaluate_compensator_with_a_zero_policy_is_the_nominal_nmpc():
-    from ocrl.learning.squat_rl import compensator_config, evaluate_compensator
+    from ocrl.benchmarks.studies.squat.rl import compensator_config, evaluate_compensator
 
     out = evaluate_compensator(model=lambda obs: np.zeros(3), mode="mpml", plant="coulomb", start="upper", duration=1.0)
     ref = run_squat(squat_nmpc(), "coulomb", start="upper", duration=1.0)
@@ -184,7 +186,7 @@ def test_safety_sweep_counts_falls_only_without_the_nmpc_and_resumes_from_saved_
     (no NMPC) falls; a second call loads the finished cells instead of retraining them."""
     import json
 
-    from ocrl.learning.squat_safety import safety_sweep
+    from ocrl.benchmarks.studies.squat.safety import safety_sweep
 
     kw = dict(modes=["mpml", "rl"], sigmas=[0.1], steps=200, progress=False)
     first = safety_sweep(tmp_path, **kw)

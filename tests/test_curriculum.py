@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from ocrl.benchmarks.studies.curriculum.study import TARGET_FRACTION, reach, summarize
 from ocrl.learning.curriculum.runner import CurriculumConfig, _rebuffer, parse_options, run_curriculum
-from ocrl.learning.curriculum.study import TARGET_FRACTION, reach, summarize
 from ocrl.learning.curriculum.tasks import make_task, reward_difference
 from ocrl.learning.envs.leo_walk import LOWER_BODY
 
@@ -230,7 +230,7 @@ def test_given_target_replaces_the_63_percent_target(tmp_path, capsys):
 def test_testing_windows_match_hand_counts(tmp_path, capsys):
     """Per-window falls and testing means of a hand-built 2-task run (switch at step 300)."""
     from ocrl.benchmarks.cli import main
-    from ocrl.learning.curriculum.study import testing_windows
+    from ocrl.benchmarks.studies.curriculum.study import testing_windows
 
     # tests: [step, task, return, length, fell, 3 indicators, distance]
     tests = [[100, 0, -10.0, 20, 1, 0, 0, 0, 0.0], [250, 0, -30.0, 40, 0, 0, 0, 0, 0.5],
@@ -265,7 +265,7 @@ def test_testing_windows_match_hand_counts(tmp_path, capsys):
 
 
 def test_direct_return_is_the_best_window_not_the_collapsed_end():
-    from ocrl.learning.curriculum.study import final_return, peak_return
+    from ocrl.benchmarks.studies.curriculum.study import final_return, peak_return
 
     # learns, then collapses: the final 10 % say -50, the best 20 % window (two tests) 100
     r = _fake_run("direct", 0, [0, 50, 100, 100, 100, 100, -50, -50, -50, -50], [10])
@@ -321,7 +321,7 @@ def test_falls_per_phase_and_success_match_hand_counts():
 
 def test_status_summary_over_finished_cells_and_mixed_folders(tmp_path, capsys):
     from ocrl.benchmarks.cli import main
-    from ocrl.learning.curriculum.study import finished_summary
+    from ocrl.benchmarks.studies.curriculum.study import finished_summary
 
     cells = tmp_path / "cells"
     cells.mkdir()
@@ -347,7 +347,7 @@ def test_status_summary_over_finished_cells_and_mixed_folders(tmp_path, capsys):
 
 
 def test_study_writes_results_and_resumes(tmp_path):
-    from ocrl.learning.curriculum.study import curriculum_study
+    from ocrl.benchmarks.studies.curriculum.study import curriculum_study
 
     base = CurriculumConfig(system="leo", total_steps=300, tim_steps=(100,), test_every=3, hyper=_SMALL)
     variants = [("direct", "", "tim"), ("2task", "pv,rb", "tim")]
@@ -392,8 +392,8 @@ def test_mujoco_two_task_run_with_reevaluated_buffer(system):
 def test_switch_dataset_search_trains_a_usable_rnn_switch(tmp_path):
     """CE over TIM durations with real (tiny) runs, resumable; the GRU trained on its dataset
     drives an RNN-switched run."""
+    from ocrl.benchmarks.studies.curriculum.dataset import switch_dataset, train_switch_model
     from ocrl.learning.curriculum.cem import CEConfig
-    from ocrl.learning.curriculum.dataset import switch_dataset, train_switch_model
 
     base = CurriculumConfig(system="leo", curriculum="2task", total_steps=240, test_every=2, hyper=_SMALL)
     ce = CEConfig(iterations=1, n_runs=3, elite=0.5, quantum=60, seed=0)

@@ -65,7 +65,7 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
 
 
 def test_study_resumes_a_killed_cell_from_its_checkpoint_and_removes_it(tmp_path):
-    from ocrl.learning.curriculum.study import cell_name, curriculum_study
+    from ocrl.benchmarks.studies.curriculum.study import cell_name, curriculum_study
 
     base = CurriculumConfig(system="leo", total_steps=300, test_every=3, hyper=_SMALL)
     cfg = CurriculumConfig(system="leo", curriculum="direct", options="", total_steps=300, test_every=3, hyper=_SMALL)
@@ -82,7 +82,7 @@ def test_study_resumes_a_killed_cell_from_its_checkpoint_and_removes_it(tmp_path
 
 def test_status_lists_finished_and_checkpointed_cells(tmp_path, capsys):
     from ocrl.benchmarks.cli import main
-    from ocrl.learning.curriculum.study import curriculum_study, study_status
+    from ocrl.benchmarks.studies.curriculum.study import curriculum_study, study_status
 
     base = CurriculumConfig(system="leo", total_steps=150, test_every=3, hyper=_SMALL)
     curriculum_study(tmp_path, base, [("direct", "", "tim")], seeds=1, log=lambda m: None)

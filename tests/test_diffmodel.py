@@ -81,7 +81,8 @@ def test_pretraining_restarts_until_the_idealised_return_is_reached():
 def test_thesis_ddpg_preset_and_collection_noise_memory():
     """The thesis preset configures DDPG with its own critic rate, OU (AR1) noise of rho 0.85 for
     warm start and a wider one for cold start; the collection noise has the recursion's memory."""
-    from ocrl.learning.diffmodel import THESIS_DDPG, _collect, _make, _rl_config
+    from ocrl.benchmarks.studies.diffmodel.study import THESIS_DDPG
+    from ocrl.learning.diffmodel import _collect, _make, _rl_config
     from ocrl.learning.sb3 import make_algorithm
 
     cfg = DiffModelConfig(**THESIS_DDPG, pretrain_steps=10, budget=10)

@@ -8,7 +8,7 @@ from stable_baselines3.common.env_checker import check_env
 import ocrl.learning  # noqa: F401  (registers the environments)
 from ocrl import models
 from ocrl.learning.envs import CartPendulumSwingUpEnv, InvertedPendulumEnv, swingup_observation, wrap_angle
-from ocrl.ocp.tasks import SWINGUP
+from ocrl.ocp.problems.swingup import SWINGUP
 
 
 @pytest.mark.parametrize("env_id", ["ocrl/CartPendulumSwingUp-v0", "ocrl/InvertedPendulum-v0"])

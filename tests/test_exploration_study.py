@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ocrl.learning.exploration_study import ExploreConfig, exploration_study, run_cell, summarize
+from ocrl.benchmarks.studies.walking.study import ExploreConfig, exploration_study, run_cell, summarize
 
 
 def test_cell_measures_are_consistent():
@@ -59,7 +59,7 @@ def test_study_resumes_and_refuses_another_configuration(tmp_path):
 def test_ordering_checks_hold_on_the_thesis_table_and_fail_when_reversed():
     """The thesis's qualitative findings, checked on Table 2.2's own means, all hold; swapping PADA
     and greedy breaks the PADA ones."""
-    from ocrl.learning.exploration_study import THESIS_TABLE_2_2, _orderings
+    from ocrl.benchmarks.studies.walking.study import THESIS_TABLE_2_2, _orderings
 
     summary = {s: {c: (v[0], v[1]) for c, v in row.items()} for s, row in THESIS_TABLE_2_2.items()}
     checks = _orderings(summary)

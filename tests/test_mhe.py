@@ -5,8 +5,8 @@ import pytest
 
 from ocrl import models
 from ocrl.estimation.mhe import MovingHorizonEstimator
+from ocrl.ocp.problems.swingup import solve_swingup
 from ocrl.ocp.qp import QPResult
-from ocrl.ocp.swingup import solve_swingup
 
 
 @pytest.fixture(scope="module")

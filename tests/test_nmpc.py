@@ -7,12 +7,12 @@ import pytest
 
 from ocrl import models
 from ocrl.benchmarks.cli import main
+from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
 from ocrl.ocp.closed_loop import simulate_closed_loop
 from ocrl.ocp.controller import Controller
 from ocrl.ocp.nmpc import IdealNMPC
+from ocrl.ocp.problems.swingup import SWINGUP, swingup_ocp
 from ocrl.ocp.rti import RealTimeIteration
-from ocrl.ocp.swingup import run_nmpc_swingup, swingup_ocp
-from ocrl.ocp.tasks import SWINGUP
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from ocrl.ocp.cost import QuadraticCost, trajectory_cost
 from ocrl.ocp.guesses import interpolation_guess, structured_guesses
 from ocrl.ocp.ipopt import IpoptSolver
 from ocrl.ocp.problem import OCP
+from ocrl.ocp.problems.swingup import hanging_cost, solve_swingup, swingup_ocp
 from ocrl.ocp.sqp import SQPSolver
-from ocrl.ocp.swingup import hanging_cost, solve_swingup, swingup_ocp
 from ocrl.ocp.transcription import MultipleShooting
 
 

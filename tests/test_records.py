@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from ocrl.benchmarks.studies.curriculum.study import _tuple, finished_summary
 from ocrl.learning.curriculum.runner import CurriculumConfig
-from ocrl.learning.curriculum.study import _tuple, finished_summary
 
 RECORDS = Path(__file__).resolve().parents[1] / "benchmarks" / "records"
 CELLS = sorted(RECORDS.glob("*/cells/*.json"))

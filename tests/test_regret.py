@@ -19,12 +19,12 @@ import pytest
 from scipy import stats
 
 from ocrl.benchmarks.cli import main
-from ocrl.benchmarks.regret import methods as M
-from ocrl.benchmarks.regret import runner as R
-from ocrl.benchmarks.regret.profiles import PROFILES, Profile, parse_mu_range
-from ocrl.benchmarks.regret.store import CellStore, ConfigMismatch
-from ocrl.benchmarks.regret.study import prepare_study, run_study
-from ocrl.benchmarks.regret.summary import (
+from ocrl.benchmarks.studies.swingup import methods as M
+from ocrl.benchmarks.studies.swingup import runner as R
+from ocrl.benchmarks.studies.swingup.profiles import PROFILES, Profile, parse_mu_range
+from ocrl.benchmarks.studies.swingup.store import CellStore, ConfigMismatch
+from ocrl.benchmarks.studies.swingup.study import prepare_study, run_study
+from ocrl.benchmarks.studies.swingup.summary import (
     below_up_to,
     energy_consumed,
     energy_difference_pct,
@@ -422,7 +422,7 @@ def test_dask_cluster_gives_the_local_results(reference_run, tmp_path):
 def test_swing_up_rate_counts_runs_ending_upright():
     """Upright is the angle wrapped near 0 (a full turn counts too); hanging and violating-free
     runs that end down do not count; a method without cells gives None."""
-    from ocrl.benchmarks.regret.summary import swing_up_rate
+    from ocrl.benchmarks.studies.swingup.summary import swing_up_rate
 
     trajs = {
         ("RL", 0.0, 0): [[0, np.pi, 0, 0], [0.1, 0.05, 0, 0]],  # swung up

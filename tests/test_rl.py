@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
+from ocrl.benchmarks.studies.swingup.rl import align_to_reference, evaluate_swingup, rollout_swingup, swingup_config
 from ocrl.learning.envs import CartPendulumSwingUpEnv, swingup_observation
 from ocrl.learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, make_algorithm, train
-from ocrl.learning.swingup_rl import align_to_reference, evaluate_swingup, rollout_swingup, swingup_config
 
 TINY = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000, "policy_kwargs": {"net_arch": [16, 16]}}
 
@@ -162,7 +162,7 @@ class _ControllerAsModel:
 
 @pytest.fixture(scope="module")
 def rti():
-    from ocrl.ocp.swingup import nmpc_controller
+    from ocrl.benchmarks.studies.swingup.nmpc import nmpc_controller
 
     return nmpc_controller("rti")
 
@@ -170,7 +170,7 @@ def rti():
 def test_rollout_and_assessment_agree_with_the_closed_loop_simulator(rti):
     """The env-based assessment of a controller gives the same trajectory and regret as the
     toolbox's closed-loop simulator (two code paths: gymnasium env vs simulate_closed_loop)."""
-    from ocrl.ocp.swingup import run_nmpc_swingup
+    from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
 
     ref = run_nmpc_swingup("rti", mu=0.0)
     ctrl = _ControllerAsModel(rti)
@@ -252,7 +252,7 @@ def test_policy_network_imitating_lqr_balances_through_the_env_interfaces():
 
     from ocrl import models
     from ocrl.ocp.lqr import LQRController
-    from ocrl.ocp.tasks import SwingUpTask
+    from ocrl.ocp.problems.swingup import SwingUpTask
 
     torch.manual_seed(0)
     cart = models.get_system("cart_pendulum")

@@ -6,9 +6,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from ocrl.benchmarks.studies.squat.episode import run_squat
 from ocrl.ocp.problem import OCP
-from ocrl.ocp.squat import rest_pose, run_squat, squat_functions, squat_nmpc, squat_ocp, squat_system
-from ocrl.ocp.tasks import LEO_SQUAT, LeoSquatTask
+from ocrl.ocp.problems.squat import (
+    LEO_SQUAT,
+    LeoSquatTask,
+    rest_pose,
+    squat_functions,
+    squat_nmpc,
+    squat_ocp,
+    squat_system,
+)
 
 KT, KG, R = 6.33e-3, 212.6, 4.6  # App. A.1
 
@@ -89,8 +97,8 @@ def test_plant_variants_hip_springs_delay_and_names(leo_pd):
     """``+springs`` is App. B.2's K_hip = 3.5 N m/rad unloaded at the upper setpoint's hip angle:
     from the upper rest pose the robot stays put as on the plain plant; from the lower one the
     spring pulls the hip back, by the acceleration M^-1 tau_spring that Pinocchio gives."""
+    from ocrl.learning.envs.leo_squat import CONTROL_DELAY, HIP_SPRING, squat_plant
     from ocrl.models.plant import PlantOptions
-    from ocrl.ocp.squat import CONTROL_DELAY, HIP_SPRING, squat_plant
 
     opts = squat_plant("coulomb+springs+delay")
     hip_up = rest_pose(0.35, leo_pd)[0][2]
@@ -116,7 +124,7 @@ def test_coulomb_plant_is_integrated_accurately_where_friction_is_stiff(leo_pd):
     stiff solver (LSODA, tighter tolerances) where fixed-step RK4 at 1 ms chatters."""
     from dataclasses import replace
 
-    from ocrl.ocp.squat import squat_plant
+    from ocrl.learning.envs.leo_squat import squat_plant
 
     x, u = rest_pose(0.30, leo_pd)
     u = u + np.array([0.1, -0.1, 0.05])  # a small push that friction holds
@@ -147,8 +155,9 @@ def test_motor_heating_warms_by_copper_losses_and_scales_the_coulomb_friction(le
     model); the friction then acts as a plain Coulomb plant with c (1 + alpha (T - t_ref))."""
     from dataclasses import replace
 
+    from ocrl.learning.envs.leo_squat import SquatEpisode, squat_plant
+    from ocrl.models.heating import MotorHeating
     from ocrl.models.plant import PlantOptions
-    from ocrl.ocp.squat import MotorHeating, SquatEpisode, squat_plant
 
     assert SquatEpisode(leo_pd, "coulomb+thermal").heating == MotorHeating()
     heat = MotorHeating(tau_th=1.0)  # fast, so that 3 s show the exponential approach

@@ -48,7 +48,7 @@ def register_envs() -> None:
     specs = {
         "ocrl/CartPendulumSwingUp-v0": "ocrl.learning.envs.cart_pendulum:CartPendulumSwingUpEnv",
         "ocrl/InvertedPendulum-v0": "ocrl.learning.envs.inverted_pendulum:InvertedPendulumEnv",
-        "ocrl/LeoSquatCompensation-v0": "ocrl.learning.compensators:LeoSquatCompensationEnv",
+        "ocrl/LeoSquatCompensation-v0": "ocrl.learning.envs.leo_squat:LeoSquatCompensationEnv",
         "ocrl/LeoWalk-v0": "ocrl.learning.envs.leo_walk:LeoWalkEnv",
     }
     for env_id, entry in specs.items():

@@ -31,7 +31,7 @@ from gymnasium import spaces
 
 from ocrl import models
 from ocrl.models.plant import PlantOptions
-from ocrl.ocp.tasks import SWINGUP, SwingUpTask
+from ocrl.ocp.problems.swingup import SWINGUP, SwingUpTask
 
 __all__ = [
     "CartPendulumSwingUpEnv",

@@ -1,0 +1,165 @@
+"""Profiles of the regret study: which methods, friction values, seeds and RL budget.
+
+The NMPC methods and OC are deterministic and always run with seed 0 alone; ``seeds`` is the
+number of training seeds of the stochastic methods ``RL`` and ``RL-adapt``.
+
+Measured cell times, one process alone on the 2-core machine (C code already compiled and cached
+under ``~/.cache/ocrl``): OC 0.3 s; NMPC (RTI) 0.8-1.3 s, 7 s at mu >= 0.18 where the frozen RTI
+reports failed steps; NMPC-adapt 1.9-2.2 s; iNMPC 2.1-2.8 s, 5 s at mu = 0.18 and 34 s at
+mu = 0.2 (IPOPT struggles); iNMPC-adapt 2.7-3.9 s. SAC (ocrl.benchmarks.studies.swingup.rl defaults) trains
+2 000 steps in 10 s; an RL assessment cell takes ~1.3 s, an RL-adapt cell ~1 s plus 5 % of the
+budget. Every worker process adds a few seconds of imports (CasADi, Pinocchio, torch). On the
+shared machine (load 4-5 on 2 cores) everything took 2-5x longer: smoke 65-70 s wall with 2
+workers, quick without RL 354 s (iNMPC at mu = 0.2 alone 179 s), SAC 20 000 steps 190 s.
+Quick profile (2 seeds x 100 000 steps, idle machine): with mu step 0.02 it took 16.9 min wall
+(empty code cache), of which RL training 2 x 590 s and the 22 RL-adapt cells ~30 s each
+(5 000 steps), OC and NMPC 160 s; with step 0.04 (6 mu values, 12 RL-adapt cells) 12.7 min
+(empty code cache) and 13.0 min (warm): training 2 x 530 s, RL-adapt cells 28 s each; with the
+mirrored replay buffer 12.9 min (warm).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from ocrl.benchmarks.studies.swingup.methods import METHODS, check_methods
+
+__all__ = ["Profile", "PROFILES", "get_profile", "parse_mu_range", "mu_grid"]
+
+
+def mu_grid(start: float, stop: float, step: float) -> tuple[float, ...]:
+    """``start, start + step, ..., stop`` (``stop`` included when on the grid), rounded to 6 decimals."""
+    n = math.floor((stop - start) / step + 1e-9) + 1
+    return tuple(round(start + i * step, 6) for i in range(max(n, 0)))
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A study configuration.
+
+    Attributes
+    ----------
+    name : str
+        ``smoke``, ``quick``, ``paper`` (or ``custom`` after overrides).
+    mu : tuple of float
+        Pendulum friction values (N s m^-2), increasing.
+    methods : tuple of str
+        Methods to run (names of :data:`~ocrl.benchmarks.studies.swingup.methods.METHODS`).
+    seeds : int
+        Seeds of the stochastic methods (``RL``, ``RL-adapt``); the others use seed 0 only.
+    rl_steps : int or None
+        RL training budget at mu = 0 in environment steps (``RL-adapt`` adds ``adapt_fraction`` of it).
+    rl_algo : str
+        RL algorithm of :func:`ocrl.benchmarks.studies.swingup.rl.train_swingup`.
+    adapt_fraction : float
+        Extra experience of ``RL-adapt`` relative to ``rl_steps`` (thesis: 5 %).
+    duration : float
+        Closed-loop / assessment length in s.
+    """
+
+    name: str
+    mu: tuple[float, ...]
+    methods: tuple[str, ...] = METHODS
+    seeds: int = 1
+    rl_steps: int | None = None
+    rl_algo: str = "sac"
+    adapt_fraction: float = 0.05
+    duration: float = 5.0
+
+    def validate(self) -> Profile:
+        """Check the values; raise ``ValueError`` with a clear message. Returns ``self``."""
+        check_methods(self.methods)
+        if not self.mu:
+            raise ValueError("empty mu range: no friction values to run")
+        if any(not math.isfinite(m) or m < 0 for m in self.mu):
+            raise ValueError(f"friction values must be finite and >= 0, got {list(self.mu)}")
+        if list(self.mu) != sorted(set(self.mu)):
+            raise ValueError(f"friction values must be increasing without repeats, got {list(self.mu)}")
+        if not isinstance(self.seeds, int) or self.seeds < 1:
+            raise ValueError(f"seeds must be an integer >= 1, got {self.seeds!r}")
+        if any(m in ("RL", "RL-adapt") for m in self.methods):
+            if self.rl_steps is None or self.rl_steps < 1:
+                raise ValueError(f"profile {self.name!r} sets no RL budget (rl_steps); pass --rl-steps N")
+        if not (0 < self.adapt_fraction <= 1):
+            raise ValueError(f"adapt_fraction must be in (0, 1], got {self.adapt_fraction}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be positive, got {self.duration}")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        d = asdict(self)
+        d["mu"] = list(self.mu)
+        d["methods"] = list(self.methods)
+        return d
+
+    def with_overrides(self, **kw: Any) -> Profile:
+        """A copy with the non-``None`` keyword values replaced."""
+        kw = {k: v for k, v in kw.items() if v is not None}
+        return replace(self, **kw) if kw else self
+
+
+# --- the three profiles ------------------------------------------------------------------------
+# RL budgets (environment steps at mu = 0). SB3's SAC trains ~190 steps per second per core on
+# these 2-core machines (benchmarks/perf_rl.py). The quick profile uses the default budget of
+# ocrl.benchmarks.studies.swingup.rl (100 000 steps, in which the curriculum-trained SAC learns the swing-up) for
+# two seeds: 2 x 100 000 training steps plus 2 x 6 x 5 000 RL-adapt steps, which is most of its
+# time. paper uses the issue's target budget of 300 000 steps.
+SMOKE_RL_STEPS = 2_000
+QUICK_RL_STEPS = 100_000
+PAPER_RL_STEPS = 300_000
+
+PROFILES: dict[str, Profile] = {
+    # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
+    "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
+    # The README's main job, <= 15 min on 2 cores: 6 friction values 0..0.2 (step 0.04, the thesis's
+    # break-even 0.04 on the grid), 2 RL seeds. With step 0.02 it took 16.9 min: RL-adapt cells
+    # (5 000 SAC steps, ~30 s each) are per mu and seed.
+    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS),
+    # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
+    "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
+}
+
+
+def get_profile(name: str) -> Profile:
+    """The named profile; ``ValueError`` listing the valid names otherwise."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ValueError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}") from None
+
+
+def parse_mu_range(text: str) -> tuple[float, ...]:
+    """Parse ``START:STOP:STEP`` (``STOP`` included), a comma list ``0,0.05,0.1`` or one value.
+
+    Raises
+    ------
+    ValueError
+        For non-numbers, a non-positive step, ``STOP < START``, negative or non-finite values.
+    """
+    text = text.strip()
+    try:
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = (float(p) for p in parts)
+        else:
+            values = tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError:
+        raise ValueError(f"invalid mu range {text!r}: use START:STOP:STEP (e.g. 0:0.2:0.01) or a comma list") from None
+    if ":" in text:
+        if not all(math.isfinite(v) for v in (start, stop, step)):
+            raise ValueError(f"invalid mu range {text!r}: values must be finite")
+        if step <= 0:
+            raise ValueError(f"invalid mu range {text!r}: STEP must be > 0")
+        if stop < start:
+            raise ValueError(f"empty mu range {text!r}: STOP < START")
+        values = mu_grid(start, stop, step)
+    if not values:
+        raise ValueError(f"empty mu range {text!r}")
+    if any(not math.isfinite(v) or v < 0 for v in values):
+        raise ValueError(f"invalid mu range {text!r}: friction must be finite and >= 0")
+    return tuple(sorted({round(v, 6) for v in values}))

@@ -1,0 +1,280 @@
+"""Cell enumeration and execution: skip finished cells, run the rest on a process pool or Dask.
+
+Stages: the RL policies at ``mu = 0`` (one task per seed) are submitted first; the cells that do
+not need them (OC, NMPC) are submitted at the same time, and the ``RL``/``RL-adapt`` cells of a
+seed are submitted as soon as that seed's training has finished. Workers only compute and return
+results; the main process alone writes the store, one cell at a time as it finishes.
+
+Local runs use :class:`concurrent.futures.ProcessPoolExecutor` (``spawn`` start method); with a
+Dask address the same tasks go to an existing ``distributed`` cluster through
+``Client.submit`` and ``distributed.wait``. The workers of a Dask cluster must see ``out_dir``
+(policies are cached there).
+
+Keep the top-level imports light: this module is imported by every worker before its
+thread-count environment is set.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ocrl.benchmarks.studies.swingup.methods import (
+    METHODS,
+    RL_METHODS,
+    STOCHASTIC,
+    CellContext,
+    config_hash,
+    method_config,
+    run_method,
+    train_policy,
+)
+from ocrl.benchmarks.studies.swingup.store import CellStore, cell_key
+
+#: Sampling time of every method's trajectory (``ocrl.ocp.problems.swingup.SWINGUP.dt``; not imported here to keep
+#: the main process light).
+SAMPLE_TIME = 0.05
+
+__all__ = ["Cell", "plan_cells", "RunReport", "run_cells", "execute"]
+
+
+@dataclass(frozen=True, order=True)
+class Cell:
+    """One cell of the study: a method, a friction value and a seed."""
+
+    method: str
+    mu: float
+    seed: int
+
+    @property
+    def key(self) -> tuple[str, float, int]:
+        return cell_key(self.method, self.mu, self.seed)
+
+
+def plan_cells(methods: Iterable[str], mu: Iterable[float], seeds: int) -> list[Cell]:
+    """All cells, in canonical order: method (registry order) x mu x seed.
+
+    Deterministic methods get seed 0 only; ``RL`` and ``RL-adapt`` get seeds ``0 .. seeds-1``.
+    """
+    methods = [m for m in METHODS if m in set(methods)]
+    mus = [round(float(m), 6) for m in mu]
+    return [
+        Cell(m, v, s) for m in methods for v in mus for s in (range(seeds) if m in STOCHASTIC else (0,))
+    ]
+
+
+# --- worker side ------------------------------------------------------------------------------
+
+
+def execute(task: tuple[str, Any, CellContext]) -> dict[str, Any]:
+    """Run one task in a worker; never raises (errors are returned as ``status="failed"``).
+
+    ``task`` is ``("train", seed, ctx)`` or ``("cell", Cell, ctx)``.
+    """
+    kind, what, ctx = task
+    t0 = time.perf_counter()
+    try:
+        if kind == "train":
+            result: dict[str, Any] = {"run_dir": train_policy(what, ctx)}
+        elif kind == "cell":
+            result = run_method(what.method, what.mu, what.seed, ctx)
+        else:
+            raise ValueError(f"unknown task kind {kind!r}")
+        result["status"] = "ok"
+    except Exception as exc:  # noqa: BLE001 - a failing cell is recorded, not fatal
+        result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+    result["wall_s"] = time.perf_counter() - t0
+    return result
+
+
+# --- the run ----------------------------------------------------------------------------------
+
+
+@dataclass
+class RunReport:
+    """What a run did."""
+
+    planned: int = 0
+    skipped: int = 0
+    done: int = 0
+    failed: int = 0
+    interrupted: bool = False
+    stopped_early: bool = False
+    wall_s: float = 0.0
+    training: list[dict[str, Any]] = field(default_factory=list)
+    failures: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def remaining(self) -> int:
+        return self.planned - self.skipped - self.done
+
+
+def method_hashes(methods: Iterable[str], ctx: CellContext) -> tuple[dict[str, dict], dict[str, str]]:
+    """Per method: its result-affecting configuration and the hash of it."""
+    configs = {m: method_config(m, ctx) for m in methods}
+    return configs, {m: config_hash(c) for m, c in configs.items()}
+
+
+def _row(cell: Cell, res: dict[str, Any], chash: str) -> dict[str, Any]:
+    row: dict[str, Any] = {"method": cell.method, "mu": cell.mu, "seed": cell.seed, "status": res["status"],
+                           "wall_s": round(float(res["wall_s"]), 3), "config_hash": chash}
+    if res["status"] == "ok":
+        for k in ("cost", "oc_cost", "regret"):
+            row[k] = float(res[k])
+        row["violated"] = bool(res["violated"])
+        row["violation_samples"] = int(res["violation_samples"])
+        row["failures"] = int(res["failures"])
+        for k, v in res["r2"].items():
+            row[f"r2_{k}"] = float(v)
+    else:
+        row["error"] = res.get("error", "unknown error")
+    return row
+
+
+def run_cells(
+    cells: list[Cell],
+    store: CellStore,
+    ctx: CellContext,
+    backend,
+    *,
+    max_cells: int | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> RunReport:
+    """Run the cells that are not finished in ``store``; write each as soon as it is done.
+
+    Parameters
+    ----------
+    cells : list of Cell
+        The planned cells (:func:`plan_cells`).
+    store : CellStore
+        The output store (already checked against the configuration).
+    ctx : CellContext
+        Sent with every task.
+    backend : LocalBackend or DaskBackend
+        Where the tasks run; shut down at the end.
+    max_cells : int, optional
+        Stop after this many newly finished cells (the rest stays to do; for tests of resuming).
+    progress : bool
+        Show a tqdm progress bar (cells done, failed, remaining).
+    log : callable, optional
+        Receives one-line messages (default: ``stderr``).
+
+    Returns
+    -------
+    RunReport
+    """
+    from tqdm import tqdm
+
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    t_start = time.perf_counter()
+    configs, hashes = method_hashes({c.method for c in cells}, ctx)
+    finished = store.finished(hashes)
+    todo = [c for c in cells if c.key not in finished]
+    rep = RunReport(planned=len(cells), skipped=len(cells) - len(todo))
+    if rep.skipped:
+        log(f"regret: {rep.skipped} of {rep.planned} cells already finished in {store.csv_path}, skipping them")
+
+    by_seed: dict[int, list[Cell]] = {}
+    independent: list[Cell] = []
+    for c in todo:
+        (by_seed.setdefault(c.seed, []) if c.method in RL_METHODS else independent).append(c)
+
+    bar = tqdm(total=len(cells), initial=rep.skipped, desc="regret cells", unit="cell", disable=not progress,
+               dynamic_ncols=True, file=sys.stderr)
+
+    def postfix() -> None:
+        training = len(by_seed) - len(rep.training)  # RL policies still being trained (or loaded from cache)
+        bar.set_postfix(done=rep.skipped + rep.done, failed=rep.failed,
+                        remaining=len(cells) - rep.skipped - rep.done - rep.failed,
+                        **({"training": training} if training else {}), refresh=False)
+
+    postfix()
+    info: dict[Any, tuple[str, Any]] = {}
+    pending: set = set()
+
+    def submit(kind: str, what: Any) -> None:
+        f = backend.submit((kind, what, ctx))
+        info[f] = (kind, what)
+        pending.add(f)
+
+    def record(cell: Cell, res: dict[str, Any]) -> None:
+        row = _row(cell, res, hashes[cell.method])
+        traj = {"x": res["x"], "u": res["u"], "dt": SAMPLE_TIME} if res["status"] == "ok" else None
+        store.append(row, traj)
+        if res["status"] == "ok":
+            rep.done += 1
+            postfix()
+            bar.update(1)
+        else:
+            rep.failed += 1
+            rep.failures.append({"method": cell.method, "mu": cell.mu, "seed": cell.seed, "error": row["error"]})
+            _log_error(store, f"{cell.method} mu={cell.mu:g} seed={cell.seed}", res)
+            log(f"regret: cell {cell.method} mu={cell.mu:g} seed={cell.seed} failed: {row['error']}")
+        postfix()
+        bar.refresh()
+
+    try:
+        if by_seed:
+            log(f"regret: training RL at mu = 0 for seed(s) {sorted(by_seed)} ({ctx.rl_steps} steps each, cached "
+                "policies reused); their RL/RL-adapt cells start when a seed's policy is ready")
+        for seed in sorted(by_seed):
+            submit("train", seed)
+        # the slowest cells first (frozen NMPC at large mu), so that no long cell starts last
+        for c in sorted(independent, key=lambda c: (-c.mu, METHODS.index(c.method))):
+            submit("cell", c)
+        while pending:
+            done, pending = backend.wait(pending)
+            pending = set(pending)
+            for f in done:
+                kind, what = info.pop(f)
+                try:
+                    res = backend.result(f)
+                except Exception as exc:  # noqa: BLE001 - a crashed worker process
+                    res = {"status": "failed", "error": f"worker crashed: {type(exc).__name__}: {exc}", "wall_s": 0.0}
+                if kind == "train":
+                    rep.training.append({"seed": what, "status": res["status"], "wall_s": res["wall_s"],
+                                         "error": res.get("error")})
+                    postfix()
+                    bar.refresh()
+                    if res["status"] == "ok":
+                        log(f"regret: RL policy of seed {what} ready ({res['wall_s']:.0f} s)")
+                        for c in by_seed[what]:
+                            submit("cell", c)
+                    else:
+                        _log_error(store, f"training seed={what}", res)
+                        for c in by_seed[what]:
+                            record(c, {"status": "failed", "wall_s": 0.0,
+                                       "error": f"training of seed {what} failed: {res['error']}"})
+                else:
+                    record(what, res)
+                if max_cells is not None and rep.done + rep.failed >= max_cells:
+                    rep.stopped_early = True
+                    break
+            if rep.stopped_early:
+                for f in pending:
+                    f.cancel()
+                break
+    except KeyboardInterrupt:
+        rep.interrupted = True
+        backend.shutdown(cancel=True, wait=False)
+        bar.close()
+        rep.wall_s = time.perf_counter() - t_start
+        return rep
+    bar.close()
+    backend.shutdown(cancel=rep.stopped_early)
+    if not rep.interrupted:
+        store.compact(hashes)
+    rep.wall_s = time.perf_counter() - t_start
+    return rep
+
+
+def _log_error(store: CellStore, what: str, res: dict[str, Any]) -> None:
+    """Append the traceback of a failed task to ``errors.log`` in the output folder."""
+    with open(store.dir / "errors.log", "a") as fh:
+        fh.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {what}: {res.get('error')}\n")
+        fh.write(res.get("traceback", "") + "\n")

@@ -131,8 +131,8 @@ def train_compensator(
     without this function). ``monitor`` is the :class:`~ocrl.learning.callbacks.SafetyMonitor` to count
     with (e.g. one a periodic assessment reads while training); ``overwrite`` retrains a finished run.
     """
-    from ocrl.learning.callbacks import SafetyMonitor
     from ocrl.io import write_json
+    from ocrl.learning.callbacks import SafetyMonitor
 
     out = Path(out)
     cfg = compensator_config(**kwargs)

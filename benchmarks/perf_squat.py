@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sigma", type=float, default=None, help="default: the mode's (MODE_DEFAULTS)")
     ap.add_argument("--hyper", default="{}", help='JSON overrides of compensator_config, e.g. \'{"gamma": 0.99}\'')
-    ap.add_argument("--save", help="keep the trained runs in this folder (for python -m ocrl.benchmarks.studies.squat.table)")
+    ap.add_argument("--save", help="keep the trained runs in this folder (for ocrl.benchmarks.studies.squat.table)")
     ap.add_argument("--continue-from", metavar="RUN_DIR",
                     help="continue this saved run for --steps more (chunks of --every, assessed; needs --save)")
     ap.add_argument("--out")

@@ -4,8 +4,12 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+# The package as a wheel installs it (ocrl/<folder> for each top-level folder), as symbolic links:
+# import-linter and the API reference read packages from one directory tree.
+PKG := build/pkg
+LAYERS := models ocp estimation learning benchmarks
 
-.PHONY: venv test lint run demo bench clean
+.PHONY: venv test test-fast lint docs pkg run demo bench clean
 
 venv: $(STAMP)
 
@@ -14,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first and pinned: an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev,dask]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev,dask,docs]'
 	touch $(STAMP)
 
 # One pytest worker per CPU (pytest-xdist); TEST_WORKERS=0 runs the suite in this process.
@@ -23,8 +27,23 @@ TEST_WORKERS ?= auto
 test: venv
 	$(PY) -m pytest -q -n $(TEST_WORKERS)
 
-lint: venv
+# The fast tier for the edit loop: everything not marked slow (CI runs `make test`, all of it).
+test-fast: venv
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not slow"
+
+pkg:
+	rm -rf $(PKG) && mkdir -p $(PKG)/ocrl
+	cp ocrl/*.py $(PKG)/ocrl/
+	for d in $(LAYERS); do ln -s ../../../$$d $(PKG)/ocrl/$$d; done
+
+# ruff (style, bare top-level imports banned) and the import-linter layers contract (pyproject.toml).
+lint: venv pkg
 	$(PY) -m ruff check .
+	cd $(PKG) && PYTHONPATH=. $(abspath $(VENV))/bin/lint-imports --no-cache --config $(abspath pyproject.toml)
+
+# The documentation site (MkDocs, API reference from the numpydoc docstrings) in build/site.
+docs: venv pkg
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
 
 # The main job: the quick profile of the break-even regret study (Ch. 3; ~13 min on 2 cores, RL training most of it).
 # Writes results/regret/{cells.csv,summary.json,regret.png,trajectories.png,report.md}; running it

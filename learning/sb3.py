@@ -276,39 +276,9 @@ def _curriculum(config: RLConfig, model):
 
 
 def _algo_class(name: str):
-    from stable_baselines3 import DDPG, PPO, SAC, TD3
+    from ocrl.learning.algorithms import base_class
 
-    return {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}[name]
-
-
-def _critic_lr_class(cls, critic_lr: float, weight_decay: float | None = None):
-    """TD3/DDPG ``cls`` whose critic learns at the constant rate ``critic_lr`` (the actor at the
-    model's ``learning_rate``), with Adam weight decay ``weight_decay`` on the critic if given."""
-
-    class CriticRate(cls):
-        def _update_learning_rate(self, optimizers) -> None:
-            super()._update_learning_rate(optimizers)
-            for g in self.critic.optimizer.param_groups:
-                g["lr"] = critic_lr
-                if weight_decay is not None:
-                    g["weight_decay"] = weight_decay
-
-    CriticRate.__name__ = CriticRate.__qualname__ = f"{cls.__name__}CriticRate"
-    return CriticRate
-
-
-def _policy_warmup_class(cls):
-    """``cls`` whose warm-up steps (before ``learning_starts``) act like the later ones: the
-    (untrained) policy plus the action noise, instead of SB3's uniformly random actions. The
-    updates still wait for ``learning_starts`` samples. For safety studies: the warm-up is then
-    no wilder than the exploration noise being studied."""
-
-    class PolicyWarmup(cls):
-        def _sample_action(self, learning_starts, action_noise=None, n_envs=1):
-            return super()._sample_action(0, action_noise, n_envs)
-
-    PolicyWarmup.__name__ = PolicyWarmup.__qualname__ = f"{cls.__name__}PolicyWarmup"
-    return PolicyWarmup
+    return base_class(name)
 
 
 def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
@@ -356,21 +326,11 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
         kw["learning_rate"] = learning_rate_schedule(kw["learning_rate"])
     if kw.pop("mirror_buffer", False):
         kw.update(_mirror_buffer_kwargs(config, env))
-    warmup = kw.pop("warmup", "uniform")
-    critic_lr = kw.pop("critic_learning_rate", None)
-    cls = _algo_class(config.algo)
-    if critic_lr is not None:
-        if config.algo not in ("td3", "ddpg"):
-            raise ValueError(f"critic_learning_rate concerns td3/ddpg, not {config.algo}")
-        if not float(critic_lr) > 0:
-            raise ValueError(f"critic_learning_rate must be > 0, got {critic_lr!r}")
-        cls = _critic_lr_class(cls, float(critic_lr))
-    if warmup == "policy":
-        if config.algo not in _OFF_POLICY:
-            raise ValueError(f"warmup='policy' concerns off-policy algorithms (sac, td3, ddpg), not {config.algo}")
-        cls = _policy_warmup_class(cls)
-    elif warmup != "uniform":
-        raise ValueError(f"warmup must be 'uniform' (SB3's random actions) or 'policy', got {warmup!r}")
+    from ocrl.learning.algorithms import algorithm_class
+
+    cls = algorithm_class(
+        config.algo, critic_learning_rate=kw.pop("critic_learning_rate", None), warmup=kw.pop("warmup", "uniform")
+    )
     env.reset(seed=config.seed)
     env.action_space.seed(config.seed)
     model = cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)

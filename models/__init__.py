@@ -1,8 +1,16 @@
 """Robot models of ocrl: Pinocchio models with CasADi twins and numeric plants.
 
->>> import models
+A :class:`System` is a robot model as data: its Pinocchio model, the symbolic dynamics
+``ode(x, u, p) -> xdot`` (CasADi, built once) that controllers and estimators use, and the numeric
+plant ``simulate`` (Pinocchio's ABA, independent of CasADi) whose structural mismatch
+(:class:`PlantOptions`: friction, added masses, springs, delay) the controller's model lacks.
+
+>>> from ocrl import models
 >>> s = models.get_system("cart_pendulum", mu=0.1)
->>> s.ode          # casadi.Function (x, u, p) -> xdot
+>>> s.nx, s.nu, s.param_names
+(4, 1, ('mu',))
+>>> s.ode.name_in(), s.ode.name_out()
+(['x', 'u', 'p'], ['xdot'])
 """
 
 from __future__ import annotations
@@ -11,12 +19,15 @@ import difflib
 from collections.abc import Callable
 
 from ocrl.models.cart_pendulum import CartPendulumParams, build_cart_pendulum
+from ocrl.models.check import model_twin_errors, twin_errors
+from ocrl.models.heating import MotorHeating
 from ocrl.models.inverted_pendulum import InvertedPendulumParams, build_inverted_pendulum
 from ocrl.models.leo_squat import LeoSquatParams, build_leo_squat
 from ocrl.models.leo_walk import LeoWalkParams, build_leo_walk
 from ocrl.models.plant import PlantOptions
 from ocrl.models.rbd import SymbolicRigidBody, UnsupportedJointError
-from ocrl.models.system import System
+from ocrl.models.robots import list_example_robots, load_example_robot
+from ocrl.models.system import System, rk4_steps
 
 __all__ = [
     "System",
@@ -29,6 +40,12 @@ __all__ = [
     "InvertedPendulumParams",
     "LeoSquatParams",
     "LeoWalkParams",
+    "MotorHeating",
+    "load_example_robot",
+    "list_example_robots",
+    "twin_errors",
+    "model_twin_errors",
+    "rk4_steps",
 ]
 
 _REGISTRY: dict[str, tuple[Callable[..., System], type]] = {

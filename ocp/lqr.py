@@ -13,7 +13,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import casadi as ca
-import control
 import numpy as np
 import scipy.linalg
 
@@ -140,6 +139,8 @@ def dlqr(Ad, Bd, Q, R) -> tuple[np.ndarray, np.ndarray]:
     Bd = np.asarray(Bd, dtype=float).reshape(n, -1)
     Q = _weight(Q, n, "Q", definite=False)
     R = _weight(R, Bd.shape[1], "R", definite=True)
+    import control  # python-control takes ~1 s to import: only when an LQR is computed
+
     K, P, _ = control.dlqr(Ad, Bd, Q, R)
     return np.asarray(K, dtype=float), np.asarray(P, dtype=float)
 

@@ -29,7 +29,6 @@ OU exploration ``sigma`` 0.15, ``theta`` 0.2 (in the normalised action space).
 
 from __future__ import annotations
 
-import copy
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -196,29 +195,14 @@ class CurriculumConfig:
 
 
 def _algo_class(name: str, critic_lr: float, critic_weight_decay: float):
-    from stable_baselines3 import DDPG, TD3
+    """DDPG/TD3 with the critic's own learning rate and L2 regularisation (Ch. 6.4.2), the policy
+    acting from the first step, and the exploration noise kept across ``learn`` calls on request."""
+    from ocrl.learning.algorithms import algorithm_class
 
-    from ocrl.learning.sb3 import _critic_lr_class, _policy_warmup_class
-
-    warm = _policy_warmup_class({"ddpg": DDPG, "td3": TD3}[name])
-    base = _critic_lr_class(warm, critic_lr, critic_weight_decay)
-
-    class ThesisActorCritic(base):
-        """DDPG/TD3 with the critic's own learning rate and L2 regularisation (Ch. 6.4.2) that
-        can keep its exploration noise across ``learn`` calls."""
-
-        #: Keep the exploration noise's state across ``learn`` calls (SB3 resets it in each).
-        keep_noise_state = False
-
-        def _setup_learn(self, *args, **kwargs):
-            saved = copy.deepcopy(self.action_noise) if self.keep_noise_state else None
-            out = super()._setup_learn(*args, **kwargs)
-            if saved is not None:
-                self.action_noise = saved
-            return out
-
-    ThesisActorCritic.__name__ = ThesisActorCritic.__qualname__ = f"Thesis{warm.__name__}"
-    return ThesisActorCritic
+    if name not in ("ddpg", "td3"):
+        raise ValueError(f"curriculum runs use ddpg or td3, not {name!r}")
+    return algorithm_class(name, critic_learning_rate=critic_lr, critic_weight_decay=critic_weight_decay,
+                           warmup="policy", keep_noise_state=True)
 
 
 #: Adam implementations for the actor and critic optimisers (torch's ``torch.optim.Adam`` flags).

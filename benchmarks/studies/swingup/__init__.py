@@ -1,9 +1,12 @@
-"""The break-even regret study of the thesis's Ch. 3.6 as a benchmark suite (``ocrl regret``).
+"""The cart-pendulum swing-up study (the thesis's Ch. 3): OC, NMPC closed loops, the RL baseline
+and the break-even regret study (``ocrl regret``, the main job).
 
-Modules: :mod:`.methods` (method registry), :mod:`.profiles` (smoke / quick / paper),
-:mod:`.store` (append-only cell store), :mod:`.runner` (process pool or Dask),
-:mod:`.summary` (statistics), :mod:`.plots`, :mod:`.report`, :mod:`.study` (end to end),
-:mod:`.cli` (the sub-command). Only light modules are imported here: workers import this package.
+Modules: :mod:`.nmpc` (iNMPC / RTI closed loops, frozen or adaptive), :mod:`.rl` (the SAC
+baseline and RL-adapt), :mod:`.methods` (the regret study's method registry), :mod:`.profiles`
+(smoke / quick / paper), :mod:`.store` (its cell store), :mod:`.runner` (its scheduling on the
+engine's backends), :mod:`.summary` (statistics), :mod:`.plots`, :mod:`.report`, :mod:`.study`
+(end to end), :mod:`.cli`, :mod:`.rl_cli`, :mod:`.regret_cli` (the commands). Only light modules
+are imported here: workers import this package.
 """
 
 from ocrl.benchmarks.studies.swingup.methods import FROZEN, METHODS, STOCHASTIC

@@ -1,0 +1,426 @@
+"""The break-even regret study (``ocrl regret``): profiles, statistics, its store, its runner,
+resuming, the Dask path and the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ocrl.benchmarks.cli import main
+from ocrl.benchmarks.studies.swingup import methods as M
+from ocrl.benchmarks.studies.swingup import runner as R
+from ocrl.benchmarks.studies.swingup.profiles import PROFILES, Profile, parse_mu_range
+from ocrl.benchmarks.studies.swingup.store import CellStore, ConfigMismatch
+from ocrl.benchmarks.studies.swingup.study import prepare_study, run_study
+from ocrl.benchmarks.studies.swingup.summary import (
+    below_up_to,
+    energy_consumed,
+    energy_difference_pct,
+    first_below,
+    first_violation,
+    r2_at_zero,
+    regret_table,
+)
+
+# --- profiles and input checks ----------------------------------------------------------------
+
+
+def test_mu_range_parsing():
+    assert parse_mu_range("0:0.2:0.01") == tuple(round(0.01 * i, 6) for i in range(21))
+    assert parse_mu_range("0:0.2:0.02")[-1] == 0.2
+    assert parse_mu_range("0.1,0,0.05") == (0.0, 0.05, 0.1)
+    assert parse_mu_range("0.04") == (0.04,)
+    for bad, msg in (("0.2:0.1:0.01", "empty mu range"), ("0:0.2:0", "STEP must be > 0"),
+                     ("a:b:c", "invalid mu range"), ("0:1", "invalid mu range"), ("-0.1,0", ">= 0")):
+        with pytest.raises(ValueError, match=msg):
+            parse_mu_range(bad)
+
+
+def test_profiles_and_cell_plan():
+    smoke, quick, paper = PROFILES["smoke"], PROFILES["quick"], PROFILES["paper"]
+    assert smoke.methods == M.METHODS == ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL", "RL-adapt")
+    assert paper.mu == tuple(round(0.01 * i, 6) for i in range(21)) and paper.seeds == 50
+    assert quick.mu[0] == 0.0 and quick.mu[-1] == 0.2
+    for p in (smoke, quick, paper):
+        p.validate()
+    cells = R.plan_cells(M.METHODS, (0.0, 0.1), seeds=3)
+    # deterministic methods get seed 0 only; RL methods every seed
+    assert [c for c in cells if c.method == "iNMPC"] == [R.Cell("iNMPC", 0.0, 0), R.Cell("iNMPC", 0.1, 0)]
+    assert sorted({c.seed for c in cells if c.method == "RL-adapt"}) == [0, 1, 2]
+    assert len(cells) == 5 * 2 + 2 * 2 * 3
+
+
+def test_profile_validation_messages():
+    with pytest.raises(ValueError, match="valid methods: OC, iNMPC, NMPC, iNMPC-adapt, NMPC-adapt, RL, RL-adapt"):
+        Profile(name="x", mu=(0.0,), methods=("OC", "MPC")).validate()
+    with pytest.raises(ValueError, match="empty mu range"):
+        Profile(name="x", mu=()).validate()
+    with pytest.raises(ValueError, match="seeds must be an integer >= 1"):
+        Profile(name="x", mu=(0.0,), seeds=0, rl_steps=10).validate()
+    with pytest.raises(ValueError, match="no RL budget"):
+        Profile(name="x", mu=(0.0,), methods=("RL",)).validate()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--methods", "OC", "DDPG"], "unknown method(s) 'DDPG'; valid methods: OC, iNMPC, NMPC"),
+        (["--mu", "0.2:0.1:0.01"], "empty mu range"),
+        (["--seeds", "0"], "--seeds must be >= 1"),
+        (["--methods", "OC", "--dask", "tcp://127.0.0.1:9", "--dask-timeout", "1"],
+         "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"),
+    ],
+)
+
+
+def test_bad_input_fails_before_any_work(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    assert main(["regret", "--profile", "smoke", "--out", str(out), "--no-progress", *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()  # nothing was written
+    assert time.perf_counter() - t0 < 10
+
+
+# --- statistics --------------------------------------------------------------------------------
+
+
+def test_regret_table_leaves_out_violating_cells():
+    rows = [
+        {"method": "RL", "mu": 0.1, "seed": 0, "regret": 1.0, "violated": False},
+        {"method": "RL", "mu": 0.1, "seed": 1, "regret": 3.0, "violated": False},
+        {"method": "RL", "mu": 0.1, "seed": 2, "regret": 500.0, "violated": True},
+        {"method": "RL", "mu": 0.2, "seed": 0, "regret": 9.0, "violated": True},
+        {"method": "iNMPC", "mu": 0.2, "seed": 0, "regret": 4.0, "violated": False},
+    ]
+    t = regret_table(rows, ["RL", "iNMPC"], [0.1, 0.2])
+    assert t["RL"]["mean"] == [2.0, None] and t["RL"]["n"] == [2, 0]
+    assert t["RL"]["n_violated"] == [1, 1] and t["RL"]["n_cells"] == [3, 1]
+    assert t["iNMPC"]["mean"] == [None, 4.0] and t["iNMPC"]["ci_low"] == [None, None]
+    assert first_violation(rows, "RL") == 0.1
+    assert first_violation(rows, "iNMPC") is None
+
+
+def test_crossings_on_synthetic_curves():
+    mus = [0.0, 0.02, 0.04, 0.06, 0.08]
+    inmpc = [0.0, 0.5, 2.0, 4.5, 8.0]  # 1250 mu^2
+    rl_adapt = [3.0, 3.0, 3.0, 3.0, 3.0]
+    be = first_below(mus, rl_adapt, inmpc)
+    assert be["mu"] == 0.06 and not be["below_at_start"]
+    # a - b = 1.0 at 0.04 and -1.5 at 0.06: zero at 0.04 + 0.02 * 1.0 / 2.5
+    assert be["mu_interp"] == pytest.approx(0.048)
+    assert first_below(mus, [9.0] * 5, inmpc) is None
+    assert first_below(mus, [-1.0] * 5, inmpc)["below_at_start"] is True
+    # missing points (violated, not drawn) are skipped
+    assert first_below(mus, [3.0, None, None, 3.0, 3.0], inmpc)["mu"] == 0.06
+    # "better up to": RL-adapt below NMPC-adapt at small mu, above from 0.06
+    nmpc_adapt = [4.0, 4.0, 4.0, 2.0, 2.0]
+    assert below_up_to(mus, rl_adapt, nmpc_adapt) == {"mu": 0.04, "throughout": False}
+    assert below_up_to(mus, rl_adapt, [5.0] * 5) == {"mu": 0.08, "throughout": True}
+    assert below_up_to(mus, rl_adapt, [1.0] * 5) is None
+
+
+def test_energy_measure_by_hand():
+    x = np.zeros((4, 4))
+    x[:, 2] = [1.0, -2.0, 0.5, 9.0]  # cart velocity; the last sample has no force
+    u = np.array([[10.0], [3.0], [-4.0]])
+    assert energy_consumed(x, u, 0.05) == pytest.approx((10 * 1 + 3 * 2 + 4 * 0.5) * 0.05)
+    assert energy_difference_pct(1.061, 1.0) == pytest.approx(6.1)
+
+
+def test_r2_at_zero_mean_trajectory_and_mean_r2():
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 1, 21)
+    oc_x = np.column_stack([np.sin(3 * t), np.cos(2 * t), t**2, np.sin(t)])
+    oc_u = np.sin(5 * t[:-1])[:, None]
+    noise = [rng.normal(0, 0.05, oc_x.shape) for _ in range(3)]
+    trajs = {("OC", 0): (oc_x, oc_u), ("iNMPC", 0): (oc_x, oc_u)}
+    for s in range(3):
+        trajs[("RL", s)] = (oc_x + noise[s], oc_u + noise[s][:-1, :1])
+    rows = [{"method": m, "mu": 0.0, "seed": s, "violated": False} for m, s in trajs]
+    rows.append({"method": "RL", "mu": 0.0, "seed": 3, "violated": True})  # not used
+
+    def load(m, mu, s):
+        x, u = trajs[(m, s)]
+        return {"x": x, "u": u, "dt": 0.05}
+
+    from ocrl.ocp.closed_loop import r_squared
+
+    r2 = r2_at_zero(rows, ["OC", "iNMPC", "RL"], load)
+    assert r2["iNMPC"]["r2"] == dict.fromkeys(M.R2_KEYS, 1.0)
+    mean_x = np.mean([oc_x + n for n in noise], axis=0)
+    assert r2["RL"]["mean_trajectory"]["s"] == pytest.approx(r_squared(mean_x[:, 0], oc_x[:, 0]))
+    per = [r_squared(oc_x[:, 1] + n[:, 1], oc_x[:, 1]) for n in noise]
+    assert r2["RL"]["mean_r2"]["phi"] == pytest.approx(np.mean(per))
+    assert r2["RL"]["n"] == 3
+    # the mean trajectory averages noise out: closer to OC than the single runs
+    assert r2["RL"]["mean_trajectory"]["s"] > r2["RL"]["mean_r2"]["s"]
+
+
+# --- store ----------------------------------------------------------------------------------
+
+
+def _row(method="OC", mu=0.0, seed=0, h="h1", **kw):
+    return {"method": method, "mu": mu, "seed": seed, "status": "ok", "cost": 1.5, "oc_cost": 1.0,
+            "regret": 0.5, "violated": False, "violation_samples": 0, "failures": 0, "wall_s": 1.0,
+            "config_hash": h, **kw}
+
+
+def test_store_drops_a_row_cut_by_a_kill(tmp_path):
+    store = CellStore(tmp_path).open()
+    store.append(_row(mu=0.0), {"x": np.zeros((3, 4)), "u": np.zeros((2, 1))})
+    store.append(_row(mu=0.1, regret=0.1 + 0.2))
+    with open(store.csv_path, "a") as fh:
+        fh.write("OC,0.2,0,ok,1.2")  # partial row, no newline
+    again = CellStore(tmp_path)
+    rows = again.rows()
+    assert [r["mu"] for r in rows] == [0.0, 0.1]
+    assert rows[1]["regret"] == 0.1 + 0.2  # floats round-trip exactly
+    assert store.csv_path.read_text().endswith("\n")
+    assert again.load_trajectory("OC", 0.0, 0)["x"].shape == (3, 4)
+    assert set(again.finished({"OC": "h1"})) == {("OC", 0.0, 0), ("OC", 0.1, 0)}
+    assert again.finished({"OC": "other"}) == {}
+
+
+def test_store_refuses_another_configuration(tmp_path):
+    ctx_a = M.CellContext(out_dir=str(tmp_path), rl_steps=2000)
+    ctx_b = M.CellContext(out_dir=str(tmp_path), rl_steps=5000)
+    ca, ha = R.method_hashes(["OC", "RL"], ctx_a)
+    cb, hb = R.method_hashes(["OC", "RL"], ctx_b)
+    assert ha["OC"] == hb["OC"] and ha["RL"] != hb["RL"]  # the RL budget only affects the RL cells
+    store = CellStore(tmp_path).open()
+    store.record_configs(ca, ha, {})
+    store.append(_row("RL", h=ha["RL"]))
+    store.check_config(ca, ha)  # same configuration: fine
+    store.check_config({"OC": cb["OC"]}, {"OC": hb["OC"]})  # RL not selected: fine
+    with pytest.raises(ConfigMismatch, match="rl_steps: stored 2000, requested 5000"):
+        store.check_config(cb, hb)
+
+
+# --- runner logic on fake methods (in-process) -----------------------------------------------
+
+
+class InlineBackend:
+    """Runs each task at submission, in this process (fakes can be monkeypatched)."""
+
+    def describe(self):
+        return "inline"
+
+    def submit(self, task):
+        f = Future()
+        f.set_result(R.execute(task))
+        return f
+
+    def wait(self, pending):
+        return wait(pending, return_when=FIRST_COMPLETED)
+
+    def result(self, f):
+        return f.result()
+
+    def shutdown(self, cancel=False, wait=True):
+        pass
+
+
+FAIL = set()
+
+
+def _fake(method):
+    def run(mu, seed, ctx):
+        if (method, mu, seed) in FAIL:
+            raise RuntimeError(f"boom at {method} {mu}")
+        regret = {"iNMPC": 100 * mu**2, "RL": 1.0 + 10 * mu**2, "RL-adapt": 0.5 + 0.1 * seed}.get(method, 0.01)
+        x = np.column_stack([np.linspace(0, 1, 5) * (1 + mu), np.linspace(np.pi, 0, 5), np.ones(5), np.zeros(5)])
+        return {"cost": 10 + regret, "oc_cost": 10.0, "regret": 0.0 if method == "OC" else regret,
+                "violated": method == "RL" and mu >= 0.2, "violation_samples": 0, "failures": 0,
+                "x": x.tolist(), "u": np.linspace(-1, 1, 4)[:, None].tolist(), "r2": dict.fromkeys(M.R2_KEYS, 0.9)}
+
+    return run
+
+
+@pytest.fixture
+def fakes(monkeypatch):
+    for m in M.METHODS:
+        monkeypatch.setitem(M.REGISTRY, m, _fake(m))
+    trained = []
+    monkeypatch.setattr(R, "train_policy", lambda seed, ctx: trained.append(seed) or f"policy{seed}")
+    FAIL.clear()
+    yield trained
+    FAIL.clear()
+
+
+def _csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(fh)]
+
+
+def _same_rows(a: list[dict], b: list[dict]) -> None:
+    """Row for row equal; numbers to 1e-9 relative (BLAS/torch may differ in the last bits)."""
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            try:
+                fa, fb = float(ra[k]), float(rb[k])
+            except ValueError:
+                assert ra[k] == rb[k], (k, ra, rb)
+                continue
+            assert fa == pytest.approx(fb, rel=1e-9, abs=1e-12) or (math.isnan(fa) and math.isnan(fb)), (k, ra, rb)
+
+
+FAKE = Profile(name="fake", mu=(0.0, 0.1, 0.2), seeds=2, rl_steps=100)
+
+
+def test_runner_fake_resume_failures_and_outputs(tmp_path, fakes):
+    ref = prepare_study(FAKE, tmp_path / "ref")
+    rep, summary = run_study(ref, InlineBackend(), progress=False)
+    assert rep.done == rep.planned == 3 * 5 + 3 * 2 * 2 and summary["complete"]
+    assert sorted(fakes) == [0, 1]  # one training task per seed
+    assert summary["break_even"]["mu"] == 0.1  # RL-adapt (0.55) below iNMPC (1.0) from 0.1
+    assert summary["first_violation_mu"]["RL"] == 0.2
+    assert summary["energy"]["mu"] == 0.1 and summary["energy"]["pct"] == pytest.approx(0.0)  # same fake OC force
+
+    # interrupted after 4 cells, one cell failing; then resumed twice
+    FAIL.add(("NMPC", 0.1, 0))
+    part = prepare_study(FAKE, tmp_path / "part")
+    rep1, s1 = run_study(part, InlineBackend(), max_cells=4, progress=False)
+    assert rep1.stopped_early and rep1.done + rep1.failed == 4 and not s1["complete"]
+    ok1 = sum(r["status"] == "ok" for r in _csv(tmp_path / "part" / "cells.csv"))
+    assert ok1 in (3, 4)  # which 4 cells come back first is up to the executor
+    rep2, s2 = run_study(prepare_study(FAKE, tmp_path / "part"), InlineBackend(), progress=False)
+    assert rep2.skipped == ok1 and rep2.failed == 1 and not s2["complete"]
+    failed = [r for r in _csv(tmp_path / "part" / "cells.csv") if r["status"] == "failed"]
+    assert len(failed) == 1 and "boom at NMPC 0.1" in failed[0]["error"]
+    assert "RuntimeError" in (tmp_path / "part" / "errors.log").read_text()
+    FAIL.clear()
+    rep3, s3 = run_study(prepare_study(FAKE, tmp_path / "part"), InlineBackend(), progress=False)
+    assert rep3.done == 1 and rep3.skipped == rep3.planned - 1 and s3["complete"]  # the failed cell is retried
+    assert _csv(tmp_path / "part" / "cells.csv") == _csv(tmp_path / "ref" / "cells.csv")
+    assert s3["wall_s"]["invocations"] == 3 and s3["wall_s"]["all_runs"] >= s3["wall_s"]["run"]
+    for name in ("summary.json", "regret.png", "trajectories.png", "report.md"):
+        assert (tmp_path / "part" / name).stat().st_size > 0
+
+
+def test_failed_training_fails_its_cells(tmp_path, fakes, monkeypatch):
+    def bad_train(seed, ctx):
+        raise RuntimeError("no GPU today")
+
+    monkeypatch.setattr(R, "train_policy", bad_train)
+    prof = Profile(name="fake", mu=(0.0,), methods=("OC", "RL", "RL-adapt"), seeds=2, rl_steps=100)
+    rep, summary = run_study(prepare_study(prof, tmp_path), InlineBackend(), progress=False)
+    assert rep.done == 1 and rep.failed == 4 and summary["cells"]["failed"] == 4
+    rows = _csv(tmp_path / "cells.csv")
+    assert all("training of seed" in r["error"] and "no GPU today" in r["error"]
+               for r in rows if r["method"] != "OC")
+
+
+# --- the real methods (slow) -------------------------------------------------------------------
+
+# every kind of method on a tiny budget: OC, frozen RTI NMPC, RTI + MHE, RL (frozen, adapted)
+SUBSET = ["--profile", "smoke", "--methods", "OC", "NMPC", "NMPC-adapt", "RL", "RL-adapt", "--mu", "0,0.1",
+          "--seeds", "1", "--rl-steps", "1100", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("regret_ref")
+    code = main(["regret", *SUBSET, "--out", str(out), "--workers", "2"])
+    return code, out
+
+
+@pytest.mark.slow
+def test_cli_end_to_end_writes_the_contract(reference_run):
+    code, out = reference_run
+    assert code == 0
+    rows = _csv(out / "cells.csv")
+    assert len(rows) == 4 * 2 + 2 and all(r["status"] == "ok" for r in rows)
+    assert {"method", "mu", "seed", "cost", "regret", "violated", "wall_s"} <= set(csv.DictReader(
+        open(out / "cells.csv")).fieldnames)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["methods"] == ["OC", "NMPC", "NMPC-adapt", "RL", "RL-adapt"] and s["mu"] == [0.0, 0.1]
+    assert s["complete"] and s["wall_s"]["run"] > 0 and s["provenance"]["versions"]["casadi"]
+    assert s["config"]["rl_steps"] == 1100
+    oc = {r["mu"]: r for r in rows if r["method"] == "OC"}
+    assert float(oc["0.0"]["regret"]) == 0.0
+    # the frozen NMPC loses at mu = 0.1, the adaptive one hardly
+    reg = s["regret"]
+    assert reg["NMPC"]["mean"][1] > 10 * max(reg["NMPC-adapt"]["mean"][1], 1e-4)
+    assert s["r2"]["NMPC"]["r2"]["phi"] > 0.999
+    rl0 = [r for r in rows if r["method"] == "RL" and r["mu"] == "0.0"][0]
+    if rl0["violated"] == "false":  # a tiny budget may not keep the cart inside: then not drawn
+        assert set(s["r2"]["RL"]) == {"mean_trajectory", "mean_r2", "n"}
+    else:
+        assert "RL" not in s["r2"] and s["first_violation_mu"]["RL"] == 0.0
+    assert set(s["first_violation_mu"]) == {"NMPC", "RL"}
+    assert "energy" in s and "break_even" in s and "crossings" in s["break_even"]
+    for png in ("regret.png", "trajectories.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    report = (out / "report.md").read_text()
+    assert "Table 3.2" in report and "Table 3.3" in report and "0.04" in report
+    assert len(list((out / "trajectories").glob("*.npz"))) == len(rows)
+
+
+@pytest.mark.slow
+def test_resume_after_kill_matches_uninterrupted_run(reference_run, tmp_path):
+    _, ref = reference_run
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "ocrl.benchmarks.cli", "regret", *SUBSET, "--out", str(out), "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            if (out / "cells.csv").exists() and len(_csv(out / "cells.csv")) >= 2:
+                break
+            time.sleep(0.1)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)  # the run and its worker processes
+        proc.wait()
+    done_before = len(_csv(out / "cells.csv"))
+    assert 2 <= done_before < 10, "the run was not interrupted in the middle"
+    assert main(["regret", *SUBSET, "--out", str(out), "--workers", "2"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["cells"]["skipped_this_run"] == done_before
+    _same_rows(_csv(out / "cells.csv"), _csv(ref / "cells.csv"))
+
+
+@pytest.mark.slow
+def test_dask_cluster_gives_the_local_results(reference_run, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    _, ref = reference_run
+    out = tmp_path / "dask"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        assert main(["regret", *SUBSET, "--out", str(out), "--dask", cl.scheduler_address]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["config"]["backend"].startswith("Dask cluster at tcp://")
+    _same_rows(_csv(out / "cells.csv"), _csv(ref / "cells.csv"))
+
+
+def test_swing_up_rate_counts_runs_ending_upright():
+    """Upright is the angle wrapped near 0 (a full turn counts too); hanging and violating-free
+    runs that end down do not count; a method without cells gives None."""
+    from ocrl.benchmarks.studies.swingup.summary import swing_up_rate
+
+    trajs = {
+        ("RL", 0.0, 0): [[0, np.pi, 0, 0], [0.1, 0.05, 0, 0]],  # swung up
+        ("RL", 0.0, 1): [[0, np.pi, 0, 0], [0.0, 2 * np.pi - 0.1, 0, 0]],  # swung up the other way round
+        ("RL", 0.0, 2): [[0, np.pi, 0, 0], [0.0, np.pi - 0.3, 0, 0]],  # still down
+        ("RL", 0.0, 3): [[0, np.pi, 0, 0], [0.0, 0.5, 0, 0]],  # not upright enough
+    }
+    rows = [{"method": m, "mu": mu, "seed": s} for (m, mu, s) in trajs]
+
+    def load(method, mu, seed):
+        return {"x": np.array(trajs[(method, mu, seed)]), "u": np.zeros((1, 1)), "dt": 0.05}
+
+    assert swing_up_rate(rows, "RL", 0.0, load) == 0.5
+    assert swing_up_rate(rows, "NMPC", 0.0, load) is None

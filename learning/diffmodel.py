@@ -151,7 +151,7 @@ class DiffModelConfig:
 
     system: str = "inverted_pendulum"
     # SAC: TD3 pre-trained a saturated spinning policy on the idealised pendulum in 2 of 3 seeds
-    # (60k steps; 30k: 1 of 1), SAC learned the idealised swing-up in 40k steps in 3 of 3 (README)
+    # (60k steps; 30k: 1 of 1), SAC learned the idealised swing-up in 40k steps in 3 of 3 (the study's README)
     algo: str = "sac"
     pretrain_steps: int = 40_000
     samples_per_iteration: int = 3750  # Table 5.2

@@ -251,7 +251,7 @@ class LeoWalkSimulator:
         Control period (s); the thesis's walking learner uses 0.03.
     substep : float
         Largest integration step (s). The default resolves the contact's normal frequency
-        ``sqrt(k / m)`` and the regularised friction (see the README's measurements).
+        ``sqrt(k / m)`` and the regularised friction (measured: the walking study's README).
     codegen : bool or "auto"
         Compile the step function to C (cached, :mod:`ocrl.models.codegen`); else CasADi's VM.
     """

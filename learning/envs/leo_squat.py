@@ -41,15 +41,11 @@ __all__ = [
 ]
 
 
-#: The plants of Ch. 4.5.1: the idealized model (no friction) and the realistic one with
-#: Coulomb friction ``-0.2 tanh(2000 phid)`` in all joints. The friction is stiff near rest
-#: (slope 400 N m s/rad on joint inertias of ~1e-3 kg m^2: eigenvalues of order -1e5 /s), far
-#: outside RK4's stability at the 1 ms substep: RK4 chatters there at ~0.01-0.03 rad/s and lets
-#: the stalled robot creep (the NMPC stalled 1.6-1.9 cm short of a setpoint instead of 2.8-3.1
-#: with Radau). Radau is accurate but needs ~80 steps per sample where velocities cross zero
-#: (0.1 s per sample in a training profile); the plant uses fixed 1 ms steps of semi-implicit
-#: Euler with the friction linearly implicit (``method="implicit-friction"``: stable, ~1 ms per
-#: sample; 2e-4 - 6e-4 rad from LSODA at 1e-9 after 0.5 s of motion, RK4 4e-3 - 7e-3).
+#: The plants: the idealized model (no friction) and one with Coulomb friction
+#: ``-0.2 tanh(2000 phid)`` in all joints. That friction is stiff near rest (eigenvalues of order
+#: -1e5 /s on Leo's joint inertias), far outside RK4's stability at a 1 ms substep, so the plant
+#: takes fixed 1 ms semi-implicit Euler steps with the friction linearly implicit
+#: (``method="implicit-friction"``; how it compares with RK4 and Radau: the squat study's README).
 SQUAT_PLANTS: dict[str, PlantOptions] = {
     "ideal": PlantOptions(),
     "coulomb": PlantOptions(coulomb=0.2, coulomb_k=2000.0, method="implicit-friction"),

@@ -1,7 +1,7 @@
 """``ocrl/LeoWalk-v0``: Leo walking on the boom (thesis Ch. 2, 5, 6) as a gymnasium environment.
 
 The plant is :class:`ocrl.models.leo_walk.LeoWalkSimulator` (planar floating base, compliant heel and
-toe contact, XM-430 motor model). Choices, where the thesis leaves them open (see the README):
+toe contact, XM-430 motor model). Choices, where the thesis leaves them open (see benchmarks/studies/walking/README.md):
 
 * **Reward** (SPEC.md; the thesis states numbers only in Ch. 5.5.2): ``+300`` per metre the hip
   moves forward, ``-1.5`` per step, ``-2`` per joule of electrical work (each motor's positive

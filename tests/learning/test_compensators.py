@@ -58,6 +58,7 @@ def test_compensation_adds_and_the_total_is_clipped(leo_pd):
         squat_observation(np.zeros(8))
 
 
+@pytest.mark.slow
 def test_env_passes_check_env_and_its_rewards_are_cal_and_mpml(leo_pd):
     fn = squat_functions(leo_pd)
     for mode in ("cal", "mpml"):
@@ -120,6 +121,7 @@ def test_safety_monitor_counts_what_the_environment_reports():
     assert mon.episodes >= mon.falls and mon.history[-1][1] == mon.falls
 
 
+@pytest.mark.slow
 def test_split_at_switch_ends_a_learner_episode_per_reach_without_touching_the_plant():
     """With ``split_at_switch`` a setpoint switch truncates the episode (observation with the setpoint
     just reached, for bootstrapping) and reset() goes on from the same state: the plant trajectory is
@@ -149,6 +151,7 @@ def test_split_at_switch_ends_a_learner_episode_per_reach_without_touching_the_p
     assert split.episode.k == 0
 
 
+@pytest.mark.slow
 def test_heating_plant_puts_the_knee_temperature_into_the_rl_state():
     env = LeoSquatCompensationEnv(mode="mpml", plant="coulomb+thermal", seed=0)
     check_env(env, skip_render_check=True)

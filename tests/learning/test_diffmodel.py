@@ -49,6 +49,7 @@ def test_augmented_model_with_the_exact_difference_is_the_true_plant():
     assert np.abs(ideal.x - true.x).max() > 0.1  # the models do differ
 
 
+@pytest.mark.slow
 def test_algorithm_1_and_baselines_run_end_to_end():
     cfg = DiffModelConfig(
         pretrain_steps=300, samples_per_iteration=200, iterations=1, retrain_steps=100, budget=400,
@@ -64,6 +65,7 @@ def test_algorithm_1_and_baselines_run_end_to_end():
         DiffModelConfig(system="hopper")
 
 
+@pytest.mark.slow
 def test_pretraining_restarts_until_the_idealised_return_is_reached():
     small = dict(
         pretrain_steps=200, samples_per_iteration=100, iterations=1, retrain_steps=50, budget=100,

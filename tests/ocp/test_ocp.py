@@ -110,6 +110,7 @@ def test_resimulating_the_controls_on_the_plant_reproduces_the_states(swingup):
     np.testing.assert_allclose(np.array(x), swingup.x[:31], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_sqp_result_is_independent_of_the_qp_backend(swingup):
     ocp = swingup_ocp(0.0)
     sols = {}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -131,13 +132,15 @@ def _cmd_squat_safety(args: argparse.Namespace) -> int:
         raise ValueError(f"--u-rl-max must be a number of volts or 'default': {exc}") from None
     res = safety_sweep(
         args.out, modes=args.modes, sigmas=args.sigmas, steps=args.steps, seeds=range(args.seeds),
-        plant=args.plant, u_rl_max=u_rl_max, workers=args.workers, progress=True,
+        plant=args.plant, u_rl_max=u_rl_max, workers=args.workers, progress=True, dask=args.dask,
     )
     print(f"wrote {Path(args.out) / 'safety_sweep.json'} and {Path(args.out) / 'safety_sweep.png'}")
     print(f"{'mode':6s} {'sigma':>7s} {'falls':>6s} {'violating steps':>16s}")
     for c in res["cells"]:
         print(f"{c['mode']:6s} {c['sigma']:7g} {c.get('falls'):6d} {c.get('violations'):16d}")
-    return 0
+    for f in res["failures"]:
+        print(f"cell {f['cell']} FAILED: {f['error']} (it is retried by the next run)", file=sys.stderr)
+    return 1 if res["failures"] else 0
 
 
 def add_parsers(sub) -> None:
@@ -185,6 +188,7 @@ def add_parsers(sub) -> None:
     p_ss.add_argument("--u-rl-max", default="10",
                       help="volts of a full action for every mode, or 'default' for each mode's own "
                       "(2 V for the compensators, 10 V for plain RL); default 10")
-    p_ss.add_argument("--workers", type=int, default=1, help="cells trained side by side")
+    p_ss.add_argument("--workers", type=int, default=1, help="cells trained side by side (local process pool)")
+    p_ss.add_argument("--dask", default=None, metavar="ADDRESS", help="train the cells on this Dask scheduler")
     p_ss.add_argument("--out", default="results/squat_safety", help="result folder (finished cells are kept)")
     p_ss.set_defaults(func=_cmd_squat_safety)

@@ -44,7 +44,7 @@ GAMMA = 0.97
 #: Per-mode defaults of the learner. CAL: the thesis's gamma = 0.99 variant with 5-step TD returns
 #: and a larger exploration innovation; with 1-step TD3 (gamma 0.97 or 0.99, sigma 0.05-0.2) CAL
 #: plateaued at 0-0.25 squats on the Coulomb plant within 30k steps, with these it met the issue's
-#: criterion at 70k and 90k steps (2.5 squats at 80k; README). MPML and plain RL: gamma 0.97, 1-step.
+#: criterion at 70k and 90k steps (2.5 squats at 80k; the study's README). MPML and plain RL: gamma 0.97, 1-step.
 MODE_DEFAULTS: dict[str, dict[str, Any]] = {
     "mpml": {"gamma": GAMMA, "sigma": 0.05},
     "cal": {"gamma": 0.99, "n_steps": 5, "sigma": 0.2},

@@ -3,9 +3,11 @@ while learning, for CAL, MPML (NMPC underneath) and plain RL (no NMPC), at sever
 levels sigma.
 
 Each cell (mode, sigma, seed) is one training run of :func:`ocrl.benchmarks.studies.squat.rl.train_compensator`
-saved at once in ``out/cells/<cell>/`` (``run.json``, ``safety.json``): a killed sweep resumes
-with the finished cells loaded, not retrained. The sweep writes ``out/safety_sweep.json``
-(configuration, package versions, every cell's counts) and ``out/safety_sweep.png``.
+in ``out/cells/<cell>/`` (``run.json``, ``safety.json``), run on the study engine (a local
+process pool or Dask) and saved as ``out/cells/<cell>.json`` the moment it finishes: a killed
+sweep resumes with the finished cells loaded, not retrained. The sweep writes
+``out/safety_sweep.json`` (configuration, package versions, every cell's counts, failures) and
+``out/safety_sweep.png``.
 
 The warm-up steps before the learner's first update act with the untrained policy plus the
 studied noise (``warmup="policy"``), not SB3's uniformly random actions, so sigma is the only
@@ -15,11 +17,9 @@ exploration. By default every mode gets the same action scale (``u_rl_max = 10 V
 
 from __future__ import annotations
 
-import json
 import time
+import traceback
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -35,12 +35,22 @@ def _cell_name(mode: str, sigma: float, seed: int) -> str:
 
 
 def _run_cell(args: dict[str, Any]) -> dict[str, Any]:
+    """One cell in a worker: train (or load) the run and count; never raises."""
+    t0 = time.perf_counter()
+    args = dict(args)
+    try:
+        return _train_cell(args, t0)
+    except Exception as exc:  # noqa: BLE001 - a failing cell is recorded, not fatal
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+
+
+def _train_cell(args: dict[str, Any], t0: float) -> dict[str, Any]:
     from ocrl.benchmarks.studies.squat.rl import train_compensator
 
-    t0 = time.perf_counter()
     run_dir = Path(args.pop("run_dir"))
     res = train_compensator(run_dir, **args)
     row = {
+        "status": "ok",
         "mode": args["mode"],
         "sigma": args["sigma"],
         "seed": args["seed"],
@@ -65,6 +75,7 @@ def safety_sweep(
     warmup: str = "policy",
     workers: int = 1,
     progress: bool = True,
+    dask: str | None = None,
 ) -> dict[str, Any]:
     """Train every (mode, sigma, seed) cell and count its falls and constraint violations.
 
@@ -85,16 +96,21 @@ def safety_sweep(
         The first 1000 steps (before the updates start) act with the untrained policy plus the
         noise (default: only the studied exploration), or with SB3's uniformly random actions.
     workers : int
-        Cells trained side by side (processes).
+        Cells trained side by side (local worker processes).
     progress : bool
         Print a line per finished cell.
+    dask : str, optional
+        Address of a Dask scheduler to train the cells on instead.
 
     Returns
     -------
     dict
-        What ``out/safety_sweep.json`` holds: ``config``, ``provenance``, ``cells``.
+        What ``out/safety_sweep.json`` holds: ``config``, ``provenance``, ``cells`` (in the order
+        mode, sigma, seed; ``cached`` is true for a cell not trained by this call) and
+        ``failures`` (cells that raised, with their error; they are retried by the next call).
     """
-    from ocrl.io import provenance
+    from ocrl.benchmarks.engine import run_json_cells
+    from ocrl.io import provenance, write_json
 
     bad = [m for m in modes if m not in SAFETY_MODES]
     if bad or not modes:
@@ -109,7 +125,7 @@ def safety_sweep(
         "modes": list(modes), "sigmas": sig, "steps": int(steps), "seeds": [int(s) for s in seeds],
         "plant": plant, "u_rl_max": u_rl_max, "warmup": warmup,
     }
-    jobs = []
+    tasks: dict[str, dict[str, Any]] = {}
     for mode in modes:
         for s in sig:
             for seed in seeds:
@@ -117,30 +133,29 @@ def safety_sweep(
                 kw["warmup"] = warmup
                 if u_rl_max is not None:
                     kw["u_rl_max"] = float(u_rl_max)
-                jobs.append({**kw, "run_dir": str(out / "cells" / _cell_name(mode, s, int(seed)))})
+                name = _cell_name(mode, s, int(seed))
+                tasks[name] = {**kw, "run_dir": str(out / "cells" / name)}
+    cells_dir = out / "cells"
+    saved_before = {name for name in tasks if (cells_dir / f"{name}.json").exists()}
+
+    def describe(name: str, row: dict[str, Any]) -> str:
+        took = "cached" if row["cached"] else f"{row['wall_s']:.0f} s"
+        return f"{row['mode']} sigma {row['sigma']:g} seed {row['seed']}: falls {row.get('falls')}, " \
+               f"violating steps {row.get('violations')} ({took}) "
+
+    log = (lambda msg: print(msg, flush=True)) if progress else (lambda msg: None)
+    done, failures = run_json_cells(tasks, _run_cell, cells_dir, config, workers=int(workers), dask=dask,
+                                    log=log, describe=describe)
     cells: list[dict[str, Any]] = []
-
-    def done(row: dict[str, Any]) -> None:
-        cells.append(row)
-        if progress:
-            took = "cached" if row["cached"] else f"{row['wall_s']:.0f} s"
-            print(
-                f"[{len(cells)}/{len(jobs)}] {row['mode']} sigma {row['sigma']:g} seed {row['seed']}: "
-                f"falls {row.get('falls')}, violating steps {row.get('violations')} "
-                f"({took})",
-                flush=True,
-            )
-
-    if int(workers) == 1:
-        for job in jobs:
-            done(_run_cell(dict(job)))
-    else:
-        with ProcessPoolExecutor(int(workers), mp_context=get_context("spawn")) as pool:
-            for row in pool.map(_run_cell, [dict(j) for j in jobs]):
-                done(row)
-    result = {"config": config, "provenance": provenance(config), "cells": cells}
+    for name in tasks:
+        if name in done:
+            row = {k: v for k, v in done[name].items() if k not in ("status", "config")}
+            row["cached"] = bool(row["cached"] or name in saved_before)
+            cells.append(row)
+    failed = [{"cell": f["cell"], "error": f.get("error")} for f in failures]
+    result = {"config": config, "provenance": provenance(config), "cells": cells, "failures": failed}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "safety_sweep.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    write_json(out / "safety_sweep.json", result)
     plot_safety_sweep(result, out / "safety_sweep.png")
     return result
 

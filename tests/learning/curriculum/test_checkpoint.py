@@ -34,6 +34,7 @@ def _records(res) -> str:
 )
 
 
+@pytest.mark.slow
 def test_killed_and_resumed_run_equals_uninterrupted(tmp_path, system, kill_at):
     cfg = CurriculumConfig(
         system=system, curriculum="2task", options="pv,rb", total_steps=600, tim_steps=(250,), test_every=3,

@@ -137,6 +137,7 @@ def test_config_validation():
 _SMALL = {"net_arch": [16, 16], "learning_starts": 50, "batch_size": 16}
 
 
+@pytest.mark.slow
 def test_two_task_run_switches_on_time_and_counts_falls():
     cfg = CurriculumConfig(
         system="leo", curriculum="2task", options="pv,rb", total_steps=500, tim_steps=(200,), test_every=3,

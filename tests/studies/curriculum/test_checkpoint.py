@@ -28,6 +28,7 @@ def _records(res) -> str:
     return json.dumps({k: res[k] for k in ("episodes", "tests", "switches", "falls", "steps")})
 
 
+@pytest.mark.slow
 def test_study_resumes_a_killed_cell_from_its_checkpoint_and_removes_it(tmp_path):
     from ocrl.benchmarks.studies.curriculum.study import cell_name, curriculum_study
 

@@ -189,6 +189,7 @@ def test_status_summary_over_finished_cells_and_mixed_folders(tmp_path, capsys):
         finished_summary(tmp_path)
 
 
+@pytest.mark.slow
 def test_study_writes_results_and_resumes(tmp_path):
     from ocrl.benchmarks.studies.curriculum.study import curriculum_study
 
@@ -257,6 +258,7 @@ def test_cli_curriculum_rnn_rejects_bad_durations(tmp_path):
     assert main(args + ["--max-steps", "600", "600"]) == 2  # nothing left for walking
 
 
+@pytest.mark.slow
 def test_cli_curriculum_prints_both_tables(tmp_path, capsys):
     from ocrl.benchmarks.cli import main
 

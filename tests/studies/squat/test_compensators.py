@@ -15,6 +15,7 @@ def leo_pd():
     return squat_system()
 
 
+@pytest.mark.slow
 def test_zero_compensation_is_the_nominal_controller(leo_pd):
     nominal = squat_nmpc(system=leo_pd)
     plain = run_squat(nominal, "coulomb", system=leo_pd, start="lower", duration=2.0)
@@ -26,6 +27,7 @@ def test_zero_compensation_is_the_nominal_controller(leo_pd):
     assert st["mode"] == "mpml" and st["u_rl"] == [0.0, 0.0, 0.0] and st["success"]
 
 
+@pytest.mark.slow
 def test_evaluate_compensator_with_a_zero_policy_is_the_nominal_nmpc():
     from ocrl.benchmarks.studies.squat.rl import compensator_config, evaluate_compensator
 
@@ -46,6 +48,7 @@ def test_evaluate_compensator_with_a_zero_policy_is_the_nominal_nmpc():
         compensator_config(mode="dpg")
 
 
+@pytest.mark.slow
 def test_safety_sweep_counts_falls_only_without_the_nmpc_and_resumes_from_saved_cells(tmp_path):
     """Fig. 4.4 in miniature: with the NMPC underneath the exploring learner keeps Leo up, plain RL
     (no NMPC) falls; a second call loads the finished cells instead of retraining them."""
@@ -70,6 +73,7 @@ def test_safety_sweep_counts_falls_only_without_the_nmpc_and_resumes_from_saved_
         safety_sweep(tmp_path, modes=["dpg"])
 
 
+@pytest.mark.slow
 def test_cli_squat_trains_a_compensator_once_and_reports_the_issue_keys(tmp_path, capsys):
     import json
 
@@ -90,3 +94,15 @@ def test_cli_squat_trains_a_compensator_once_and_reports_the_issue_keys(tmp_path
     assert again["squats"] == out["squats"] and again["L_low"] == out["L_low"]
     assert main(["squat", "--controller", "nmpc", "--train-steps", "10"]) == 2
     assert "are for cal, mpml and rl" in capsys.readouterr().err
+
+
+def test_a_failing_safety_cell_is_reported_and_the_sweep_goes_on(tmp_path):
+    """A cell that raises in its worker (here: an unknown plant) is a reported failure, not a crash."""
+    import json
+
+    from ocrl.benchmarks.studies.squat.safety import safety_sweep
+
+    res = safety_sweep(tmp_path, modes=["mpml"], sigmas=[0.1], steps=10, plant="nope", progress=False)
+    assert res["cells"] == [] and len(res["failures"]) == 1
+    assert "unknown squat plant 'nope'" in res["failures"][0]["error"]
+    assert json.loads((tmp_path / "safety_sweep.json").read_text())["failures"] == res["failures"]

@@ -42,6 +42,7 @@ def squat_rti(leo_pd):
     return squat_nmpc("rti", system=leo_pd)
 
 
+@pytest.mark.slow
 def test_nmpc_squats_on_the_ideal_plant_and_stalls_on_the_coulomb_plant(leo_pd, squat_rti):
     """Ch. 4.5 / Table 4.1: NMPC realises about 3 squats in 15 s on the idealized model and
     reaches neither setpoint under Coulomb friction -0.2 tanh(2000 phid)."""
@@ -58,6 +59,7 @@ def test_nmpc_squats_on_the_ideal_plant_and_stalls_on_the_coulomb_plant(leo_pd, 
     assert coulomb.L_up > ideal.L_up  # the unfinished reach costs more than a completed one
 
 
+@pytest.mark.slow
 def test_cli_squat_json_has_the_issue_keys_and_writes_figures(tmp_path, capsys):
     import json
 

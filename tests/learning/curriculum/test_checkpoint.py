@@ -1,31 +1,13 @@
 """Mid-run checkpoints of a curriculum run: a killed and resumed run equals the uninterrupted one."""
 
-import json
 
 import pytest
+from support import SMALL_CURRICULUM as _SMALL
+from support import RunKilled as _Killed
+from support import kill_after as _kill_after
+from support import run_records as _records
 
 from ocrl.learning.curriculum.runner import CurriculumConfig, run_curriculum
-
-_SMALL = {"net_arch": [16, 16], "learning_starts": 50, "batch_size": 16}
-
-
-class _Killed(Exception):
-    pass
-
-
-def _kill_after(step: int):
-    """A log function that kills the run right after the checkpoint at ``step`` was written."""
-
-    def log(msg: str) -> None:
-        if msg == f"checkpoint at step {step}":
-            raise _Killed(msg)
-
-    return log
-
-
-def _records(res) -> str:
-    """The run's records as JSON text (so NaN distances compare equal)."""
-    return json.dumps({k: res[k] for k in ("episodes", "tests", "switches", "falls", "steps")})
 
 
 @pytest.mark.parametrize(

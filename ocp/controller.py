@@ -147,6 +147,7 @@ class ControllerBase:
 
     def __call__(self, x, t: float) -> np.ndarray:
         """The control for state ``x`` at time ``t``; updates :attr:`stats`."""
+        self._t_call = time.perf_counter()
         x = self._check_x(x, "x")
         t = float(t)
         self._call = {"status": "ok", "success": True, "iterations": 0}
@@ -169,13 +170,17 @@ class ControllerBase:
     # ------------------------------------------------------------------ helpers for subclasses
     @contextmanager
     def timed(self, phase: str) -> Iterator[None]:
-        """Context manager adding the wall time of its block to ``stats[f"{phase}_ms"]``."""
-        key = phase if phase.endswith("_ms") else f"{phase}_ms"
-        start = time.perf_counter()
+        """Context manager adding the wall time of its block to ``stats[f"{phase}_ms"]`` and the
+        process's CPU time to ``stats[f"{phase}_cpu_ms"]`` (all threads: a solver's helper threads
+        count too)."""
+        name = phase[:-3] if phase.endswith("_ms") else phase
+        start, cpu = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
-            self._pending_ms[key] = self._pending_ms.get(key, 0.0) + 1e3 * (time.perf_counter() - start)
+            wall_ms, cpu_ms = 1e3 * (time.perf_counter() - start), 1e3 * (time.process_time() - cpu)
+            self._pending_ms[f"{name}_ms"] = self._pending_ms.get(f"{name}_ms", 0.0) + wall_ms
+            self._pending_ms[f"{name}_cpu_ms"] = self._pending_ms.get(f"{name}_cpu_ms", 0.0) + cpu_ms
 
     def set_status(self, status: str, success: bool = True, iterations: int = 0, **extra: Any) -> None:
         """Report the outcome of the current call (extra keyword arguments become stats keys)."""

@@ -1,6 +1,16 @@
 """Real-time iteration NMPC (Diehl, Bock & Schloeder 2005).
 
-One Gauss-Newton SQP iteration per sample, split in two phases:
+One Gauss-Newton SQP iteration per sample, split in two phases. By default (``qp="auto"`` or
+``"hpipm"``, where a C compiler is available) each phase is one call into a compiled kernel
+(:mod:`ocrl.ocp.kernel`): the preparation shifts the plan, evaluates the CasADi-generated
+linearisation of every interval and condenses the structured QP partially (``condensing``
+blocks); the feedback puts the measured state into the first node's bounds and solves with
+HPIPM's interior point method (a Riccati recursion over the blocks, insensitive to the
+conditioning of unstable dynamics over long horizons). No Python runs per interval, no thread
+pool is involved, and the feedback can be given a deadline.
+
+The Python implementation below (the condensing in NumPy) serves the other backends and
+machines without a compiler:
 
 * **preparation** (after a control is sent, before the next state is known): shift the
   trajectory, linearise the interval map at it, evaluate the cost's Hessian blocks and
@@ -24,6 +34,7 @@ one failure their cold starts often exceed the real-time iteration cap.
 from __future__ import annotations
 
 import time
+from enum import StrEnum
 
 import casadi as ca
 import numpy as np
@@ -35,9 +46,48 @@ from ocrl.ocp.problem import OCP
 from ocrl.ocp.qp import DenseProxQP, make_qp
 from ocrl.ocp.transcription import MultipleShooting
 
-__all__ = ["RealTimeIteration", "RTI_QP_BACKENDS"]
+__all__ = ["RealTimeIteration", "RTI_QP_BACKENDS", "RTIStatus"]
 
-RTI_QP_BACKENDS = ("auto", "proxsuite", "osqp", "hpipm", "proxsuite-sparse", "osqp-sparse")
+RTI_QP_BACKENDS = ("auto", "hpipm", "proxsuite", "osqp", "proxsuite-sparse", "osqp-sparse")
+
+
+class RTIStatus(StrEnum):
+    """The outcome of one RTI feedback, ``stats["status"]`` (and ``stats["qp_status"]`` holds the QP
+    solver's own word). Every value but ``SOLVED`` is a failed step: the shifted previous plan's
+    control is applied and the step is counted in ``failures``.
+
+    * ``SOLVED``: the QP was solved and its step taken;
+    * ``MAX_ITER``: the QP solver hit its iteration cap;
+    * ``DEADLINE``: the QP was stopped at the feedback deadline (``deadline_ms``);
+    * ``MIN_STEP``, ``NAN_SOLUTION``, ``INCONSISTENT``: HPIPM's interior point method stalled,
+      produced NaN, or found inconsistent equalities;
+    * ``NONFINITE_DATA``: the linearisation (or the measured state's deviation) held NaN or inf,
+      so no QP was solved;
+    * ``STEP_REJECTED``: the QP's step was not finite or larger than ``max_step``;
+    * ``QP_FAILED``: a Python backend's QP failed (its status in ``qp_status``).
+    """
+
+    SOLVED = "solved"
+    MAX_ITER = "max_iter"
+    DEADLINE = "deadline"
+    MIN_STEP = "min_step"
+    NAN_SOLUTION = "nan_solution"
+    INCONSISTENT = "inconsistent_equalities"
+    NONFINITE_DATA = "nonfinite_data"
+    STEP_REJECTED = "step_rejected"
+    QP_FAILED = "qp_failed"
+
+
+_KERNEL_TO_STATUS = {
+    0: RTIStatus.SOLVED,
+    1: RTIStatus.MAX_ITER,
+    2: RTIStatus.MIN_STEP,
+    3: RTIStatus.NAN_SOLUTION,
+    4: RTIStatus.INCONSISTENT,
+    5: RTIStatus.NONFINITE_DATA,
+    6: RTIStatus.STEP_REJECTED,
+    7: RTIStatus.NONFINITE_DATA,
+}
 
 
 class _DenseOSQP:
@@ -144,9 +194,18 @@ class RealTimeIteration(ControllerBase):
         soft_state_bounds: str = "fallback",
         slack_weights: tuple[float, float] = (1e3, 1e1),
         init_multistart: bool = True,
+        condensing: int | str = "auto",
+        deadline_ms: float | None = None,
+        qp_iter_max: int = 50,
     ) -> None:
         if qp not in RTI_QP_BACKENDS:
             raise ValueError(f"unknown RTI QP backend {qp!r}; choose one of {RTI_QP_BACKENDS}")
+        if soft_state_bounds not in ("fallback", "always", "never"):
+            raise ValueError(f"soft_state_bounds must be 'fallback', 'always' or 'never', got {soft_state_bounds!r}")
+        if deadline_ms is not None and not (np.isfinite(deadline_ms) and deadline_ms > 0):
+            raise ValueError(f"deadline_ms must be a positive number of milliseconds, got {deadline_ms!r}")
+        if int(qp_iter_max) < 1:
+            raise ValueError(f"qp_iter_max must be >= 1, got {qp_iter_max!r}")
         super().__init__(ocp.nu, ocp.nx, ocp.u_min, ocp.u_max)
         self.ocp = ocp
         self.ms = MultipleShooting(ocp)
@@ -154,19 +213,36 @@ class RealTimeIteration(ControllerBase):
         self.p = ocp.p.copy()
         self._init_solver = init_solver
         self.init_multistart = bool(init_multistart)
+        self.deadline_ms = None if deadline_ms is None else float(deadline_ms)
+        self.qp_iter_max = int(qp_iter_max)
+        self.slack_weights = slack_weights
+        #: largest accepted state change of one QP step; larger steps count as failures
+        self.max_step = 1e3
+        self._bounded = np.nonzero(np.isfinite(ocp.x_min) | np.isfinite(ocp.x_max))[0]
+        self.failures = 0
+        self.reinits = 0
+        self.deadline_misses = 0
+        self.init_time_s = 0.0
+        self._kernel = None
+        self._w = None
+        self._t_iter_ms: float | None = None
+        self._prep_status = 0
+        from ocrl.ocp.kernel import kernel_available
+
+        if qp in ("auto", "hpipm") and codegen_enabled(codegen) and ocp.integrator == "rk4" and kernel_available():
+            self._build_kernel(soft_state_bounds, condensing)
+            return
+        if deadline_ms is not None:
+            raise ValueError("deadline_ms needs the compiled kernel (qp='auto' or 'hpipm' with a C compiler and RK4)")
         self._build_functions(codegen)
         N = ocp.N
-        self._bounded = np.nonzero(np.isfinite(ocp.x_min) | np.isfinite(ocp.x_max))[0]
-        if soft_state_bounds not in ("fallback", "always", "never"):
-            raise ValueError(f"soft_state_bounds must be 'fallback', 'always' or 'never', got {soft_state_bounds!r}")
         n_path = self._path_nodes.size * self.ms.ng_path
         if n_path and qp not in ("auto", "proxsuite", "osqp"):
             raise ValueError(
-                f"RTI QP backend {qp!r} does not handle path constraints; "
+                f"RTI QP backend {qp!r} does not handle path constraints without the compiled kernel; "
                 "use a condensed one ('auto', 'proxsuite', 'osqp')"
             )
         self.soft_mode = soft_state_bounds if len(self._bounded) + n_path > 0 else "never"
-        self.slack_weights = slack_weights
         n_s = N * len(self._bounded) + n_path
         n_u = N * ocp.nu
         dense = {"proxsuite": DenseProxQP, "osqp": _DenseOSQP, "auto": DenseProxQP}.get(qp)
@@ -183,20 +259,34 @@ class RealTimeIteration(ControllerBase):
             self._hpipm = None
         else:
             self._sparse = make_qp(qp.split("-")[0])
-        self.w = None
         self._z = None
         self._y = None
         self._soft_used, self._slack_max, self._used_fallback = False, 0.0, False
-        self.failures = 0
-        self.reinits = 0
-        self.init_time_s = 0.0
-        #: largest accepted state change of one QP step; larger steps count as failures
-        self.max_step = 1e3
+
+    @property
+    def backend(self) -> str:
+        """``"kernel"`` (compiled, HPIPM) or ``"python"`` (the NumPy condensing)."""
+        return "kernel" if self._kernel is not None else "python"
+
+    @property
+    def w(self) -> np.ndarray | None:
+        """The current plan, packed ``[x_0, u_0, ..., x_N]`` (the linearisation point)."""
+        if self._kernel is not None:
+            return None if self._w is None else self._kernel.plan()
+        return self._w
+
+    @w.setter
+    def w(self, value) -> None:
+        self._w = None if value is None else np.asarray(value, float)
+        if self._kernel is not None and self._w is not None:
+            self._kernel.set_plan(self._w)
 
     # ------------------------------------------------------------------ set-up
-    def _build_functions(self, codegen) -> None:
+    def _stage_functions(self):
+        """SX functions of one interval: the map and its Jacobians, the stage cost's Hessian and
+        gradient (Gauss-Newton for least squares), the terminal cost's, the path constraints'."""
         ocp, ms = self.ocp, self.ms
-        nx, nu, N = ocp.nx, ocp.nu, ocp.N
+        nx, nu = ocp.nx, ocp.nu
         x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", ocp.np)
         xn = ms.F(x, u, p)
         lin = ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
@@ -210,10 +300,69 @@ class RealTimeIteration(ControllerBase):
             Lz = ms.L(x, u)
             Hl, gl = ca.hessian(Lz, z)
         self.gauss_newton = res is not None
-        cost = ca.Function("rti_cost", [x, u], [Hl, gl])
+        cost = ca.Function("rti_cost", [x, u], [ca.densify(Hl), ca.densify(gl)])
         Vf = ms.Vf(x)
         Hv, gv = ca.hessian(Vf, x)
         term = ca.Function("rti_term", [x], [ca.densify(Hv), ca.densify(gv)])
+        path = None
+        self._path_nodes = np.zeros(0, int)
+        self._path0 = False
+        if ms.ng_path:
+            gp = ms.G(x, u)
+            path = ca.Function("rti_path", [x, u], [ca.densify(gp), ca.densify(ca.jacobian(gp, x)),
+                                                     ca.densify(ca.jacobian(gp, u))])
+            # linearised at nodes 1..N-1, and at node 0 when they depend on the control (a
+            # state-only constraint at the measured x_0 is data, not a choice)
+            self._path0 = bool(ca.depends_on(gp, u))
+            self._path_nodes = np.arange(0 if self._path0 else 1, ocp.N)
+        return lin, cost, term, path
+
+    def _build_kernel(self, soft_mode: str, condensing) -> None:
+        """The compiled kernel: the linearisation of the whole plan as one generated function."""
+        from ocrl.ocp.kernel import RTIKernel
+
+        ocp = self.ocp
+        nx, nu, N, npar = ocp.nx, ocp.nu, ocp.N, ocp.np
+        nz = nx + nu
+        lin, cost, term, path = self._stage_functions()
+        # MX keeps the maps as loops (small generated code that compiles in seconds)
+        W, P, S = ca.MX.sym("w", N * nz + nx), ca.MX.sym("p", npar), ca.MX.sym("shift")
+        XU = ca.reshape(W[: N * nz], nz, N)
+        X, U, xN_in = XU[:nx, :], XU[nx:, :], W[N * nz :]
+        Fk, Ak, Bk = lin.map(N)(X, U, ca.repmat(P, 1, N))
+        Hk, gk = cost.map(N)(X, U)
+        disc = ocp.gamma ** np.arange(N) * ocp.dt
+        Hk = Hk * ca.DM(np.kron(disc, np.ones((nz, nz))))
+        gk = gk * ca.DM(np.tile(disc, (nz, 1)))
+        # after a shift the new last node is the model's prediction from the old one
+        xN = ca.if_else(S > 0.5, Fk[:, N - 1], xN_in)
+        HN, gN = term(xN)
+        outs = [Fk, Ak, Bk, Hk, gk, HN * ocp.gamma**N, gN * ocp.gamma**N, xN]
+        ng = self.ms.ng_path
+        if path is not None:
+            outs += list(path.map(N)(X, U))
+        fn = ca.Function("ocrl_rti_lin", [W, P, S], [ca.densify(o) for o in outs])
+        if condensing == "auto":
+            N2 = max(1, int(np.ceil(N / 12)))  # blocks of ~12 intervals (measured: benchmarks/perf_nmpc)
+        else:
+            N2 = int(condensing)
+            if not 1 <= N2 <= N:
+                raise ValueError(f"condensing must be 'auto' or a number of blocks in 1..{N}, got {condensing!r}")
+        n_soft = len(self._bounded) + len(self._path_nodes) * ng
+        self.soft_mode = soft_mode if n_soft else "never"
+        self._kernel = RTIKernel(
+            fn, N, nx, nu, npar, ng, self._path0, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, N2=N2,
+            soft_mode=self.soft_mode, slack_weights=self.slack_weights, iter_max=self.qp_iter_max,
+            max_step=self.max_step, tag="rti_kernel",
+        )
+        self.condensing_blocks = self._kernel.N2
+        self.codegen = True
+        self._kernel.set_parameters(self.p)
+
+    def _build_functions(self, codegen) -> None:
+        ocp = self.ocp
+        nx, nu, N = ocp.nx, ocp.nu, ocp.N
+        lin, cost, term, path = self._stage_functions()
         lin_m, cost_m = lin.map(N), cost.map(N)
         # MX keeps the maps as loops (small generated code that compiles in seconds); SX would
         # unroll all N intervals into one huge function.
@@ -223,17 +372,9 @@ class RealTimeIteration(ControllerBase):
         Hk, gk = cost_m(X, U)
         HN, gN = term(xN)
         # one flat output: a single call and a single conversion per preparation
-        parts = [Fk, Ak, Bk, ca.densify(Hk), ca.densify(gk), HN, gN]
-        # path constraints g(x_k, u_k) >= 0, linearised at nodes 1..N-1 (and at node 0 when they
-        # depend on the control: a state-only constraint at the measured x_0 is data, not a choice)
-        self._path_nodes = np.zeros(0, int)
-        if ms.ng_path:
-            gp = ms.G(x, u)
-            path = ca.Function("rti_path", [x, u], [gp, ca.jacobian(gp, x), ca.jacobian(gp, u)])
-            Gk, Gxk, Guk = path.map(N)(X, U)
-            parts += [ca.densify(Gk), ca.densify(Gxk), ca.densify(Guk)]
-            first = 0 if ca.depends_on(gp, u) else 1
-            self._path_nodes = np.arange(first, N)
+        parts = [Fk, Ak, Bk, Hk, gk, HN, gN]
+        if path is not None:
+            parts += list(path.map(N)(X, U))
         self._sizes = [int(a.numel()) for a in parts]
         fn = ca.Function("rti_eval", [X, U, P, xN], [ca.vertcat(*[ca.vec(a) for a in parts])])
         self.codegen = codegen_enabled(codegen) and ocp.integrator == "rk4"
@@ -245,6 +386,8 @@ class RealTimeIteration(ControllerBase):
     def set_parameters(self, p) -> None:
         """Model parameters for the next preparation (e.g. an estimate from MHE)."""
         self.p = self.ms.check_p(p)
+        if self._kernel is not None:
+            self._kernel.set_parameters(self.p)
 
     # ------------------------------------------------------------------ protocol hooks
     def _reset(self, x0) -> None:
@@ -252,6 +395,7 @@ class RealTimeIteration(ControllerBase):
         t0 = time.perf_counter()
         self.failures = 0
         self.reinits = 0
+        self.deadline_misses = 0
         self._reinit(x0)
         self.init_time_s = time.perf_counter() - t0
 
@@ -267,6 +411,9 @@ class RealTimeIteration(ControllerBase):
             sol = self._init_solver.solve(x0=x0, p=self.p)
         self.init_solution = sol
         self.w = sol.w.copy()
+        if self._kernel is not None:
+            self._prep_status = self._kernel.prepare(shift=False)
+            return
         self._z = None
         self._y = None
         self._prepare_qp()
@@ -274,40 +421,73 @@ class RealTimeIteration(ControllerBase):
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
         ms = self.ms
         nx, nu = ms.nx, ms.nu
-        if not np.all(np.isfinite(self.w)) or np.max(np.abs(self.w)) > 1e6:
+        w = self.w
+        if not np.all(np.isfinite(w)) or np.max(np.abs(w)) > 1e6:
             # the linearisation point is lost: re-initialise from the measured state (counted)
             self.reinits += 1
             self._reinit(x)
-        dx0 = x - self.w[:nx]
-        ok, status, iters = self._feedback(dx0)
+            w = self.w
+        ok, status, iters = self._feedback(x - w[:nx])
+        u = self.clip(self.w[nx : nx + nu])
+        extra = {}
+        if self._kernel is not None:
+            info = self._kernel.info()
+            extra = {"soft": info["soft"], "slack_max": info["slack_max"], "qp_residual": max(
+                info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
+        else:
+            extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
+        miss = str(status) == RTIStatus.DEADLINE.value
+        if miss:
+            self.deadline_misses += 1
         if ok:
-            u = self.clip(self.w[nx : nx + nu])
-            self.set_status(
-                "solved",
-                True,
-                iters,
-                qp_status=status,
-                qp_iterations=iters,
-                soft=self._soft_used,
-                slack_max=self._slack_max,
-                fallback_qp=self._used_fallback,
-            )
+            self.set_status("solved", True, iters, qp_status=str(status), qp_iterations=iters,
+                            rti_status=RTIStatus.SOLVED, deadline_miss=False, **extra)
         else:
             # Fallback: the plan of the previous sample (already shifted), reported as a failure.
             self.failures += 1
-            u = self.clip(self.w[nx : nx + nu])
-            self.set_status(
-                f"qp_failed:{status}", False, iters, qp_status=status, qp_iterations=iters, reinits=self.reinits
-            )
+            rti_status = RTIStatus(status) if status in RTIStatus._value2member_map_ else RTIStatus.QP_FAILED
+            self.set_status(f"qp_failed:{status}", False, iters, qp_status=str(status), qp_iterations=iters,
+                            rti_status=rti_status, deadline_miss=miss, reinits=self.reinits,
+                            deadline_misses=self.deadline_misses, **extra)
         return u
 
     def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
+        if self._kernel is not None:
+            self._prep_status = self._kernel.prepare(shift=True)
+            return
         self.w = self.ms.shift(self.w)
         if self._z is not None:
             nu = self.ms.nu
             self._z = np.concatenate([self._z[nu:], self._z[-nu:]])
             self._y = None
         self._prepare_qp()
+
+    def _iteration_cap(self) -> int:
+        """Interior point iterations that fit before the deadline (0: no deadline), from the measured
+        time per iteration of the previous samples."""
+        if self.deadline_ms is None or self._t_iter_ms is None:
+            return 0
+        spent = 1e3 * (time.perf_counter() - self._t_call)
+        return int(max(1, min(self.qp_iter_max, (self.deadline_ms - spent) / self._t_iter_ms)))
+
+    def _feedback_kernel(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        k = self._kernel
+        if self._prep_status != 0:  # the preparation found no finite QP: nothing to solve
+            return False, RTIStatus.NONFINITE_DATA.value, 0
+        x = k.plan_x0() + dx0
+        cap = self._iteration_cap()
+        t0 = time.perf_counter()
+        code, _ = k.feedback(x, cap)
+        dt_ms = 1e3 * (time.perf_counter() - t0)
+        info = k.info()
+        it = info["iterations"]
+        if it > 0:  # time per interior point iteration (a moving average)
+            per = dt_ms / it
+            self._t_iter_ms = per if self._t_iter_ms is None else 0.8 * self._t_iter_ms + 0.2 * per
+        status = _KERNEL_TO_STATUS[code]
+        if status is RTIStatus.MAX_ITER and cap and cap < self.qp_iter_max:
+            status = RTIStatus.DEADLINE
+        return status is RTIStatus.SOLVED, status.value, it
 
     # ------------------------------------------------------------------ the two phases
     def _prepare_qp(self) -> None:
@@ -403,6 +583,8 @@ class RealTimeIteration(ControllerBase):
         self._Gam, self._Phi, self._sig = Gam, Phi, sig
 
     def _feedback(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        if self._kernel is not None:
+            return self._feedback_kernel(dx0)
         if hasattr(self, "_sparse"):
             return self._feedback_sparse(dx0)
         g = self._gc0 + self._Gx0 @ dx0

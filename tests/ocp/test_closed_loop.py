@@ -162,7 +162,7 @@ def test_violations_and_timing_summary(cart):
 def test_controller_base_timing_keys_reach_the_summary(cart):
     lqr = LQRController(cart, Q_CART, [[5e-4]], 0.05, wrap=(1,))
     res = simulate_closed_loop(cart, lqr, [0.0, 0.1, 0.0, 0.0], 0.2, 0.05, progress=True)
-    assert set(res.timing) == {"feedback_ms"}
+    assert set(res.timing) == {"feedback_ms", "feedback_cpu_ms"}  # wall and CPU time of the one phase
     assert set(res.timing["feedback_ms"]) == {"median", "p95", "max"}
 
 

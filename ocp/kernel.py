@@ -1,0 +1,242 @@
+"""The compiled real-time iteration: a C kernel with HPIPM and the problem's generated linearisation.
+
+:class:`RTIKernel` holds one compiled library per problem structure: the CasADi-generated
+linearisation of every interval (``ocrl_rti_lin``) and the kernel of ``csrc/rti_kernel.c``,
+linked against the HPIPM and BLASFEO libraries that ship with CasADi. Each phase of a sample is
+one call into it through :mod:`ctypes`, on buffers allocated once:
+
+* :meth:`RTIKernel.prepare`: shift the plan, linearise, fill the structured QP, condense it
+  partially (``N2`` blocks);
+* :meth:`RTIKernel.feedback`: the measured state in, HPIPM's interior point method (a Riccati
+  recursion over the blocks), the step applied, the first control out.
+
+The library is compiled once per machine and cached like :mod:`ocrl.models.codegen` (a build
+takes a few seconds and is logged); :func:`kernel_available` says whether a compiler and
+CasADi's HPIPM are there.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import subprocess
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ocrl.models.codegen import cache_dir, codegen_enabled, compiler_available
+
+__all__ = ["RTIKernel", "kernel_available", "KERNEL_STATUS"]
+
+log = logging.getLogger(__name__)
+
+#: Kernel status codes (``csrc/rti_kernel.c``) and their names.
+KERNEL_STATUS = {
+    0: "solved",
+    1: "max_iter",
+    2: "min_step",
+    3: "nan_solution",
+    4: "inconsistent_equalities",
+    5: "nonfinite_data",
+    6: "step_rejected",
+    7: "linearisation_failed",
+}
+
+_FLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def _casadi_dir() -> Path:
+    return Path(ca.__file__).resolve().parent
+
+
+def kernel_available() -> bool:
+    """A C compiler, code generation enabled, and CasADi's HPIPM (headers and libraries)."""
+    d = _casadi_dir()
+    return (
+        codegen_enabled("auto")
+        and (d / "include" / "hpipm_d_ocp_qp_ipm.h").exists()
+        and any((d / n).exists() for n in ("libhpipm.so", "libhpipm.dylib"))
+    )
+
+
+def _kernel_source() -> str:
+    return resources.files("ocrl.ocp").joinpath("csrc/rti_kernel.c").read_text()
+
+
+def _build(lin: ca.Function, tag: str) -> Path:
+    """The cached library of ``lin`` and the kernel (compiled when absent)."""
+    src = _kernel_source()
+    h = hashlib.sha256()
+    for part in (ca.__version__, *_FLAGS, src, lin.serialize()):
+        h.update(part.encode())
+        h.update(b"\0")
+    so = cache_dir() / f"{tag}_{h.hexdigest()[:24]}.so"
+    if so.exists():
+        return so
+    cc = compiler_available()
+    if cc is None:
+        raise RuntimeError("the RTI kernel needs a C compiler (set CC or install gcc)")
+    cdir = _casadi_dir()
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as td:
+        tdp = Path(td)
+        cwd = os.getcwd()
+        try:
+            os.chdir(td)
+            gen = ca.CodeGenerator("ocrl_rti_lin.c", {"with_header": False})
+            gen.add(lin)
+            gen.generate()
+        finally:
+            os.chdir(cwd)
+        (tdp / "rti_kernel.c").write_text(src)
+        tmp = so.with_suffix(f".{os.getpid()}.tmp.so")
+        cmd = [cc, *_FLAGS, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), "-o", str(tmp),
+               f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", "-lm", f"-Wl,-rpath,{cdir}"]
+        out = subprocess.run(cmd, capture_output=True, text=True)
+        if out.returncode:
+            raise RuntimeError(f"compiling the RTI kernel failed:\n{' '.join(cmd)}\n{out.stderr[-4000:]}")
+        os.replace(tmp, so)
+    log.info("compiled the RTI kernel %s in %.1f s (cached in %s; codegen=False or OCRL_CODEGEN=0 turns "
+             "compilation off)", tag, time.perf_counter() - t0, so.parent)
+    return so
+
+
+_P = ctypes.POINTER(ctypes.c_double)
+_I = ctypes.POINTER(ctypes.c_int)
+
+
+def _declare(lib) -> None:
+    c_int, c_double, c_void_p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
+    lib.ocrl_rti_create.restype = c_void_p
+    lib.ocrl_rti_create.argtypes = [c_int, c_int, c_int, c_int, c_int, c_int, c_int, _I, c_int, _I, _P, _P, _P, _P,
+                                    c_int, c_int, c_double, c_double, c_int, c_double, c_double]
+    lib.ocrl_rti_free.argtypes = [c_void_p]
+    for name in ("ocrl_rti_set_w", "ocrl_rti_get_w", "ocrl_rti_set_p", "ocrl_rti_info"):
+        getattr(lib, name).argtypes = [c_void_p, _P]
+    lib.ocrl_rti_prepare.argtypes = [c_void_p, c_int]
+    lib.ocrl_rti_prepare.restype = c_int
+    lib.ocrl_rti_feedback.argtypes = [c_void_p, _P, c_int, _P]
+    lib.ocrl_rti_feedback.restype = c_int
+
+
+def _dptr(a: np.ndarray):
+    return a.ctypes.data_as(_P)
+
+
+class RTIKernel:
+    """The compiled RTI of one problem (see the module docstring).
+
+    Parameters
+    ----------
+    lin : casadi.Function
+        ``(w, p, shift) -> (F, A, B, H, g, HN, gN, xN[, G, Gx, Gu])``: the linearisation at the
+        packed plan ``w`` (shifted first when ``shift`` is 1), dense, column-major blocks per
+        interval, costs already discounted; path constraints when ``ng > 0``.
+    N, nx, nu, np, ng : int
+        Sizes; ``ng`` path constraints per node (nodes 1..N-1, node 0 too when ``path0``).
+    x_min, x_max, u_min, u_max : array_like
+        Absolute bounds (``+-inf`` where absent).
+    N2 : int
+        Blocks of the partial condensing (``N``: none, ``1``: full).
+    soft_mode : {"never", "fallback", "always"}
+        Slacks on the state bounds and path constraints: never, in a second QP when the hard one
+        fails, or always.
+    slack_weights : (float, float)
+        Linear (exact l1) and quadratic weights of the slacks.
+    iter_max : int
+        Interior point iterations of a QP (a call may cap them lower).
+    tol : float
+        HPIPM's tolerances (stationarity, equalities, inequalities, complementarity).
+    max_step : float
+        A larger step of any variable is rejected (the plan is kept).
+    tag : str
+        Name prefix of the cached library.
+    """
+
+    def __init__(self, lin: ca.Function, N: int, nx: int, nu: int, np_: int, ng: int, path0: bool, x_min, x_max,
+                 u_min, u_max, N2: int, soft_mode: str = "fallback", slack_weights=(1e3, 1e1), iter_max: int = 50,
+                 tol: float = 1e-8, max_step: float = 1e3, tag: str = "rti_kernel") -> None:
+        modes = {"never": 0, "fallback": 1, "always": 2}
+        if soft_mode not in modes:
+            raise ValueError(f"soft_mode must be one of {list(modes)}, got {soft_mode!r}")
+        t0 = time.perf_counter()
+        self.path = _build(lin, tag)
+        self.build_time_s = time.perf_counter() - t0
+        self._lib = ctypes.CDLL(str(self.path))
+        _declare(self._lib)
+        self.N, self.nx, self.nu, self.np, self.ng = int(N), int(nx), int(nu), int(np_), int(ng)
+        self.N2 = int(min(max(int(N2), 1), self.N))
+        self.nw = self.N * (self.nx + self.nu) + self.nx
+        x_min, x_max = np.asarray(x_min, float), np.asarray(x_max, float)
+        u_min, u_max = np.asarray(u_min, float), np.asarray(u_max, float)
+        idxbx = np.nonzero(np.isfinite(x_min) | np.isfinite(x_max))[0].astype(np.int32)
+        idxbu = np.nonzero(np.isfinite(u_min) | np.isfinite(u_max))[0].astype(np.int32)
+        keep = [x_min, x_max, u_min, u_max, idxbx, idxbu]
+        self._handle = self._lib.ocrl_rti_create(
+            self.N, self.nx, self.nu, self.np, self.ng, int(bool(path0)), len(idxbx), idxbx.ctypes.data_as(_I),
+            len(idxbu), idxbu.ctypes.data_as(_I), *(_dptr(np.ascontiguousarray(a)) for a in keep[:4]), self.N2,
+            modes[soft_mode], float(slack_weights[0]), float(slack_weights[1]), int(iter_max), float(tol),
+            float(max_step))
+        if not self._handle:
+            raise MemoryError("the RTI kernel could not allocate its workspace")
+        self._keep = keep
+        self._x = np.zeros(self.nx)
+        self._u = np.zeros(self.nu)
+        self._w = np.zeros(self.nw)
+        self._p = np.zeros(max(self.np, 1))
+        self._info = np.zeros(8)
+        self._xp, self._up, self._wp, self._pp, self._ip = (_dptr(a) for a in (self._x, self._u, self._w, self._p,
+                                                                               self._info))
+
+    def __del__(self) -> None:
+        lib, h = getattr(self, "_lib", None), getattr(self, "_handle", None)
+        if lib is not None and h:
+            lib.ocrl_rti_free(h)
+            self._handle = None
+
+    # ------------------------------------------------------------------ state
+    def set_plan(self, w) -> None:
+        """The linearisation point (packed ``[x_0, u_0, ..., x_N]``)."""
+        self._w[:] = np.asarray(w, float).reshape(self.nw)
+        self._lib.ocrl_rti_set_w(self._handle, self._wp)
+
+    def plan(self) -> np.ndarray:
+        """The current plan (a copy)."""
+        self._lib.ocrl_rti_get_w(self._handle, self._wp)
+        return self._w.copy()
+
+    def plan_x0(self) -> np.ndarray:
+        """The plan's first state (what the measured state is compared with)."""
+        return self.plan()[: self.nx]
+
+    def set_parameters(self, p) -> None:
+        """Model parameters of the next preparations."""
+        self._p[: self.np] = np.asarray(p, float).reshape(self.np)
+        self._lib.ocrl_rti_set_p(self._handle, self._pp)
+
+    # ------------------------------------------------------------------ phases
+    def prepare(self, shift: bool) -> int:
+        """The preparation phase; returns a :data:`KERNEL_STATUS` code (0: the QP is ready)."""
+        return int(self._lib.ocrl_rti_prepare(self._handle, int(bool(shift))))
+
+    def feedback(self, x, iter_max: int = 0) -> tuple[int, np.ndarray]:
+        """The feedback phase for the measured state ``x`` (at most ``iter_max`` interior point
+        iterations per QP; 0: the default). Returns the status code and the first control of the
+        plan (the new one on success, the shifted previous one on failure)."""
+        self._x[:] = x
+        st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, int(iter_max), self._up))
+        return st, self._u.copy()
+
+    def info(self) -> dict:
+        """Of the last feedback: ``status``, ``iterations``, ``soft`` (the slack QP answered),
+        ``slack_max`` and HPIPM's residuals."""
+        self._lib.ocrl_rti_info(self._handle, self._ip)
+        i = self._info
+        return {"status": int(i[0]), "iterations": int(i[1]), "soft": bool(i[2]), "slack_max": float(i[3]),
+                "res_stat": float(i[4]), "res_eq": float(i[5]), "res_ineq": float(i[6]), "res_comp": float(i[7])}

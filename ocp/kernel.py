@@ -102,8 +102,10 @@ def _build(lin: ca.Function, tag: str) -> Path:
         if out.returncode:
             raise RuntimeError(f"compiling the RTI kernel failed:\n{' '.join(cmd)}\n{out.stderr[-4000:]}")
         os.replace(tmp, so)
-    log.info("compiled the RTI kernel %s in %.1f s (cached in %s; codegen=False or OCRL_CODEGEN=0 turns "
-             "compilation off)", tag, time.perf_counter() - t0, so.parent)
+    took = time.perf_counter() - t0
+    (log.warning if took > 5.0 else log.info)(
+        "compiled the RTI kernel of %s (the problem's linearisation and HPIPM) in %.1f s; cached as %s; "
+        "codegen=False or OCRL_CODEGEN=0 turns compilation off", tag, took, so)
     return so
 
 
@@ -190,7 +192,7 @@ class RTIKernel:
         self._u = np.zeros(self.nu)
         self._w = np.zeros(self.nw)
         self._p = np.zeros(max(self.np, 1))
-        self._info = np.zeros(8)
+        self._info = np.zeros(9)
         self._xp, self._up, self._wp, self._pp, self._ip = (_dptr(a) for a in (self._x, self._u, self._w, self._p,
                                                                                self._info))
 
@@ -234,9 +236,11 @@ class RTIKernel:
         return st, self._u.copy()
 
     def info(self) -> dict:
-        """Of the last feedback: ``status``, ``iterations``, ``soft`` (the slack QP answered),
-        ``slack_max`` and HPIPM's residuals."""
+        """Of the last feedback: ``status``, ``iterations`` (of all QPs tried), ``soft`` (the slack QP
+        answered), ``uncondensed`` (the uncondensed fallback answered), ``slack_max`` and HPIPM's
+        residuals of the last QP."""
         self._lib.ocrl_rti_info(self._handle, self._ip)
         i = self._info
         return {"status": int(i[0]), "iterations": int(i[1]), "soft": bool(i[2]), "slack_max": float(i[3]),
-                "res_stat": float(i[4]), "res_eq": float(i[5]), "res_ineq": float(i[6]), "res_comp": float(i[7])}
+                "res_stat": float(i[4]), "res_eq": float(i[5]), "res_ineq": float(i[6]), "res_comp": float(i[7]),
+                "uncondensed": bool(i[8])}

@@ -197,6 +197,7 @@ class RealTimeIteration(ControllerBase):
         condensing: int | str = "auto",
         deadline_ms: float | None = None,
         qp_iter_max: int = 50,
+        qp_tol: float = 1e-8,
     ) -> None:
         if qp not in RTI_QP_BACKENDS:
             raise ValueError(f"unknown RTI QP backend {qp!r}; choose one of {RTI_QP_BACKENDS}")
@@ -215,6 +216,7 @@ class RealTimeIteration(ControllerBase):
         self.init_multistart = bool(init_multistart)
         self.deadline_ms = None if deadline_ms is None else float(deadline_ms)
         self.qp_iter_max = int(qp_iter_max)
+        self.qp_tol = float(qp_tol)
         self.slack_weights = slack_weights
         #: largest accepted state change of one QP step; larger steps count as failures
         self.max_step = 1e3
@@ -282,14 +284,37 @@ class RealTimeIteration(ControllerBase):
             self._kernel.set_plan(self._w)
 
     # ------------------------------------------------------------------ set-up
+    def _interval_linearisation(self, x, u, p) -> ca.Function:
+        """``(x, u, p) -> (x_next, dx_next/dx, dx_next/du)`` of one interval.
+
+        For RK4 with several substeps, one substep and its Jacobians are an SX function that an MX
+        function chains (``A = A_s ... A_1``, ``B = A_s (... B_1) + B_s``): the generated code holds
+        the substep once, not ``substeps`` unrolled copies (for a Leo-sized model a 4x smaller file
+        that compiles in a fraction of the time).
+        """
+        ocp, ms = self.ocp, self.ms
+        if ocp.integrator != "rk4" or ocp.substeps == 1:
+            xn = ms.F(x, u, p)
+            return ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        from ocrl.models.system import rk4_steps
+
+        h = ocp.dt / ocp.substeps
+        x1 = rk4_steps(ocp.ode, x, u, p, h, 1)
+        step = ca.Function("rti_substep", [x, u, p], [x1, ca.jacobian(x1, x), ca.jacobian(x1, u)])
+        xm, um, pm = ca.MX.sym("x", ocp.nx), ca.MX.sym("u", ocp.nu), ca.MX.sym("p", ocp.np)
+        xk, A, B = step(xm, um, pm)
+        for _ in range(ocp.substeps - 1):
+            xk, Aj, Bj = step(xk, um, pm)
+            A, B = ca.mtimes(Aj, A), ca.mtimes(Aj, B) + Bj
+        return ca.Function("rti_lin", [xm, um, pm], [xk, A, B])
+
     def _stage_functions(self):
         """SX functions of one interval: the map and its Jacobians, the stage cost's Hessian and
         gradient (Gauss-Newton for least squares), the terminal cost's, the path constraints'."""
         ocp, ms = self.ocp, self.ms
         nx, nu = ocp.nx, ocp.nu
         x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", ocp.np)
-        xn = ms.F(x, u, p)
-        lin = ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        lin = self._interval_linearisation(x, u, p)
         z = ca.vertcat(x, u)
         res = ocp.stage_residual(x, u) if ocp.cost is None and ocp.stage_residual is not None else None
         if res is not None:
@@ -353,7 +378,7 @@ class RealTimeIteration(ControllerBase):
         self._kernel = RTIKernel(
             fn, N, nx, nu, npar, ng, self._path0, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, N2=N2,
             soft_mode=self.soft_mode, slack_weights=self.slack_weights, iter_max=self.qp_iter_max,
-            max_step=self.max_step, tag="rti_kernel",
+            tol=self.qp_tol, max_step=self.max_step, tag="rti_kernel",
         )
         self.condensing_blocks = self._kernel.N2
         self.codegen = True
@@ -432,7 +457,8 @@ class RealTimeIteration(ControllerBase):
         extra = {}
         if self._kernel is not None:
             info = self._kernel.info()
-            extra = {"soft": info["soft"], "slack_max": info["slack_max"], "qp_residual": max(
+            extra = {"soft": info["soft"], "slack_max": info["slack_max"], "fallback_qp": info["uncondensed"],
+                     "qp_residual": max(
                 info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
         else:
             extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
@@ -589,6 +615,8 @@ class RealTimeIteration(ControllerBase):
             return self._feedback_sparse(dx0)
         g = self._gc0 + self._Gx0 @ dx0
         off = self._Cx_phi @ dx0 + self._Cx_sig
+        if not (np.all(np.isfinite(self._Hc)) and np.all(np.isfinite(g)) and np.all(np.isfinite(off))):
+            return False, RTIStatus.NONFINITE_DATA.value, 0
         soft = self.soft_mode == "always"
         if not soft:
             lo = np.concatenate([self._lx - off, self._lu])
@@ -698,15 +726,22 @@ class RealTimeIteration(ControllerBase):
             }
             self._hpipm = ca.conic("rti_hpipm", "hpipm", {"h": self._hp_sp[0], "a": self._hp_sp[1]}, opts)
         big = 1e10  # HPIPM wants finite box bounds
-        r = self._hpipm(
-            h=ca.DM(self._hp_sp[0], H.data),
-            g=g,
-            a=ca.DM(self._hp_sp[1], J.data),
-            lba=c,
-            uba=c,
-            lbx=np.clip(lbx, -big, big),
-            ubx=np.clip(ubx, -big, big),
-        )
+        data = (H.data, g, J.data, c, lbx, ubx)
+        if not all(np.all(np.isfinite(np.clip(a, -big, big))) for a in data):
+            # NaN/inf in the QP (a lost linearisation point): a failed QP, not an exception
+            return np.full(self.ms.nw, np.nan), False, RTIStatus.NONFINITE_DATA.value, 0
+        try:
+            r = self._hpipm(
+                h=ca.DM(self._hp_sp[0], H.data),
+                g=g,
+                a=ca.DM(self._hp_sp[1], J.data),
+                lba=c,
+                uba=c,
+                lbx=np.clip(lbx, -big, big),
+                ubx=np.clip(ubx, -big, big),
+            )
+        except RuntimeError as exc:  # CasADi's HPIPM interface refusing the data
+            return np.full(self.ms.nw, np.nan), False, f"hpipm_error:{str(exc).splitlines()[-1][:80]}", 0
         st = self._hpipm.stats()
         return (
             np.array(r["x"]).ravel(),

@@ -56,7 +56,7 @@ typedef struct {
     struct d_part_cond_qp_arg carg;
     struct d_part_cond_qp_ws cws;
     int *block;
-    int ns_total;
+    int N2, ns_total;
     /* per-stage masks of the box and general constraints (1 active, 0 an infinite side) */
     double **lb_mask, **ub_mask, **lg_mask, **ug_mask;
     /* soft-constraint data */
@@ -87,8 +87,8 @@ typedef struct {
     double *bufQ, *bufS, *bufR, *bufq, *bufr, *bufb, *buflbx, *bufubx, *buflbu, *bufubu, *bufC, *bufD, *buflg, *bufug;
     int *idx0;
     double *x0_rel;
-    qp_t hard, soft;
-    int have_soft, soft_ready;
+    qp_t hard, sparse, soft;
+    int have_sparse, have_soft, sparse_ready, soft_ready, used_sparse;
     /* results of the last feedback */
     int status, iterations, used_soft;
     double slack_max, res_stat, res_eq, res_ineq, res_comp;
@@ -121,7 +121,7 @@ static int ns_(rti_t *r, int k, int soft) {
     return nbx_(r, k) + ng_(r, k);
 }
 
-static int qp_create(rti_t *r, qp_t *q, int soft) {
+static int qp_create(rti_t *r, qp_t *q, int soft, int N2) {
     int N = r->N;
     int nx[N + 1], nu[N + 1], nbx[N + 1], nbu[N + 1], ng[N + 1], ns[N + 1];
     q->ns_total = 0;
@@ -138,7 +138,7 @@ static int qp_create(rti_t *r, qp_t *q, int soft) {
     d_ocp_qp_create(&q->dim, &q->qp, MEM(d_ocp_qp_memsize(&q->dim)));
     d_ocp_qp_sol_create(&q->dim, &q->sol, MEM(d_ocp_qp_sol_memsize(&q->dim)));
     /* partial condensing into N2 blocks */
-    int N2 = r->N2;
+    q->N2 = N2;
     q->block = xmalloc(sizeof(int) * (N + 1));
     d_part_cond_qp_compute_block_size(N, N2, q->block);
     d_ocp_qp_dim_create(N2, &q->pdim, MEM(d_ocp_qp_dim_memsize(N2)));
@@ -150,7 +150,9 @@ static int qp_create(rti_t *r, qp_t *q, int soft) {
     d_ocp_qp_create(&q->pdim, &q->pqp, MEM(d_ocp_qp_memsize(&q->pdim)));
     d_ocp_qp_sol_create(&q->pdim, &q->psol, MEM(d_ocp_qp_sol_memsize(&q->pdim)));
     d_ocp_qp_ipm_arg_create(&q->pdim, &q->arg, MEM(d_ocp_qp_ipm_arg_memsize(&q->pdim)));
-    d_ocp_qp_ipm_arg_set_default(SPEED, &q->arg);
+    /* the hard QP for speed, the slack QP (the fallback: a plant off the model) for robustness */
+    d_ocp_qp_ipm_arg_set_default(soft && r->soft_mode == 1 ? ROBUST : SPEED, &q->arg);
+    if (N2 == N && !soft) d_ocp_qp_ipm_arg_set_default(ROBUST, &q->arg); /* the uncondensed fallback */
     double tol = r->tol;
     d_ocp_qp_ipm_arg_set_tol_stat(&tol, &q->arg);
     d_ocp_qp_ipm_arg_set_tol_eq(&tol, &q->arg);
@@ -322,15 +324,20 @@ rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx
         r->pidxbu[k] = r->idxbu;
     }
     for (int i = 0; i < ng * (N + 1); i++) r->bufug[i] = BIG;
-    qp_create(r, &r->hard, soft_mode == 2);
+    qp_create(r, &r->hard, soft_mode == 2, r->N2);
+    /* fallbacks: the uncondensed QP (condensing unstable dynamics over long blocks can make the
+     * condensed QP ill-conditioned), then the slack QP (a plant off the model: bounds infeasible) */
+    r->have_sparse = r->N2 < N;
+    if (r->have_sparse) qp_create(r, &r->sparse, soft_mode == 2, N);
     r->have_soft = soft_mode == 1 && (nbx > 0 || ng > 0);
-    if (r->have_soft) qp_create(r, &r->soft, 1);
+    if (r->have_soft) qp_create(r, &r->soft, 1, N);
     return r;
 }
 
 void ocrl_rti_free(rti_t *r) {
     if (!r) return;
     qp_free(r, &r->hard);
+    if (r->have_sparse) qp_free(r, &r->sparse);
     if (r->have_soft) qp_free(r, &r->soft);
     void *bufs[] = {r->idxbx, r->idxbu, r->xmin, r->xmax, r->umin, r->umax, r->w, r->w_new, r->p, r->du0, r->arg,
                     r->res, r->iw, r->cw, r->F, r->A, r->B, r->H, r->g, r->HN, r->gN, r->G, r->Gx, r->Gu, r->xN,
@@ -418,7 +425,7 @@ int ocrl_rti_prepare(rti_t *r, int shift) {
         }
     }
     qp_fill(r, &r->hard);
-    r->soft_ready = 0;
+    r->soft_ready = r->sparse_ready = 0;
     return RTI_SOLVED;
 }
 
@@ -490,25 +497,34 @@ static int take_step(rti_t *r, qp_t *q) {
  * on failure w is unchanged (the shifted previous plan) and u0 is its first control. */
 int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
     int nx = r->nx, nu = r->nu;
-    r->used_soft = 0;
+    r->used_soft = r->used_sparse = 0;
     r->slack_max = 0.0;
     r->iterations = 0;
     for (int i = 0; i < nx; i++) r->x0_rel[i] = x[i] - r->w[i];
     int st = RTI_NONFINITE_DATA;
     if (finite_all(r->x0_rel, nx)) {
-        qp_t *q = &r->hard;
-        st = qp_solve(r, q, r->x0_rel, iter_max, 0);
-        if (st == RTI_SOLVED) st = take_step(r, q);
-        /* the slack QP when the hard one fails (not when a deadline cap stopped it: no time left) */
-        if (st != RTI_SOLVED && r->have_soft && !(iter_max > 0 && st == RTI_MAX_ITER)) {
-            int it_hard = r->iterations;
+        int capped = iter_max > 0, it_total = 0;
+        st = qp_solve(r, &r->hard, r->x0_rel, iter_max, 0);
+        if (st == RTI_SOLVED) st = take_step(r, &r->hard);
+        it_total += r->iterations;
+        /* the fallbacks (not when a deadline cap stopped the QP: no time left) */
+        if (st != RTI_SOLVED && r->have_sparse && !(capped && st == RTI_MAX_ITER)) {
+            int st2 = qp_solve(r, &r->sparse, r->x0_rel, iter_max, !r->sparse_ready);
+            r->sparse_ready = 1;
+            it_total += r->iterations;
+            if (st2 == RTI_SOLVED) st2 = take_step(r, &r->sparse);
+            if (st2 == RTI_SOLVED) r->used_sparse = 1;
+            st = st2 == RTI_SOLVED || (capped && st2 == RTI_MAX_ITER) ? st2 : st;
+        }
+        if (st != RTI_SOLVED && r->have_soft && !(capped && st == RTI_MAX_ITER)) {
             int st2 = qp_solve(r, &r->soft, r->x0_rel, iter_max, !r->soft_ready);
             r->soft_ready = 1;
-            r->iterations += it_hard;
+            it_total += r->iterations;
             if (st2 == RTI_SOLVED) st2 = take_step(r, &r->soft);
             if (st2 == RTI_SOLVED) r->used_soft = 1;
             st = st2 == RTI_SOLVED ? RTI_SOLVED : st;
         }
+        r->iterations = it_total;
         if (r->soft_mode == 2 && st == RTI_SOLVED) r->used_soft = 1;
     }
     memcpy(u0, r->w + nx, sizeof(double) * nu);
@@ -516,8 +532,10 @@ int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
     return st;
 }
 
-/* info of the last feedback: [status, iterations, used_soft, slack_max, res_stat, res_eq, res_ineq, res_comp] */
+/* info of the last feedback: [status, iterations, used_soft, slack_max, res_stat, res_eq, res_ineq,
+ * res_comp, used_sparse] */
 void ocrl_rti_info(rti_t *r, double *info) {
     info[0] = r->status; info[1] = r->iterations; info[2] = r->used_soft; info[3] = r->slack_max;
     info[4] = r->res_stat; info[5] = r->res_eq; info[6] = r->res_ineq; info[7] = r->res_comp;
+    info[8] = r->used_sparse;
 }

@@ -224,10 +224,11 @@ def squat_nmpc(
         from ocrl.ocp.rti import RealTimeIteration
 
         init = IpoptSolver(ocp, tol=1e-6, codegen=False)
-        # OSQP on the condensed QP: with exploring compensations (random +-2 V on top of the
-        # NMPC) ProxSuite's dense QP hit its iteration cap and fell back to the (slow) slack QP
-        # from the ~100th step on; OSQP solved all 300 steps of the same run, 10 ms per step.
-        kwargs.setdefault("qp", "osqp")
+        # the compiled kernel (HPIPM) where there is a compiler; without one, OSQP on the condensed
+        # QP (ProxSuite's dense QP hit its iteration cap under exploring compensations of +-2 V)
+        from ocrl.ocp.kernel import kernel_available
+
+        kwargs.setdefault("qp", "auto" if kernel_available() else "osqp")
         return RealTimeIteration(ocp, codegen=codegen, init_solver=init, init_multistart=False, **kwargs)
     if kind == "inmpc":
         from ocrl.ocp.nmpc import IdealNMPC

@@ -57,7 +57,11 @@ class ClosedLoopResult:
     cost : float or None
         :func:`~ocrl.ocp.cost.trajectory_cost` of the run when a cost was given.
     timing : dict
-        Per phase key ``*_ms`` found in the stats: ``{"median", "p95", "max"}`` in milliseconds.
+        Per phase key ``*_ms`` found in the stats (wall time; ``*_cpu_ms`` the process's CPU time):
+        ``{"median", "p95", "max"}`` in milliseconds.
+    deadline_misses : int
+        Steps whose controller reported ``stats["deadline_miss"]`` (a feedback stopped at its
+        deadline; also counted in ``failures``).
     """
 
     t: np.ndarray
@@ -72,6 +76,7 @@ class ClosedLoopResult:
     cost: float | None
     timing: dict[str, dict[str, float]]
     meta: dict[str, Any] = field(default_factory=dict)
+    deadline_misses: int = 0
 
     def to_dict(self, include_stats: bool = False) -> dict[str, Any]:
         """JSON-ready dict with keys ``t, x, u, cost, violations, failures, failed_steps,
@@ -85,6 +90,7 @@ class ClosedLoopResult:
             "failures": self.failures,
             "failed_steps": self.failed_steps,
             "nonfinite_controls": self.nonfinite_controls,
+            "deadline_misses": self.deadline_misses,
             "timing": self.timing,
             "meta": self.meta,
         }
@@ -278,6 +284,7 @@ def simulate_closed_loop(
         failures=len(failed),
         failed_steps=failed,
         nonfinite_controls=nonfinite,
+        deadline_misses=sum(1 for st in stats if st.get("deadline_miss")),
         violations=_violations(system, x, u),
         cost=value,
         timing=_timing(stats),

@@ -235,6 +235,11 @@ class RTIKernel:
         st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, int(iter_max), self._up))
         return st, self._u.copy()
 
+    def last_iterations(self) -> int:
+        """Interior point iterations of the last feedback (all QPs it tried)."""
+        self._lib.ocrl_rti_info(self._handle, self._ip)
+        return int(self._info[1])
+
     def info(self) -> dict:
         """Of the last feedback: ``status``, ``iterations`` (of all QPs tried), ``soft`` (the slack QP
         answered), ``uncondensed`` (the uncondensed fallback answered), ``slack_max`` and HPIPM's

@@ -78,6 +78,8 @@ class RTIStatus(StrEnum):
     QP_FAILED = "qp_failed"
 
 
+_STATUS_OF = {st.value: st for st in RTIStatus}
+
 _KERNEL_TO_STATUS = {
     0: RTIStatus.SOLVED,
     1: RTIStatus.MAX_ITER,
@@ -229,6 +231,8 @@ class RealTimeIteration(ControllerBase):
         self._w = None
         self._t_iter_ms: float | None = None
         self._prep_status = 0
+        self._lost = False
+        self._u0 = np.zeros(ocp.nu)
         from ocrl.ocp.kernel import kernel_available
 
         if qp in ("auto", "hpipm") and codegen_enabled(codegen) and ocp.integrator == "rk4" and kernel_available():
@@ -444,6 +448,8 @@ class RealTimeIteration(ControllerBase):
         self._prepare_qp()
 
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
+        if self._kernel is not None:
+            return self._compute_kernel(x)
         ms = self.ms
         nx, nu = ms.nx, ms.nu
         w = self.w
@@ -454,28 +460,46 @@ class RealTimeIteration(ControllerBase):
             w = self.w
         ok, status, iters = self._feedback(x - w[:nx])
         u = self.clip(self.w[nx : nx + nu])
-        extra = {}
-        if self._kernel is not None:
-            info = self._kernel.info()
-            extra = {"soft": info["soft"], "slack_max": info["slack_max"], "fallback_qp": info["uncondensed"],
-                     "qp_residual": max(
-                info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
+        extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
+        self._report(ok, status, iters, extra)
+        return u
+
+    def _compute_kernel(self, x: np.ndarray) -> np.ndarray:
+        """The feedback phase on the kernel: one call (its checks of the data are in C)."""
+        if self._prep_status != 0:
+            # the last preparation met a non-finite linearisation: the plan is lost; re-initialise
+            # from the measured state (counted) when the previous feedback already failed on it
+            if self._lost:
+                self.reinits += 1
+                self._reinit(x)
+            self._lost = True
         else:
-            extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
-        miss = str(status) == RTIStatus.DEADLINE.value
+            self._lost = False
+        self._x_meas = x
+        ok, status, iters = self._feedback(None)
+        if not ok:  # the shifted previous plan's first control
+            nx = self.ms.nx
+            self._u0 = self._kernel.plan()[nx : nx + self.ms.nu]
+        info = self._kernel.info()
+        extra = {"soft": info["soft"], "slack_max": info["slack_max"], "fallback_qp": info["uncondensed"],
+                 "qp_residual": max(info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
+        self._report(ok, status, iters, extra)
+        return np.minimum(np.maximum(self._u0, self.u_min), self.u_max)
+
+    def _report(self, ok: bool, status: str, iters: int, extra: dict) -> None:
+        miss = status == "deadline"
         if miss:
             self.deadline_misses += 1
         if ok:
-            self.set_status("solved", True, iters, qp_status=str(status), qp_iterations=iters,
+            self.set_status("solved", True, iters, qp_status=status, qp_iterations=iters,
                             rti_status=RTIStatus.SOLVED, deadline_miss=False, **extra)
         else:
             # Fallback: the plan of the previous sample (already shifted), reported as a failure.
             self.failures += 1
-            rti_status = RTIStatus(status) if status in RTIStatus._value2member_map_ else RTIStatus.QP_FAILED
-            self.set_status(f"qp_failed:{status}", False, iters, qp_status=str(status), qp_iterations=iters,
+            rti_status = _STATUS_OF.get(status, RTIStatus.QP_FAILED)
+            self.set_status(f"qp_failed:{status}", False, iters, qp_status=status, qp_iterations=iters,
                             rti_status=rti_status, deadline_miss=miss, reinits=self.reinits,
                             deadline_misses=self.deadline_misses, **extra)
-        return u
 
     def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
         if self._kernel is not None:
@@ -496,17 +520,16 @@ class RealTimeIteration(ControllerBase):
         spent = 1e3 * (time.perf_counter() - self._t_call)
         return int(max(1, min(self.qp_iter_max, (self.deadline_ms - spent) / self._t_iter_ms)))
 
-    def _feedback_kernel(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+    def _feedback_kernel(self, dx0) -> tuple[bool, str, int]:
+        """One kernel feedback for the measured state of this call (``dx0`` is implied)."""
         k = self._kernel
         if self._prep_status != 0:  # the preparation found no finite QP: nothing to solve
             return False, RTIStatus.NONFINITE_DATA.value, 0
-        x = k.plan_x0() + dx0
         cap = self._iteration_cap()
         t0 = time.perf_counter()
-        code, _ = k.feedback(x, cap)
+        code, self._u0 = k.feedback(self._x_meas, cap)
         dt_ms = 1e3 * (time.perf_counter() - t0)
-        info = k.info()
-        it = info["iterations"]
+        it = k.last_iterations()
         if it > 0:  # time per interior point iteration (a moving average)
             per = dt_ms / it
             self._t_iter_ms = per if self._t_iter_ms is None else 0.8 * self._t_iter_ms + 0.2 * per

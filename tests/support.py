@@ -25,3 +25,27 @@ def kill_after(step: int):
 def run_records(res) -> str:
     """A curriculum run's records as JSON text (so NaN distances compare equal)."""
     return json.dumps({k: res[k] for k in ("episodes", "tests", "switches", "falls", "steps")})
+
+
+def double_pendulum(actuated=("joint1", "joint2"), u_max: float = 2.0, damping: float = 0.05):
+    """example-robot-data's double pendulum as a System, built by hand: torques at the ``actuated``
+    joints (the others passive) and the URDF's joint damping 0.05 as the parameter ``damping``
+    (``q = 0``: upright, ``q = (pi, 0)``: hanging)."""
+    import numpy as np
+
+    from ocrl.models import System, load_example_robot
+
+    pm = load_example_robot("double_pendulum")
+    names = list(pm.names)[1:]
+    idx = [names.index(a) for a in actuated]
+
+    def actuation(q, v, u, p, cat):
+        return cat([-p[0] * v[j] + (u[idx.index(j)] if j in idx else 0) for j in range(pm.nv)])
+
+    n = len(idx)
+    return System(
+        name="double_pendulum", pin_model=pm, actuation=actuation,
+        state_names=("q1", "q2", "v1", "v2"), control_names=tuple(f"tau_{a}" for a in actuated),
+        param_names=("damping",), p0=np.array([damping]), u_min=-u_max * np.ones(n), u_max=u_max * np.ones(n),
+        x_min=np.full(4, -np.inf), x_max=np.full(4, np.inf),
+    )

@@ -57,15 +57,26 @@ def package_versions() -> dict[str, str | None]:
     return out
 
 
-def _git_commit() -> str | None:
-    """The commit of the source checkout ocrl runs from (``None`` for an installed wheel)."""
+def _git(*args: str) -> str | None:
+    """``git args`` in the source checkout ocrl runs from (``None`` for an installed wheel)."""
     try:
         root = Path(__file__).resolve().parent.parent
         return subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+            ["git", "-C", str(root), *args], capture_output=True, text=True, timeout=5, check=True
         ).stdout.strip()
     except Exception:  # noqa: BLE001 - provenance is best effort
         return None
+
+
+def _git_commit() -> str | None:
+    """The commit of the source checkout (``None`` for an installed wheel)."""
+    return _git("rev-parse", "HEAD")
+
+
+def _git_dirty() -> bool | None:
+    """Whether tracked files differ from that commit (``None`` when unknown)."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return None if status is None else bool(status)
 
 
 def provenance(config: dict | None = None) -> dict[str, Any]:
@@ -80,7 +91,8 @@ def provenance(config: dict | None = None) -> dict[str, Any]:
     -------
     dict
         ``config``, ``versions`` (:func:`package_versions`), ``python``, ``platform``,
-        ``cpu_count``, ``git_commit`` and ``time_utc``.
+        ``cpu_count``, ``git_commit``, ``git_dirty`` (tracked files changed since that commit)
+        and ``time_utc``.
     """
     return {
         "config": config or {},
@@ -89,6 +101,7 @@ def provenance(config: dict | None = None) -> dict[str, Any]:
         "platform": platform.platform(),
         "cpu_count": os.cpu_count(),
         "git_commit": _git_commit(),
+        "git_dirty": _git_dirty(),
         "time_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
 

@@ -13,7 +13,7 @@ another environment for more steps - the thesis's "RL-adapt". :class:`PolicyCont
 policy into a controller of the toolbox's protocol, so it drops into
 :func:`ocrl.ocp.closed_loop.simulate_closed_loop` beside NMPC.
 
->>> from learning.sb3 import RLConfig
+>>> from ocrl.learning.sb3 import RLConfig
 >>> RLConfig(algo="td3", steps=1000).algo_kwargs()["learning_rate"]
 0.001
 """

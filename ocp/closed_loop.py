@@ -1,8 +1,8 @@
 """Closed-loop simulation of a controller on a system's numeric plant, and trajectory similarity.
 
 >>> import numpy as np, models
->>> from ocp.closed_loop import simulate_closed_loop
->>> from ocp.controller import ConstantController
+>>> from ocrl.ocp.closed_loop import simulate_closed_loop
+>>> from ocrl.ocp.controller import ConstantController
 >>> cart = models.get_system("cart_pendulum")
 >>> res = simulate_closed_loop(cart, ConstantController([0.0]), [0, np.pi, 0, 0], duration=0.5, dt=0.05)
 >>> res.x.shape, res.u.shape, res.failures

@@ -6,13 +6,13 @@ Every controller of the toolbox (NMPC, LQR, RL policies, compensated controllers
 bookkeeping (timing of the phases, status, control checks) so that a concrete controller only
 writes :meth:`ControllerBase._compute`.
 
->>> from ocp.controller import LinearFeedback
+>>> from ocrl.ocp.controller import LinearFeedback
 >>> ctrl = LinearFeedback([[1.0, 2.0]], u_min=[-1.0], u_max=[1.0])
 >>> ctrl.reset([0.1, 0.0])
 >>> ctrl([0.1, 0.0], 0.0)
 array([-0.1])
 >>> sorted(ctrl.stats)
-['feedback_ms', 'iterations', 'saturated', 'status', 'success']
+['feedback_cpu_ms', 'feedback_ms', 'iterations', 'saturated', 'status', 'success']
 """
 
 from __future__ import annotations

@@ -54,3 +54,16 @@ def test_docstring_examples_run(module):
         runner.run(t)
     res = runner.summarize(verbose=False)
     assert res.failed == 0, f"{res.failed} of {res.attempted} examples of {module} failed (output above)"
+
+
+BARE = ("models", "ocp", "estimation", "learning", "benchmarks")
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_examples_import_the_installed_names(module):
+    """An example a user copies imports ``ocrl.<folder>``, never the bare folder (which works
+    here only because the tests run from the checkout)."""
+    mod = importlib.import_module(module)
+    bad = [ex.source.strip() for t in doctest.DocTestFinder().find(mod, module) for ex in t.examples
+           if any(ex.source.lstrip().startswith((f"from {b}.", f"from {b} ", f"import {b}")) for b in BARE)]
+    assert not bad, f"{module}: examples import bare folder names: {bad}"

@@ -29,7 +29,8 @@ from ocrl.ocp.nmpc import IdealNMPC
 from ocrl.ocp.plotting import plot_trajectory
 from ocrl.ocp.problem import OCP
 from ocrl.ocp.qp import QP_BACKENDS, make_qp
-from ocrl.ocp.rti import RTI_QP_BACKENDS, RealTimeIteration
+from ocrl.ocp.realtime import realtime_priority
+from ocrl.ocp.rti import RTI_QP_BACKENDS, RealTimeIteration, RTIStatus
 from ocrl.ocp.solution import OCPSolution
 from ocrl.ocp.solvers import SOLVERS, make_solver
 from ocrl.ocp.sqp import SQPSolver
@@ -49,6 +50,8 @@ __all__ = [
     "interpolation_guess",
     "RealTimeIteration",
     "RTI_QP_BACKENDS",
+    "RTIStatus",
+    "realtime_priority",
     "IdealNMPC",
     "LQRController",
     "linearize",

@@ -153,38 +153,60 @@ class RealTimeIteration(ControllerBase):
     Parameters
     ----------
     ocp : OCP
-        The controller's problem: its horizon and sampling time (the thesis: 3 s, 60 intervals),
-        model parameters ``p`` and bounds. ``ocp.x0`` is only a default for :meth:`reset`.
+        The controller's problem: its horizon and sampling time, model parameters ``p`` and
+        bounds. ``ocp.x0`` is only a default for :meth:`reset`.
     qp : str
-        One of :data:`RTI_QP_BACKENDS`.
+        One of :data:`RTI_QP_BACKENDS`. ``"auto"`` and ``"hpipm"``: the compiled kernel (HPIPM on
+        the partially condensed QP, with an uncondensed and a slack fallback) where available,
+        else ``"auto"`` is ProxSuite on the condensed QP with HPIPM on the sparse QP as fallback.
+        The others are the NumPy path's dense (``"proxsuite"``, ``"osqp"``) or sparse
+        (``"proxsuite-sparse"``, ``"osqp-sparse"``) QP solvers.
     codegen : bool or "auto"
-        Compile the linearisation function (cached on disk).
+        Compile the linearisation (and the kernel), cached on disk.
     init_solver : object, optional
         Solver used by :meth:`reset` to initialise the trajectory (default: IPOPT with the
         structured multistart of :mod:`ocrl.ocp.guesses`).
+    soft_state_bounds : {"fallback", "always", "never"}
+        With slacks, the state bounds and path constraints get an exact l1 penalty plus a small
+        quadratic one (``slack_weights``), so that a plant off the model (linearised bounds
+        infeasible) still gets the best admissible control. ``"fallback"`` (default) solves the
+        hard-bounded QP and retries with slacks only when it fails; such steps are reported
+        (``stats["soft"]``, ``stats["slack_max"]``: the largest slack, the planned violation)
+        and the closed loop counts the actual violations.
+    slack_weights : (float, float)
+        Linear and quadratic slack weights.
     init_multistart : bool
         Initialise with the structured multistart (default) or with one solve of
         ``init_solver`` from its default guess (rest at ``x0``).
-    soft_state_bounds : {"fallback", "always", "never"}
-        Condensed QPs only. With slacks, the state bounds get an exact l1 penalty plus a small
-        quadratic one (``slack_weights``), so that a plant off the model (linearised bounds
-        infeasible) still gets the best admissible control. ``"fallback"`` (default) solves
-        the fast hard-bounded QP and retries with slacks only when it fails; such steps are
-        reported (``stats["soft"]``, ``stats["slack_max"]``) and the closed loop counts the
-        actual violations.
+    condensing : int or "auto"
+        Kernel: blocks of the partial condensing (``"auto"``: blocks of ``ceil(nx / nu)``
+        intervals, so that a block's inputs about match its state, the rule of Axehill's
+        sparsity-controlled MPC; ``N``: none; 1: full condensing).
+    deadline_ms : float, optional
+        Kernel: the feedback phase's deadline. The QP's interior point iterations are capped at
+        what fits (from the measured time per iteration); a QP stopped there is a failed step
+        (``RTIStatus.DEADLINE``, ``stats["deadline_miss"]``, :attr:`deadline_misses`): the
+        shifted previous plan's control is applied.
+    qp_iter_max, qp_tol : int, float
+        Kernel: HPIPM's iteration cap and tolerances.
+    backend : {"auto", "kernel", "python"}
+        Where the phases run: the compiled kernel when possible (``"auto"``), the kernel or an
+        error (``"kernel"``), or the NumPy condensing (``"python"``, e.g. to compare).
 
-    Path constraints ``g(x, u) >= 0`` of the OCP are linearised into the condensed QP (nodes
-    1..N-1, and node 0 when they depend on the control) and softened with the state bounds in
-    the slack QP; with them, ``"auto"`` falls back to the slack QP instead of HPIPM (the sparse
-    backends refuse them). A least-squares OCP (``stage_residual``) gets the Gauss-Newton
-    Hessian ``2 J^T J``; a :class:`~ocrl.ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
+    Path constraints ``g(x, u) >= 0`` of the OCP are linearised into the QP (nodes 1..N-1, and
+    node 0 when they depend on the control) and softened with the state bounds in the slack QP.
+    A least-squares OCP (``stage_residual``) gets the Gauss-Newton Hessian ``2 J^T J``; a
+    :class:`~ocrl.ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
 
     Notes
     -----
-    ``stats`` per call: ``feedback_ms`` (QP solve and update), ``preparation_ms`` (shift,
-    linearisation and condensing for the next sample; reported with the call that did it),
-    ``qp_iterations``, ``status``, ``success``. A QP failure falls back to the shifted previous
-    plan's control and is reported (``success=False``), never hidden.
+    ``stats`` per call: ``feedback_ms`` / ``feedback_cpu_ms`` (wall / CPU time from the measured
+    state to the control), ``preparation_ms`` / ``preparation_cpu_ms`` (shift, linearisation and
+    condensing for the next sample; reported with the call that did it), ``qp_iterations``,
+    ``status`` (``"solved"`` or ``"qp_failed:<qp_status>"``), ``rti_status`` (an
+    :class:`RTIStatus`), ``success``, ``soft``, ``slack_max``, ``fallback_qp``, ``deadline_miss``.
+    A failed step falls back to the shifted previous plan's control and is reported
+    (``success=False``, counted in :attr:`failures`), never hidden and never raised.
     """
 
     def __init__(
@@ -200,7 +222,10 @@ class RealTimeIteration(ControllerBase):
         deadline_ms: float | None = None,
         qp_iter_max: int = 50,
         qp_tol: float = 1e-8,
+        backend: str = "auto",
     ) -> None:
+        if backend not in ("auto", "kernel", "python"):
+            raise ValueError(f"backend must be 'auto', 'kernel' or 'python', got {backend!r}")
         if qp not in RTI_QP_BACKENDS:
             raise ValueError(f"unknown RTI QP backend {qp!r}; choose one of {RTI_QP_BACKENDS}")
         if soft_state_bounds not in ("fallback", "always", "never"):
@@ -235,7 +260,11 @@ class RealTimeIteration(ControllerBase):
         self._u0 = np.zeros(ocp.nu)
         from ocrl.ocp.kernel import kernel_available
 
-        if qp in ("auto", "hpipm") and codegen_enabled(codegen) and ocp.integrator == "rk4" and kernel_available():
+        can = qp in ("auto", "hpipm") and codegen_enabled(codegen) and ocp.integrator == "rk4" and kernel_available()
+        if backend == "kernel" and not can:
+            raise ValueError("backend='kernel' needs qp='auto' or 'hpipm', RK4, code generation and a C compiler "
+                             "(and CasADi's HPIPM)")
+        if can and backend != "python":
             self._build_kernel(soft_state_bounds, condensing)
             return
         if deadline_ms is not None:
@@ -372,7 +401,9 @@ class RealTimeIteration(ControllerBase):
             outs += list(path.map(N)(X, U))
         fn = ca.Function("ocrl_rti_lin", [W, P, S], [ca.densify(o) for o in outs])
         if condensing == "auto":
-            N2 = max(1, int(np.ceil(N / 12)))  # blocks of ~12 intervals (measured: benchmarks/perf_nmpc)
+            # block inputs ~ block state; measured flat around it on the swing-up (nx/nu = 4) and
+            # best on the squat (nx/nu = 3), where blocks of 12 intervals took 1.6x longer
+            N2 = max(1, int(np.ceil(N / max(1, int(np.ceil(nx / nu))))))
         else:
             N2 = int(condensing)
             if not 1 <= N2 <= N:

@@ -152,9 +152,9 @@ class AcadosRTI(ControllerBase):
         con.x0 = np.asarray(ocp.x0, float)
         con.idxbu = np.arange(nu)
         con.lbu, con.ubu = np.asarray(ocp.u_min, float), np.asarray(ocp.u_max, float)
+        big = float(getattr(acados, "ACADOS_INFTY", 1e10))  # acados masks one-sided bounds at this value
         bx = np.nonzero(np.isfinite(ocp.x_min) | np.isfinite(ocp.x_max))[0]
         if bx.size:
-            big = 1e9
             con.idxbx = bx
             con.lbx = np.maximum(ocp.x_min[bx], -big)
             con.ubx = np.minimum(ocp.x_max[bx], big)
@@ -164,7 +164,7 @@ class AcadosRTI(ControllerBase):
             g = ocp.path_constraints(x, u)
             model.con_h_expr = g
             con.lh = np.zeros(g.numel())
-            con.uh = 1e9 * np.ones(g.numel())
+            con.uh = big * np.ones(g.numel())
         so = aoc.solver_options
         so.integrator_type = "ERK"
         so.sim_method_num_stages = 4
@@ -176,8 +176,8 @@ class AcadosRTI(ControllerBase):
         so.qp_solver_warm_start = 0
         so.print_level = 0
         build_dir.mkdir(parents=True, exist_ok=True)
-        aoc.code_export_directory = str(build_dir / f"{name}_{self.qp_solver.lower()}")
-        json = str(build_dir / f"{name}_{self.qp_solver.lower()}.json")
+        aoc.code_export_directory = str((build_dir / f"{name}_{self.qp_solver.lower()}").resolve())
+        json = f"{name}_{self.qp_solver.lower()}.json"  # a name: acados writes it into code_export_directory
         cwd = os.getcwd()
         try:
             os.chdir(build_dir)  # acados writes some files next to the working directory

@@ -51,7 +51,7 @@ from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
 from ocrl.io import emit_json, provenance
 from ocrl.ocp.closed_loop import r_squared, simulate_closed_loop
 from ocrl.ocp.cost import trajectory_cost
-from ocrl.ocp.problems.swingup import SWINGUP, solve_swingup
+from ocrl.ocp.problems.swingup import SWINGUP, solve_swingup, swingup_ocp
 from ocrl.ocp.rti import RTI_QP_BACKENDS
 
 TARGETS = {
@@ -78,6 +78,43 @@ def _phase(run: dict, key: str) -> dict[str, float | None]:
 def _median(values: list) -> float | None:
     vals = [v for v in values if v is not None]
     return statistics.median(vals) if vals else None
+
+
+def bench_kernel_vs_python(repeats: int, duration: float, mu: float = 0.0) -> dict[str, Any]:
+    """The same RTI (``qp="auto"``) on the compiled kernel (after) and on the NumPy path (before:
+    ProxSuite on the condensed QP, HPIPM on the sparse QP as fallback), closed loops alternating
+    run by run in this process. Per phase and backend the pooled samples' median and p95 of the
+    wall and CPU time per sample, and the ratios after / before."""
+    from ocrl.ocp.rti import RealTimeIteration
+
+    task = SWINGUP
+    cart = models.get_system("cart_pendulum")
+    ocp = swingup_ocp(0.0, horizon=3.0)
+    ctrls = {"before_python": RealTimeIteration(ocp, backend="python"), "after_kernel": RealTimeIteration(ocp)}
+    for c in ctrls.values():  # warm-up
+        simulate_closed_loop(cart, c, task.x0, duration, task.dt, p_true=[mu])
+    pooled = {n: {k: [] for k in ("feedback_ms", "feedback_cpu_ms", "preparation_ms", "preparation_cpu_ms")}
+              for n in ctrls}
+    costs = {n: [] for n in ctrls}
+    fails = {n: 0 for n in ctrls}
+    for _ in range(repeats):
+        for n, c in ctrls.items():
+            res = simulate_closed_loop(cart, c, task.x0, duration, task.dt, p_true=[mu], cost=task.cost,
+                                       gamma=task.gamma)
+            costs[n].append(res.cost)
+            fails[n] += res.failures
+            for k in pooled[n]:
+                pooled[n][k] += [st[k] for st in res.stats if k in st]
+    out: dict[str, Any] = {"mu": mu, "repeats": repeats}
+    for n in ctrls:
+        out[n] = {k: {"median": float(np.median(v)), "p95": float(np.percentile(v, 95))} for k, v in pooled[n].items()}
+        out[n]["cost"] = float(np.median(costs[n]))
+        out[n]["failures"] = fails[n]
+    out["ratio_after_over_before"] = {
+        k: {stat: out["after_kernel"][k][stat] / out["before_python"][k][stat] for stat in ("median", "p95")}
+        for k in pooled["after_kernel"]
+    }
+    return out
 
 
 def bench_rti(qp: str, repeats: int, duration: float) -> dict[str, Any]:
@@ -336,6 +373,10 @@ def main(argv: list[str] | None = None) -> int:
         "f_max": task.f_max,
         "rti_horizon_intervals": int(round(3.0 / task.dt)),
         "closed_loop_s": args.duration,
+    }
+    result["kernel_vs_python"] = {
+        "nominal": bench_kernel_vs_python(args.repeats, args.duration),
+        "mismatch": bench_kernel_vs_python(args.repeats, args.duration, mu=MISMATCH_MU),
     }
     result["rti"] = {qp: bench_rti(qp, args.repeats, args.duration) for qp in args.qp}
     if args.no_dompc:

@@ -62,6 +62,9 @@ class ClosedLoopResult:
     deadline_misses : int
         Steps whose controller reported ``stats["deadline_miss"]`` (a feedback stopped at its
         deadline; also counted in ``failures``).
+    restorations : int
+        Failed steps after which the controller restored its plan by the model's rollout
+        (``stats["restored"]``, see :class:`~ocrl.ocp.rti.RealTimeIteration`'s ``on_failure``).
     """
 
     t: np.ndarray
@@ -77,10 +80,11 @@ class ClosedLoopResult:
     timing: dict[str, dict[str, float]]
     meta: dict[str, Any] = field(default_factory=dict)
     deadline_misses: int = 0
+    restorations: int = 0
 
     def to_dict(self, include_stats: bool = False) -> dict[str, Any]:
         """JSON-ready dict with keys ``t, x, u, cost, violations, failures, failed_steps,
-        nonfinite_controls, timing, meta`` (and ``stats`` when ``include_stats``)."""
+        nonfinite_controls, deadline_misses, restorations, timing, meta`` (and ``stats`` when ``include_stats``)."""
         out = {
             "t": self.t,
             "x": self.x,
@@ -91,6 +95,7 @@ class ClosedLoopResult:
             "failed_steps": self.failed_steps,
             "nonfinite_controls": self.nonfinite_controls,
             "deadline_misses": self.deadline_misses,
+            "restorations": self.restorations,
             "timing": self.timing,
             "meta": self.meta,
         }
@@ -285,6 +290,7 @@ def simulate_closed_loop(
         failed_steps=failed,
         nonfinite_controls=nonfinite,
         deadline_misses=sum(1 for st in stats if st.get("deadline_miss")),
+        restorations=sum(1 for st in stats if st.get("restored")),
         violations=_violations(system, x, u),
         cost=value,
         timing=_timing(stats),

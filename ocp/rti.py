@@ -192,6 +192,14 @@ class RealTimeIteration(ControllerBase):
     backend : {"auto", "kernel", "python"}
         Where the phases run: the compiled kernel when possible (``"auto"``), the kernel or an
         error (``"kernel"``), or the NumPy condensing (``"python"``, e.g. to compare).
+    on_failure : {"rollout", "keep"}
+        What becomes of the plan after a failed step (whose control is the shifted previous
+        plan's in either case). ``"rollout"`` (default): its states are replaced by the model's
+        simulation from the measured state under its controls (one compiled call), so that the
+        next linearisation is at a trajectory the model can follow, with no gaps; a plant off the
+        model otherwise leaves a plan whose linearisation predicts divergence (a QP whose step
+        is rejected, sample after sample). ``"keep"``: the shifted plan as it is. Restorations
+        are counted (:attr:`restorations`, ``stats["restored"]``).
 
     Path constraints ``g(x, u) >= 0`` of the OCP are linearised into the QP (nodes 1..N-1, and
     node 0 when they depend on the control) and softened with the state bounds in the slack QP.
@@ -223,6 +231,7 @@ class RealTimeIteration(ControllerBase):
         qp_iter_max: int = 50,
         qp_tol: float = 1e-8,
         backend: str = "auto",
+        on_failure: str = "rollout",
     ) -> None:
         if backend not in ("auto", "kernel", "python"):
             raise ValueError(f"backend must be 'auto', 'kernel' or 'python', got {backend!r}")
@@ -232,6 +241,8 @@ class RealTimeIteration(ControllerBase):
             raise ValueError(f"soft_state_bounds must be 'fallback', 'always' or 'never', got {soft_state_bounds!r}")
         if deadline_ms is not None and not (np.isfinite(deadline_ms) and deadline_ms > 0):
             raise ValueError(f"deadline_ms must be a positive number of milliseconds, got {deadline_ms!r}")
+        if on_failure not in ("rollout", "keep"):
+            raise ValueError(f"on_failure must be 'rollout' or 'keep', got {on_failure!r}")
         if int(qp_iter_max) < 1:
             raise ValueError(f"qp_iter_max must be >= 1, got {qp_iter_max!r}")
         super().__init__(ocp.nu, ocp.nx, ocp.u_min, ocp.u_max)
@@ -251,6 +262,8 @@ class RealTimeIteration(ControllerBase):
         self.failures = 0
         self.reinits = 0
         self.deadline_misses = 0
+        self.restorations = 0
+        self.on_failure = on_failure
         self.init_time_s = 0.0
         self._kernel = None
         self._w = None
@@ -264,6 +277,7 @@ class RealTimeIteration(ControllerBase):
         if backend == "kernel" and not can:
             raise ValueError("backend='kernel' needs qp='auto' or 'hpipm', RK4, code generation and a C compiler "
                              "(and CasADi's HPIPM)")
+        self._rollout = self._build_rollout(can or codegen_enabled(codegen)) if on_failure == "rollout" else None
         if can and backend != "python":
             self._build_kernel(soft_state_bounds, condensing)
             return
@@ -340,6 +354,32 @@ class RealTimeIteration(ControllerBase):
             xk, Aj, Bj = step(xk, um, pm)
             A, B = ca.mtimes(Aj, A), ca.mtimes(Aj, B) + Bj
         return ca.Function("rti_lin", [xm, um, pm], [xk, A, B])
+
+    def _build_rollout(self, compiled: bool) -> ca.Function:
+        """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``."""
+        ocp = self.ocp
+        N = ocp.N
+        x0, U, p = ca.MX.sym("x0", ocp.nx), ca.MX.sym("U", ocp.nu, N), ca.MX.sym("p", ocp.np)
+        X = self.ms.F.mapaccum(N)(x0, U, ca.repmat(p, 1, N))
+        fn = ca.Function("rti_rollout", [x0, U, p], [X])
+        if compiled and ocp.integrator == "rk4":
+            (fn,) = compile_functions([fn], tag="rti_rollout")
+        return fn
+
+    def _restore(self, x: np.ndarray) -> bool:
+        """After a failed step: the plan's states from the model's rollout under its controls,
+        starting at the measured ``x`` (kept as it was when the rollout is not finite)."""
+        if self._rollout is None:
+            return False
+        ms = self.ms
+        w = self._kernel.plan() if self._kernel is not None else self._w
+        xs, us = ms.unpack(w)
+        X = np.asarray(self._rollout(x, us.T, self.p))
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(us))):
+            return False
+        self.w = ms.pack(np.vstack([x, X.T]), us)
+        self.restorations += 1
+        return True
 
     def _stage_functions(self):
         """SX functions of one interval: the map and its Jacobians, the stage cost's Hessian and
@@ -456,6 +496,7 @@ class RealTimeIteration(ControllerBase):
         self.failures = 0
         self.reinits = 0
         self.deadline_misses = 0
+        self.restorations = 0
         self._reinit(x0)
         self.init_time_s = time.perf_counter() - t0
 
@@ -491,7 +532,11 @@ class RealTimeIteration(ControllerBase):
             w = self.w
         ok, status, iters = self._feedback(x - w[:nx])
         u = self.clip(self.w[nx : nx + nu])
-        extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
+        restored = not ok and self._restore(x)
+        if restored:  # the next preparation linearises the restored plan, cold
+            self._z = self._y = None
+        extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback,
+                 "restored": restored}
         self._report(ok, status, iters, extra)
         return u
 
@@ -508,11 +553,14 @@ class RealTimeIteration(ControllerBase):
             self._lost = False
         self._x_meas = x
         ok, status, iters = self._feedback(None)
+        restored = False
         if not ok:  # the shifted previous plan's first control
             nx = self.ms.nx
             self._u0 = self._kernel.plan()[nx : nx + self.ms.nu]
+            restored = self._restore(x)
         info = self._kernel.info()
-        extra = {"soft": info["soft"], "slack_max": info["slack_max"], "fallback_qp": info["uncondensed"],
+        extra = {"restored": restored, "soft": info["soft"], "slack_max": info["slack_max"],
+                 "fallback_qp": info["uncondensed"],
                  "qp_residual": max(info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
         self._report(ok, status, iters, extra)
         return np.minimum(np.maximum(self._u0, self.u_min), self.u_max)

@@ -138,3 +138,42 @@ def test_every_status_is_a_documented_member_of_the_enum():
     assert {s.value for s in RTIStatus} >= {"solved", "max_iter", "deadline", "nonfinite_data", "step_rejected"}
     for member in RTIStatus:
         assert f"``{member.name}``" in RTIStatus.__doc__
+
+
+@pytest.fixture(scope="module")
+def acrobot_ocp():
+    s = double_pendulum(actuated=("joint2",), u_max=2.0, damping=0.05)
+    ocp = OCP.from_system(s, horizon=4.0, dt=0.02, x0=[np.pi, 0.0, 0.0, 0.0], gamma=1.0,
+                          cost=QuadraticCost(np.diag([10.0, 10.0, 0.1, 0.1]), 0.01 * np.eye(1)))
+    return s, ocp
+
+
+@pytest.mark.slow
+def test_acrobot_with_twice_the_models_damping_keeps_solving_and_comes_to_rest_at_an_equilibrium(acrobot_ocp):
+    """The acrobot (joint2 driven, +-2 N m) whose plant has twice the model's joint damping. Its
+    driven joint is damping-dominated (time constant ~0.01 s), so the plan's swing is lost within a
+    few samples; the shifted plan's linearisation then predicts divergence (its QP step is
+    rejected, sample after sample) unless the failed step's plan is restored by the model's
+    rollout from the measured state. With that, every QP after the first second solves. The
+    closed loop does not swing up: with damping 0.1 neither does the optimal control of the true
+    model (measured: multistart IPOPT and a damping homotopy end at a tilted hold), and the
+    converged NMPC (IdealNMPC) comes to the same rest as RTI. Checked here against Pinocchio: the
+    final state is an equilibrium of the plant (no gravity torque on the passive joint, the drive
+    holding joint2's)."""
+    import pinocchio as pin
+
+    s, ocp = acrobot_ocp
+    dt = ocp.dt
+    k0 = int(round(1.0 / dt))
+    keep = simulate_closed_loop(s, RealTimeIteration(ocp, on_failure="keep"), ocp.x0, 2.0, dt, p_true=[0.1],
+                                cost=ocp.cost)
+    assert sum(1 for k in keep.failed_steps if k >= k0) / (len(keep.u) - k0) > 0.5  # the plan is lost
+    ctrl = RealTimeIteration(ocp)
+    res = simulate_closed_loop(s, ctrl, ocp.x0, 4.0, dt, p_true=[0.1], cost=ocp.cost)
+    assert sum(1 for k in res.failed_steps if k >= k0) / (len(res.u) - k0) < 0.05
+    assert ctrl.restorations == res.restorations == sum(1 for st in res.stats if st["restored"]) >= 1
+    x, u = np.asarray(res.x)[-1], np.asarray(res.u)[-1]
+    assert np.all(np.abs(x[2:]) < 1e-3)  # at rest
+    tau_g = pin.computeGeneralizedGravity(s.pin_model, s.pin_model.createData(), x[:2])
+    assert abs(tau_g[0]) < 1e-3 and abs(u[0] - tau_g[1]) < 1e-3
+    assert np.max(np.abs(_wrap(x[:2]))) > 1.0  # and it is not upright: see the docstring

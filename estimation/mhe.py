@@ -266,11 +266,24 @@ class MovingHorizonEstimator:
         z, u = ca.SX.sym("z", nx + npe), ca.SX.sym("u", system.nu)
         pf = ca.SX.sym("pf", system.np)
         fz = ca.vertcat(self._F(z[:nx], u, self._with_estimates(pf, z[nx:])), z[nx:])
-        self._fz_fn = ca.Function("mhe_fz", [z, u, pf], [ca.densify(ca.jacobian(fz, z))])
-        self._fz = _Buffered(self._fz_fn)
         self._H = np.eye(nx + npe)[: self.ny]
         self._Qz = np.diag(np.concatenate([np.maximum(self.process_std, 1e-6), self.param_walk_std]) ** 2)
         self._R = np.diag(self.meas_std**2)
+        # the arrival cost's EKF update and its weight Lz (Lz' Lz = P^-1) as one function
+        nz = nx + npe
+        Ps = ca.SX.sym("P", nz, nz)
+        A = ca.jacobian(fz, z)
+        Pm = A @ Ps @ A.T + self._Qz
+        S = self._H @ Pm @ self._H.T + self._R
+        K = ca.solve(S, self._H @ Pm).T
+        Pn = (ca.DM.eye(nz) - K @ self._H) @ Pm
+        Pn = 0.5 * (Pn + Pn.T) + 1e-15 * ca.DM.eye(nz)
+        Pinv = ca.inv(Pn)
+        Lz = ca.chol(0.5 * (Pinv + Pinv.T))  # upper triangular
+        out = ca.vertcat(ca.vec(ca.densify(Pn)), ca.vec(ca.densify(Lz)))
+        self._arrival_fn = ca.Function("mhe_arrival", [z, u, pf, Ps], [out])
+        self._arrival = _Buffered(self._arrival_fn)
+        self._Lz_of: np.ndarray | None = None  # the P_arrival whose weight _Lz is
         self._solvers: dict[int, ca.Function] = {}
         if mode == "rti":
             self._build_gn()
@@ -314,21 +327,23 @@ class MovingHorizonEstimator:
         return arr
 
     def _arrival_weight(self) -> np.ndarray:
-        """Upper-triangular ``Lz`` with ``Lz' Lz = P_arrival^-1``."""
-        Pinv = np.linalg.inv(self.P_arrival)
-        return np.linalg.cholesky(0.5 * (Pinv + Pinv.T)).T
+        """Upper-triangular ``Lz`` with ``Lz' Lz = P_arrival^-1`` (kept with the update that made it)."""
+        if self._Lz_of is not self.P_arrival:
+            Pinv = np.linalg.inv(self.P_arrival)
+            self._Lz = np.linalg.cholesky(0.5 * (Pinv + Pinv.T)).T
+            self._Lz_of = self.P_arrival
+        return self._Lz
 
     def _move_arrival_cost(self, x0: np.ndarray, x1: np.ndarray) -> None:
-        """Slide the prior to node 1: EKF prediction from node 0 and correction with ``y_1``."""
+        """Slide the prior to node 1: EKF prediction from node 0 and correction with ``y_1`` (one
+        compiled call: the covariance and the new weight ``Lz``)."""
         pf = self.p_full.copy()
         pf[self.idx] = self.p_hat
         nz = len(self.P_arrival)
-        A = self._fz(np.concatenate([x0, self.p_hat]), self.us[0], pf).reshape(nz, nz).T  # column-major
-        Pm = A @ self.P_arrival @ A.T + self._Qz
-        S = self._H @ Pm @ self._H.T + self._R
-        K = np.linalg.solve(S, self._H @ Pm).T
-        P = (np.eye(len(Pm)) - K @ self._H) @ Pm
-        self.P_arrival = 0.5 * (P + P.T) + 1e-15 * np.eye(len(P))
+        out = self._arrival(np.concatenate([x0, self.p_hat]), self.us[0], pf, self.P_arrival.ravel())
+        self.P_arrival = out[: nz * nz].reshape(nz, nz)  # symmetric: column-major is row-major
+        self._Lz = out[nz * nz :].reshape(nz, nz).T  # column-major
+        self._Lz_of = self.P_arrival
         self.x_prior, self.p_prior = x1.copy(), self.p_hat.copy()
 
     # ------------------------------------------------------------------ ideal: IPOPT per window length
@@ -474,8 +489,8 @@ class MovingHorizonEstimator:
         if self.codegen:
             from ocrl.models.codegen import compile_functions
 
-            fn, sim, fz = compile_functions([fn, sim, self._fz_fn], tag="mhe_gn")
-            self._fz = _Buffered(fz)
+            fn, sim, arrival = compile_functions([fn, sim, self._arrival_fn], tag="mhe_gn")
+            self._arrival = _Buffered(arrival)
         self._gn, self._sim = _Buffered(fn), _Buffered(sim)
         # the parameter vector, filled in place through views of its parts
         self._prm = np.zeros(sum(a.numel() for a in parts))

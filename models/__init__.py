@@ -28,9 +28,12 @@ from ocrl.models.plant import PlantOptions
 from ocrl.models.rbd import SymbolicRigidBody, UnsupportedJointError
 from ocrl.models.robots import list_example_robots, load_example_robot
 from ocrl.models.system import System, rk4_steps
+from ocrl.models.urdf_system import URDF_PARAMETERS, from_urdf
 
 __all__ = [
     "System",
+    "from_urdf",
+    "URDF_PARAMETERS",
     "PlantOptions",
     "SymbolicRigidBody",
     "UnsupportedJointError",

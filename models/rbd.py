@@ -101,6 +101,23 @@ class SymbolicRigidBody:
         #: Rotor inertia reflected to each joint (``model.armature``), added to the mass matrix's
         #: diagonal exactly as Pinocchio's ``rnea``, ``crba`` and ``aba`` do.
         self.armature = np.array(model.armature, float)
+        self._extra: dict[int, object] = {}
+
+    def with_inertia(self, extra: dict[int, object]) -> SymbolicRigidBody:
+        """A twin whose body ``i`` has the spatial inertia ``model.inertias[i] + extra[i]``.
+
+        ``extra`` maps joint (body) indices to 6x6 spatial inertias in the joint's frame
+        (Pinocchio's ordering, linear part first), symbolic or numeric: e.g. a parameter times
+        the inertia of a unit point mass, for masses the controller's model estimates.
+        """
+        import copy
+
+        twin = copy.copy(self)
+        twin._extra = {int(i): I for i, I in extra.items()}
+        for i in twin._extra:
+            if not 1 <= i < self.model.njoints:
+                raise ValueError(f"no body {i} to add inertia to (bodies 1..{self.model.njoints - 1})")
+        return twin
 
     # ------------------------------------------------------------------ spatial algebra
     def _joint_transform(self, i: int, q):
@@ -135,6 +152,9 @@ class SymbolicRigidBody:
         return (a, z) if j.kind == "P" else (z, a)
 
     def _inertia_times(self, i: int, v, w):
+        if i in self._extra:
+            h = ca.mtimes(self._inertia_matrix(i), ca.vertcat(v, w))
+            return h[:3], h[3:]
         m, c, Ic = self._inertias[i]
         c = ca.DM(c)
         f = m * (v - ca.cross(c, w))
@@ -147,7 +167,8 @@ class SymbolicRigidBody:
         C = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
         top = np.hstack([m * np.eye(3), -m * C])
         bot = np.hstack([m * C, Ic - m * C @ C])
-        return ca.DM(np.vstack([top, bot]))
+        I6 = ca.DM(np.vstack([top, bot]))
+        return I6 + self._extra[i] if i in self._extra else I6
 
     @staticmethod
     def _X_motion_inv(R, p):
@@ -182,10 +203,11 @@ class SymbolicRigidBody:
         total = 0.0
         acc = 0
         for i in range(1, self.model.njoints):
-            m, c, _ = self._inertias[i]
+            I6 = self._inertia_matrix(i)
+            m, mC = I6[0, 0], I6[3:, :3]  # mass, m * skew(c)
             Ro, po = oM[i]
-            acc = acc + m * (po + ca.mtimes(Ro, ca.DM(c)))
-            total += m
+            acc = acc + m * po + ca.mtimes(Ro, ca.vertcat(mC[2, 1], mC[0, 2], mC[1, 0]))
+            total = total + m
         return acc / total
 
     def rnea(self, q, v, a, fext=None):

@@ -21,6 +21,17 @@ __all__ = ["System", "Actuation", "rk4_steps"]
 Actuation = Callable[..., object]
 
 
+def _inertia_from_matrix(I6: np.ndarray, what: str) -> pin.Inertia:
+    """The ``pinocchio.Inertia`` of a 6x6 spatial inertia (mass, centre of mass, rotational part)."""
+    m = float(I6[0, 0])
+    if not m > 0:
+        raise ValueError(f"{what}: the mass must stay positive, got {m}")
+    mC = I6[3:, :3]
+    c = np.array([mC[2, 1], mC[0, 2], mC[1, 0]]) / m
+    C = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    return pin.Inertia(m, c, I6[3:, 3:] + m * C @ C)
+
+
 def _ca_cat(items):
     return ca.vertcat(*items)
 
@@ -76,6 +87,11 @@ class System:
         Largest RK4 step used by :meth:`simulate` when the plant does not say otherwise.
     extras : dict
         System-specific symbolic functions (e.g. Leo's root height), built lazily by the model module.
+    inertia_terms : tuple of (int, int, float, numpy.ndarray)
+        Inertias that depend on parameters, ``(k, body, ref, U)``: body ``body`` (a joint index
+        of :attr:`pin_model`) has the spatial inertia ``inertias[body] + (p[k] - ref) * U``
+        (``U`` 6x6, Pinocchio's ordering), symbolically in :attr:`ode` and numerically in
+        :meth:`simulate` (e.g. a payload or a link mass; see :func:`ocrl.models.from_urdf`).
     """
 
     name: str
@@ -92,6 +108,7 @@ class System:
     params: object = None
     substep: float = 0.005
     extras: dict = field(default_factory=dict)
+    inertia_terms: tuple = ()
 
     def __post_init__(self) -> None:
         self.p0 = np.asarray(self.p0, dtype=float).reshape(-1)
@@ -103,6 +120,10 @@ class System:
             raise ValueError(f"{self.name}: {len(self.param_names)} parameter names for p0 of size {self.p0.size}")
         self._data = self.pin_model.createData()
         self._plant_models: dict = {}
+        for k, body, _ref, U in self.inertia_terms:
+            if not 0 <= int(k) < self.np or not 1 <= int(body) < self.pin_model.njoints or np.shape(U) != (6, 6):
+                raise ValueError(f"{self.name}: inertia term (k={k}, body={body}) needs a parameter index, "
+                                 "a body (joint index >= 1) and a 6x6 spatial inertia")
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -146,7 +167,13 @@ class System:
         x, u, p = self.symbols
         q, v = x[: self.nq], x[self.nq :]
         tau = self.actuation(q, v, u, p, _ca_cat)
-        a = self.rbd.aba(q, v, tau)
+        rbd = self.rbd
+        if self.inertia_terms:
+            extra: dict = {}
+            for k, body, ref, U in self.inertia_terms:
+                extra[int(body)] = extra.get(int(body), 0) + (p[int(k)] - float(ref)) * ca.DM(np.asarray(U, float))
+            rbd = rbd.with_inertia(extra)
+        a = rbd.aba(q, v, tau)
         return ca.Function("ode", [x, u, p], [ca.vertcat(v, a)], ["x", "u", "p"], ["xdot"])
 
     def ode_jit(self, compiler: str = "shell") -> ca.Function:
@@ -198,12 +225,21 @@ class System:
             return self.p0
         return _check_vector(f"{self.name} parameters p {self.param_names}", p, self.np)
 
-    def _plant_model(self, options: PlantOptions) -> tuple[pin.Model, pin.Data]:
-        if not options.added_mass:
+    def _plant_model(self, options: PlantOptions, p=None) -> tuple[pin.Model, pin.Data]:
+        """The plant's Pinocchio model: the nominal one with ``options.added_mass`` and, where
+        inertias depend on parameters (:attr:`inertia_terms`), those of ``p`` (cached per value)."""
+        terms = self.inertia_terms
+        if not options.added_mass and not terms:
             return self.pin_model, self._data
-        key = options.added_mass
+        pvals = tuple(float(p[int(t[0])]) for t in terms) if terms and p is not None else ()
+        key = (options.added_mass, pvals)
         if key not in self._plant_models:
+            if len(self._plant_models) > 256:  # a sweep over many values: keep the cache bounded
+                self._plant_models.clear()
             model = self.pin_model.copy()
+            for (_k, body, ref, U), value in zip(terms, pvals, strict=False):
+                I6 = model.inertias[int(body)].matrix() + (value - float(ref)) * np.asarray(U, float)
+                model.inertias[int(body)] = _inertia_from_matrix(I6, f"{self.name}: body {body} at p = {value}")
             for item in options.added_mass:
                 name, dm = item[0], float(item[1])
                 if not model.existJointName(name):
@@ -257,13 +293,18 @@ class System:
         cached = self.extras.get(key)
         if cached is not None:
             return cached
-        model, data = self._plant_model(options)
+        nominal = self._plant_model(options)
         nq = self.nq
         act = self.actuation
         force = self._plant_force(options)
+        parametric = bool(self.inertia_terms)
 
         def rhs(x, u, p):
             q, v = x[:nq], x[nq:]
+            if parametric:
+                model, data = self._plant_model(options, p)
+            else:
+                model, data = nominal
             tau = np.asarray(act(q, v, u, p, np.array), dtype=float).reshape(-1)
             if force is not None:
                 tau = tau + force(q, v)
@@ -339,6 +380,8 @@ class System:
             parts = (model, data, self._plant_force(no_coulomb), c, float(options.coulomb_k))
             self.extras[key] = parts
         model, data, force, c, k = parts
+        if self.inertia_terms:
+            model, data = self._plant_model(options, p)
         n = options.substeps or max(1, int(np.ceil(T / self.substep - 1e-9)))
         h = T / n
         nq = self.nq

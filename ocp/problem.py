@@ -10,7 +10,23 @@ import numpy as np
 
 from ocrl.ocp.cost import QuadraticCost
 
-__all__ = ["OCP"]
+__all__ = ["OCP", "as_vector"]
+
+
+def as_vector(value, what: str):
+    """A CasADi column from a constraint function's result: a CasADi vector, or a sequence of
+    scalar expressions (``[x[0] - 1, 2 - x[1]]``)."""
+    if isinstance(value, list | tuple):
+        if not value:
+            raise ValueError(f"{what} returned an empty sequence")
+        value = ca.vertcat(*value)
+    if not isinstance(value, ca.SX | ca.MX | ca.DM):
+        value = ca.DM(np.asarray(value, float))
+    if value.size2() != 1:
+        if value.size1() == 1:
+            return value.T
+        raise ValueError(f"{what} must return a vector, got shape {value.shape}")
+    return value
 
 _INTEGRATORS = ("rk4", "cvodes")
 
@@ -62,7 +78,14 @@ class OCP:
     x_min, x_max, u_min, u_max : array_like, optional
         Bounds (``+-inf`` where absent).
     path_constraints : callable, optional
-        ``(x, u) -> g`` with ``g >= 0`` required at every interval.
+        ``(x, u) -> g`` with ``g >= 0`` required at every interval (a CasADi vector or any
+        sequence of scalar expressions).
+    path_at_terminal : bool
+        Also require the path constraints at the last node, ``g(x_N, u_{N-1}) >= 0``.
+    terminal_constraints : callable, optional
+        ``x -> h`` with ``h >= 0`` required at ``x_N`` (a terminal set).
+    terminal_equality : callable, optional
+        ``x -> e`` with ``e = 0`` required at ``x_N`` (e.g. ``lambda x: x - x_goal``).
     integrator : {"rk4", "cvodes"}
         Fixed-step RK4 with ``substeps`` steps per interval, or CVODES with ``tol``.
     substeps : int
@@ -86,6 +109,9 @@ class OCP:
     u_min: np.ndarray | None = None
     u_max: np.ndarray | None = None
     path_constraints: Callable | None = None
+    path_at_terminal: bool = False
+    terminal_constraints: Callable | None = None
+    terminal_equality: Callable | None = None
     integrator: str = "rk4"
     substeps: int = 5
     tol: float = 1e-6
@@ -141,6 +167,13 @@ class OCP:
             )
         if self.cost is not None and (self.cost.nx != nx or self.cost.nu != nu):
             raise ValueError(f"cost weights are for nx={self.cost.nx}, nu={self.cost.nu}; the ode has {nx}, {nu}")
+        for name in ("path_constraints", "terminal_constraints", "terminal_equality", "stage_cost",
+                     "stage_residual"):
+            fn = getattr(self, name)
+            if fn is not None and not callable(fn):
+                raise ValueError(f"{name} must be a callable on CasADi symbols, got {type(fn).__name__}")
+        if self.path_at_terminal and self.path_constraints is None:
+            raise ValueError("path_at_terminal=True needs path_constraints")
         if self.terminal_cost == "stage" and self.cost is None:
             raise ValueError('terminal_cost="stage" needs a QuadraticCost; pass terminal_cost explicitly')
 

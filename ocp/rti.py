@@ -248,6 +248,9 @@ class RealTimeIteration(ControllerBase):
         super().__init__(ocp.nu, ocp.nx, ocp.u_min, ocp.u_max)
         self.ocp = ocp
         self.ms = MultipleShooting(ocp)
+        if self.ms.ng_terminal:
+            raise ValueError("RealTimeIteration does not impose terminal constraints yet (path_at_terminal, "
+                             "terminal_constraints, terminal_equality); use a terminal cost, or IdealNMPC")
         self.qp_name = qp
         self.p = ocp.p.copy()
         self._init_solver = init_solver

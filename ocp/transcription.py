@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ocrl.models.system import rk4_steps
-from ocrl.ocp.problem import OCP
+from ocrl.ocp.problem import OCP, as_vector
 
 __all__ = ["MultipleShooting"]
 
@@ -32,7 +32,8 @@ class MultipleShooting:
     F : casadi.Function
         The interval map ``(x, u, p) -> x_next``.
     lbg, ubg : numpy.ndarray
-        Constraint bounds (dynamics: 0; path constraints: ``[0, inf)``).
+        Constraint bounds (dynamics: 0; path constraints: ``[0, inf)``; then the terminal rows:
+        path constraints at ``x_N``, terminal inequalities ``[0, inf)``, terminal equalities 0).
     """
 
     def __init__(self, ocp: OCP) -> None:
@@ -46,9 +47,29 @@ class MultipleShooting:
         self.Vf = ca.Function("Vf", [xs], [ca.SX(ocp.terminal(xs))])
         self.ng_path = 0
         if ocp.path_constraints is not None:
-            gp = ca.vertcat(ocp.path_constraints(xs, us))
+            gp = as_vector(ocp.path_constraints(xs, us), "path_constraints(x, u)")
             self.ng_path = gp.numel()
             self.G = ca.Function("G", [xs, us], [gp])
+        # terminal rows: [path constraints at x_N (>= 0); terminal inequalities (>= 0); equalities (= 0)]
+        term, lo_t, hi_t = [], [], []
+        uN = ca.SX.sym("uN", nu)  # the last held control, for the path constraints at x_N
+        if ocp.path_at_terminal:
+            term.append(self.G(xs, uN))
+            lo_t.append(np.zeros(self.ng_path))
+            hi_t.append(np.full(self.ng_path, np.inf))
+        if ocp.terminal_constraints is not None:
+            h = as_vector(ocp.terminal_constraints(xs), "terminal_constraints(x)")
+            term.append(h)
+            lo_t.append(np.zeros(h.numel()))
+            hi_t.append(np.full(h.numel(), np.inf))
+        if ocp.terminal_equality is not None:
+            e = as_vector(ocp.terminal_equality(xs), "terminal_equality(x)")
+            term.append(e)
+            lo_t.append(np.zeros(e.numel()))
+            hi_t.append(np.zeros(e.numel()))
+        self.ng_terminal = int(sum(t.numel() for t in term))
+        if term:
+            self.GN = ca.Function("GN", [xs, uN], [ca.vertcat(*term)])
 
         w = ca.MX.sym("w", self.nw)
         p = ca.MX.sym("p", ocp.np)
@@ -61,14 +82,16 @@ class MultipleShooting:
         if self.ng_path:
             rows.append(self.G.map(N)(X, U))
         g = ca.vec(ca.vertcat(*rows))
+        if self.ng_terminal:
+            g = ca.vertcat(g, self.GN(xN, U[:, N - 1]))
         disc = ca.DM(ocp.gamma ** np.arange(N) * ocp.dt).T
         J = ca.sum2(disc * self.L.map(N)(X, U)) + ocp.gamma**N * self.Vf(xN)
         self.nlp = {"x": w, "p": p, "f": J, "g": g}
         self.ng = g.numel()
         per = np.concatenate([np.zeros(nx), np.zeros(self.ng_path)])
         per_hi = np.concatenate([np.zeros(nx), np.full(self.ng_path, np.inf)])
-        self.lbg = np.tile(per, N)
-        self.ubg = np.tile(per_hi, N)
+        self.lbg = np.concatenate([np.tile(per, N), *lo_t])
+        self.ubg = np.concatenate([np.tile(per_hi, N), *hi_t])
         lo = np.concatenate([ocp.x_min, ocp.u_min])
         hi = np.concatenate([ocp.x_max, ocp.u_max])
         self._lbw = np.concatenate([np.tile(lo, N), ocp.x_min])

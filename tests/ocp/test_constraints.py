@@ -1,0 +1,74 @@
+"""Terminal and path constraints of an OCP, checked against the analytic minimum-energy control of
+a double integrator (RK4 with a held control is exact for it) and with both NLP solvers."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ocrl.ocp import OCP, IpoptSolver, QuadraticCost, RealTimeIteration, SQPSolver
+
+DT, N = 0.1, 20
+
+
+def _double_integrator_ode() -> ca.Function:
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 0)
+    return ca.Function("ode", [x, u, p], [ca.vertcat(x[1], u)])
+
+
+def _energy_ocp(**kw) -> OCP:
+    return OCP(ode=_double_integrator_ode(), horizon=N * DT, dt=DT, x0=[0.0, 0.0], terminal_cost=None,
+               cost=QuadraticCost(np.zeros((2, 2)), np.eye(1)), substeps=1, **kw)
+
+
+def _min_energy_controls(x0, goal) -> np.ndarray:
+    """argmin sum dt u_k^2 s.t. x_N = goal, for x_{k+1} = A x_k + B u_k (exact discretisation)."""
+    A = np.array([[1.0, DT], [0.0, 1.0]])
+    B = np.array([[DT**2 / 2], [DT]])
+    G = np.hstack([np.linalg.matrix_power(A, N - 1 - k) @ B for k in range(N)])
+    return G.T @ np.linalg.solve(G @ G.T, goal - np.linalg.matrix_power(A, N) @ x0)
+
+
+@pytest.mark.parametrize("solver", [IpoptSolver, SQPSolver])
+def test_a_terminal_equality_gives_the_analytic_minimum_energy_control(solver):
+    goal = np.array([1.0, 0.0])
+    sol = solver(_energy_ocp(terminal_equality=lambda x: x - ca.DM(goal))).solve()
+    assert np.allclose(np.asarray(sol.x)[-1], goal, atol=1e-7)
+    assert np.allclose(np.asarray(sol.u).ravel(), _min_energy_controls(np.zeros(2), goal), atol=1e-5)
+
+
+def test_a_terminal_set_binds_only_where_the_unconstrained_plan_leaves_it():
+    # reach s >= 1 (an inequality, as a list of expressions) and stop: the optimum is on its border
+    sol = IpoptSolver(_energy_ocp(terminal_constraints=lambda x: [x[0] - 1.0],
+                                  terminal_equality=lambda x: x[1])).solve()
+    assert np.allclose(np.asarray(sol.x)[-1], [1.0, 0.0], atol=1e-7)
+    assert np.allclose(np.asarray(sol.u).ravel(), _min_energy_controls(np.zeros(2), np.array([1.0, 0.0])),
+                       atol=1e-5)
+    # s >= -1 is slack at the (zero-control) optimum from rest
+    sol = IpoptSolver(_energy_ocp(terminal_constraints=lambda x: ca.vertcat(x[0] + 1.0))).solve()
+    assert np.allclose(np.asarray(sol.u), 0.0, atol=1e-7)
+
+
+def test_path_constraints_at_the_last_node_only_when_asked():
+    # pulled towards s = 1 by the stage cost, bounded by s <= 0.5 on the path
+    base = dict(cost=QuadraticCost(np.diag([10.0, 0.0]), 0.01 * np.eye(1), x_ref=[1.0, 0.0]),
+                terminal_cost=lambda x: 100 * (x[0] - 1.0) ** 2)
+    path = [lambda x, u: [0.5 - x[0]]]  # a Python list is accepted
+    kw = dict(ode=_double_integrator_ode(), horizon=N * DT, dt=DT, x0=[0.0, 0.0], substeps=1, **base)
+    free = IpoptSolver(OCP(path_constraints=path[0], **kw)).solve()
+    held = IpoptSolver(OCP(path_constraints=path[0], path_at_terminal=True, **kw)).solve()
+    xs_free, xs_held = np.asarray(free.x), np.asarray(held.x)
+    assert np.all(xs_free[:-1, 0] <= 0.5 + 1e-7) and xs_free[-1, 0] > 0.5 + 1e-3  # x_N was free
+    assert np.all(xs_held[:, 0] <= 0.5 + 1e-7)
+
+
+def test_constraint_functions_are_checked_and_rti_says_what_it_does_not_take():
+    with pytest.raises(ValueError, match="path_at_terminal=True needs path_constraints"):
+        _energy_ocp(path_at_terminal=True)
+    with pytest.raises(ValueError, match="terminal_equality must be a callable"):
+        _energy_ocp(terminal_equality=[1.0, 0.0])
+    with pytest.raises(ValueError, match="returned an empty sequence"):
+        IpoptSolver(_energy_ocp(terminal_constraints=lambda x: []))
+    with pytest.raises(ValueError, match="does not impose terminal constraints"):
+        RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x))

@@ -51,13 +51,32 @@ def main(argv: list[str] | None = None) -> int:
     std = max(args.noise, 1e-6)
     make = {
         "mhe_ideal": lambda: MovingHorizonEstimator(
-            cart, 0.05, horizon=args.window, meas_std=std, prior_param_std=1.0, p_init=[0.0]
+            cart,
+            0.05,
+            horizon=args.window,
+            estimate=("mu",),
+            substeps=2,
+            meas_std=std,
+            prior_param_std=1.0,
+            p_init=[0.0],
         ),
         "mhe_rti": lambda: MovingHorizonEstimator(
-            cart, 0.05, horizon=args.window, meas_std=std, prior_param_std=1.0, p_init=[0.0], mode="rti"
+            cart,
+            0.05,
+            horizon=args.window,
+            estimate=("mu",),
+            substeps=2,
+            meas_std=std,
+            prior_param_std=1.0,
+            p_init=[0.0],
+            mode="rti",
         ),
-        "ekf": lambda: ExtendedKalmanEstimator(cart, 0.05, meas_std=std, param_std=3e-3, p_init=[0.0]),
-        "ukf": lambda: UnscentedKalmanEstimator(cart, 0.05, meas_std=std, param_std=3e-3, p_init=[0.0]),
+        "ekf": lambda: ExtendedKalmanEstimator(
+            cart, 0.05, estimate=("mu",), substeps=2, meas_std=std, param_std=3e-3, p_init=[0.0]
+        ),
+        "ukf": lambda: UnscentedKalmanEstimator(
+            cart, 0.05, estimate=("mu",), substeps=2, meas_std=std, param_std=3e-3, p_init=[0.0]
+        ),
     }
     variants = {}
     for name, factory in make.items():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -36,6 +37,7 @@ class AdaptiveController(ControllerBase):
             raise TypeError(f"{type(controller).__name__} has no set_parameters(p): it cannot be made adaptive")
         self.controller, self.estimator = controller, estimator
         self.use_state_estimate = use_state_estimate
+        _warn_on_integrator_mismatch(controller, estimator)
         self._u_prev = None
 
     def _reset(self, x0) -> None:
@@ -64,3 +66,21 @@ class AdaptiveController(ControllerBase):
         )
         self._u_prev = np.asarray(u, float).copy()
         return u
+
+
+def _warn_on_integrator_mismatch(controller, estimator) -> None:
+    """Warn when the estimator predicts with another RK4 step than the controller's model: the
+    parameters it estimates then absorb the integration error (a bias of tens of percent seen
+    on a damping estimate with 2 substeps against the model's 5)."""
+    ocp = getattr(controller, "ocp", None)
+    est_steps = getattr(estimator, "substeps", None)
+    if ocp is None or est_steps is None or getattr(ocp, "integrator", "rk4") != "rk4":
+        return
+    h_ctrl, h_est = ocp.dt / ocp.substeps, estimator.dt / est_steps
+    if abs(h_ctrl - h_est) > 1e-9 * max(h_ctrl, h_est):
+        warnings.warn(
+            f"the estimator integrates with RK4 steps of {h_est:.4g} s ({est_steps} per {estimator.dt:g} s), the "
+            f"controller's model with {h_ctrl:.4g} s ({ocp.substeps} per {ocp.dt:g} s): the estimated parameters "
+            f"absorb the difference; pass substeps={int(round(estimator.dt / h_ctrl))} to the estimator",
+            stacklevel=3,
+        )

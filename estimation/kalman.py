@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from ocrl.estimation.defaults import check_estimate, default_substeps
 from ocrl.estimation.mhe import MHEResult, _diag
 from ocrl.models.system import System
 
@@ -31,14 +32,18 @@ class _EKF(ExtendedKalmanFilter):
 class ExtendedKalmanEstimator:
     """EKF of ``[x; p_estimated]`` with a random-walk parameter model; same ``update`` API as MHE.
 
-    The prediction and its Jacobian come from the system's CasADi RK4 interval map (built once).
+    The prediction and its Jacobian come from the system's CasADi RK4 interval map (built once)
+    with ``substeps`` steps per sample (default: the system's resolution, ``ceil(dt /
+    system.substep)``). ``estimate`` (required) names the parameters to estimate; the other
+    arguments are as for :class:`~ocrl.estimation.MovingHorizonEstimator`, plus ``param_std``
+    (the parameters' random walk per sample) and ``process_std``.
     """
 
     def __init__(
         self,
         system: System,
         dt: float,
-        estimate=("mu",),
+        estimate=None,
         measure: str = "state",
         meas_std=1e-3,
         process_std=1e-4,
@@ -46,13 +51,11 @@ class ExtendedKalmanEstimator:
         prior_state_std=0.1,
         prior_param_std=0.1,
         p_init=None,
-        substeps: int = 2,
+        substeps: int | None = None,
     ) -> None:
-        unknown = [n for n in estimate if n not in system.param_names]
-        if unknown:
-            raise ValueError(
-                f"{system.name} has no parameter(s) {unknown}; its parameters are {list(system.param_names)}"
-            )
+        estimate = check_estimate(system, estimate)
+        substeps = default_substeps(system, dt, substeps)
+        self.substeps = substeps
         if measure not in ("state", "positions"):
             raise ValueError(f"measure must be 'state' or 'positions', got {measure!r}")
         self.system, self.dt, self.measure = system, float(dt), measure

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ocrl.estimation.defaults import check_estimate, default_substeps
 from ocrl.models.system import System
 from ocrl.ocp.qp import DenseProxQP, QPResult
 
@@ -141,7 +142,8 @@ class MovingHorizonEstimator:
     horizon : int
         Window length ``N`` in samples (``N + 1`` measurements).
     estimate : sequence of str
-        Names of the parameters to estimate (e.g. ``("mu",)``); the others stay at ``p_fixed``.
+        Names of the parameters to estimate (e.g. ``("mu",)``; required); the others stay at
+        ``p_init``.
     measure : {"state", "positions"}
         What ``y`` contains: the full state or ``q`` only.
     meas_std : float or array_like
@@ -154,8 +156,11 @@ class MovingHorizonEstimator:
         Bounds of the estimated parameters (default ``(0, inf)``: frictions and masses are >= 0).
     p_init : array_like, optional
         Initial parameter guess (default: ``system.p0``).
-    substeps : int
-        RK4 substeps per sample of the prediction model.
+    substeps : int, optional
+        RK4 substeps per sample of the prediction model (default: the system's resolution,
+        ``ceil(dt / system.substep)``). A prediction coarser than the controller's or the
+        plant's model biases the parameters it estimates; :class:`AdaptiveController` warns when
+        it differs from its controller's.
     mode : {"ideal", "rti"}
         ``"ideal"`` solves every window to convergence with IPOPT. ``"rti"`` takes one
         Gauss-Newton step per sample (see Notes).
@@ -203,7 +208,7 @@ class MovingHorizonEstimator:
         system: System,
         dt: float,
         horizon: int = 20,
-        estimate=("mu",),
+        estimate=None,
         measure: str = "state",
         meas_std=1e-3,
         process_std=0.0,
@@ -211,7 +216,7 @@ class MovingHorizonEstimator:
         prior_param_std=0.1,
         p_bounds: dict | None = None,
         p_init=None,
-        substeps: int = 2,
+        substeps: int | None = None,
         mode: str = "ideal",
         max_iter: int = 100,
         param_walk_std=1e-3,
@@ -226,14 +231,9 @@ class MovingHorizonEstimator:
             raise ValueError(f"measure must be 'state' or 'positions', got {measure!r}")
         if mode not in ("ideal", "rti"):
             raise ValueError(f"mode must be 'ideal' or 'rti', got {mode!r}")
-        unknown = [n for n in estimate if n not in system.param_names]
-        if unknown:
-            raise ValueError(
-                f"{system.name} has no parameter(s) {unknown} to estimate; "
-                f"its parameters are {list(system.param_names)}"
-            )
-        if len(estimate) == 0:
-            raise ValueError("estimate at least one parameter (or use a state observer)")
+        estimate = check_estimate(system, estimate)
+        substeps = default_substeps(system, dt, substeps)
+        self.substeps = substeps
         self.system = system
         self.dt = float(dt)
         self.N = int(horizon)
@@ -452,28 +452,36 @@ class MovingHorizonEstimator:
         sys_, N, ny = self.system, self.N, self.ny
         nx, nu, npe = sys_.nx, sys_.nu, len(self.idx)
         nz = nx + npe
-        X, pe = ca.SX.sym("X", nx, N + 1), ca.SX.sym("pe", npe)
-        Y, U, Wy = ca.SX.sym("Y", ny, N + 1), ca.SX.sym("U", nu, N), ca.SX.sym("Wy", ny, N + 1)
         soft = np.nonzero(self.process_std > 0)[0].tolist()
-        ws = ca.SX.sym("ws", len(soft))
-        zbar, Lz, pfix = ca.SX.sym("zbar", nz), ca.SX.sym("Lz", nz, nz), ca.SX.sym("pfix", sys_.np)
-        p = self._with_estimates(pfix, pe)
-        Fk = [self._F(X[:, k], U[:, k], p) for k in range(N)]
-        defect = ca.horzcat(*Fk) - X[:, 1:]
+        # one interval, its map and its sensitivities as a small SX function; the window in MX
+        # calls it (a whole-window SX graph inlines the model N times: for a double pendulum
+        # 9 MB of C and minutes of compilation)
+        xs, us_, pes = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pe", npe)
+        pfs = ca.SX.sym("pfix", sys_.np)
+        fs = self._F(xs, us_, self._with_estimates(pfs, pes))
+        step = ca.Function("mhe_step", [xs, us_, pes, pfs],
+                           [fs, ca.densify(ca.jacobian(fs, xs)), ca.densify(ca.jacobian(fs, pes))])
+        X, pe = ca.MX.sym("X", nx, N + 1), ca.MX.sym("pe", npe)
+        Y, U, Wy = ca.MX.sym("Y", ny, N + 1), ca.MX.sym("U", nu, N), ca.MX.sym("Wy", ny, N + 1)
+        ws = ca.MX.sym("ws", len(soft))
+        zbar, Lz, pfix = ca.MX.sym("zbar", nz), ca.MX.sym("Lz", nz, nz), ca.MX.sym("pfix", sys_.np)
+        Fk, Ak, Bk = step.map(N)(X[:, :N], U, ca.repmat(pe, 1, N), ca.repmat(pfix, 1, N))
+        defect = Fk - X[:, 1:]
         h = X if self.measure == "state" else X[: sys_.nq, :]
-        r = [ca.vec(Wy * (Y - h)), Lz @ (ca.vertcat(X[:, 0], pe) - zbar)]
+        r = [ca.vec(Wy * (Y - h)), ca.mtimes(Lz, ca.vertcat(X[:, 0], pe) - zbar)]
         if soft:
-            r.append(ca.vec(ca.diag(ws) @ defect[soft, :]))
+            r.append(ca.vec(ca.mtimes(ca.diag(ws), defect[soft, :])))
         r = ca.vertcat(*r)
         w = ca.vertcat(ca.vec(X), pe)
         J = ca.jacobian(r, w)
         # condensing: the step of every node from v by the linearised hard defects
         nv = nz + N * len(soft)
-        v = ca.SX.sym("v", nv)
+        v = ca.MX.sym("v", nv)
         dp, dX = v[nx:nz], [v[:nx]]
         for k in range(N):
-            pred = defect[:, k] + ca.jacobian(Fk[k], X[:, k]) @ dX[-1] + ca.jacobian(Fk[k], pe) @ dp
-            comps = [pred[i] for i in range(nx)]
+            A_k, B_k = Ak[:, k * nx : (k + 1) * nx], Bk[:, k * npe : (k + 1) * npe]
+            pred = defect[:, k] + ca.mtimes(A_k, dX[-1]) + ca.mtimes(B_k, dp)
+            comps = ca.vertsplit(pred)
             for j, i in enumerate(soft):
                 comps[i] = v[nz + k * len(soft) + j]
             dX.append(ca.vertcat(*comps))

@@ -18,6 +18,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -72,13 +73,28 @@ def _workdir(path: Path):
         os.chdir(old)
 
 
-def _compile(c_file: Path, so_file: Path) -> None:
+#: Generated C files larger than this (bytes) are compiled with -O1: gcc's -O2 time grows
+#: faster than linearly with a function's size (measured on a 9 MB file: -O0 20 s, -O1 79 s,
+#: -O2 ~170 s; a 1.7 MB IPOPT NLP: -O2 38 s, -O1 21 s), while the code's speed barely changes.
+LARGE_SOURCE = 1_000_000
+
+
+def _compile(c_file: Path, so_file: Path, what: str = "") -> None:
     cc = compiler_available()
     if cc is None:
         raise RuntimeError("no C compiler found for code generation")
+    size = c_file.stat().st_size
+    flags = list(FLAGS)
+    if size > LARGE_SOURCE:
+        flags[0] = "-O1"
     tmp = so_file.with_suffix(f".{os.getpid()}.tmp.so")
-    subprocess.run([cc, *FLAGS, str(c_file), "-o", str(tmp), "-lm"], check=True, capture_output=True)
+    t0 = time.perf_counter()
+    subprocess.run([cc, *flags, str(c_file), "-o", str(tmp), "-lm"], check=True, capture_output=True)
     os.replace(tmp, so_file)  # atomic: concurrent workers never load a half-written library
+    took = time.perf_counter() - t0
+    (log.warning if took > 5.0 else log.info)(
+        "compiled %s (%.1f MB of C, %s) in %.1f s; cached as %s; codegen=False or OCRL_CODEGEN=0 turns "
+        "compilation off", what or c_file.stem, size / 1e6, flags[0], took, so_file)
 
 
 def compile_functions(functions: list[ca.Function], tag: str) -> list[ca.Function]:
@@ -95,7 +111,7 @@ def compile_functions(functions: list[ca.Function], tag: str) -> list[ca.Functio
             for f in functions:
                 gen.add(f)
             gen.generate()
-            _compile(Path(td) / f"{tag}_{key}.c", so)
+            _compile(Path(td) / f"{tag}_{key}.c", so, f"{len(functions)} CasADi function(s) of {tag}")
     return [ca.external(f.name(), str(so)) for f in functions]
 
 
@@ -109,5 +125,5 @@ def compile_nlpsol(name: str, plugin: str, nlp: dict, opts: dict, tag: str) -> c
         solver = ca.nlpsol(name, plugin, nlp, opts)
         with tempfile.TemporaryDirectory() as td, _workdir(Path(td)):
             solver.generate_dependencies(f"{tag}_{key}.c")
-            _compile(Path(td) / f"{tag}_{key}.c", so)
+            _compile(Path(td) / f"{tag}_{key}.c", so, f"the {plugin} NLP of {tag}")
     return ca.nlpsol(name, plugin, str(so), opts)

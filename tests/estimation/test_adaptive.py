@@ -21,8 +21,25 @@ def test_mhe_is_no_worse_than_the_ekf_on_the_same_noisy_data():
             xs.append(x)
         ys = [xk + rng.normal(0, 1e-3, 4) for xk in xs]
         for name, est in (
-            ("mhe", MovingHorizonEstimator(cart, 0.05, horizon=20, meas_std=1e-3, prior_param_std=1.0, p_init=[0.0])),
-            ("ekf", ExtendedKalmanEstimator(cart, 0.05, meas_std=1e-3, param_std=3e-3, p_init=[0.0])),
+            (
+                "mhe",
+                MovingHorizonEstimator(
+                    cart,
+                    0.05,
+                    horizon=20,
+                    estimate=("mu",),
+                    substeps=2,
+                    meas_std=1e-3,
+                    prior_param_std=1.0,
+                    p_init=[0.0],
+                ),
+            ),
+            (
+                "ekf",
+                ExtendedKalmanEstimator(
+                    cart, 0.05, estimate=("mu",), substeps=2, meas_std=1e-3, param_std=3e-3, p_init=[0.0]
+                ),
+            ),
         ):
             r = est.update(ys[0])
             for k in range(30):
@@ -36,7 +53,7 @@ def test_ekf_bad_input():
     cart = models.get_system("cart_pendulum")
     with pytest.raises(ValueError, match=r"no parameter\(s\) \['m'\]"):
         ExtendedKalmanEstimator(cart, 0.05, estimate=("m",))
-    est = ExtendedKalmanEstimator(cart, 0.05)
+    est = ExtendedKalmanEstimator(cart, 0.05, estimate=("mu",))
     est.update(np.zeros(4))
     with pytest.raises(ValueError, match="needs u_prev"):
         est.update(np.zeros(4))

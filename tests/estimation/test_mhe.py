@@ -36,7 +36,16 @@ def _data(cart, mu, measure="state", steps=30, seed=0, noise=1e-3):
 
 def _estimator(cart, measure="state", std=1e-3, **kw):
     return MovingHorizonEstimator(
-        cart, 0.05, horizon=20, estimate=("mu",), measure=measure, meas_std=std, p_init=[0.1], prior_param_std=1.0, **kw
+        cart,
+        0.05,
+        horizon=20,
+        estimate=("mu",),
+        substeps=2,
+        measure=measure,
+        meas_std=std,
+        p_init=[0.1],
+        prior_param_std=1.0,
+        **kw,
     )
 
 
@@ -82,8 +91,8 @@ def test_bad_input_is_named(cart):
     with pytest.raises(ValueError, match=r"has no parameter\(s\) \['kappa'\]"):
         MovingHorizonEstimator(cart, 0.05, estimate=("kappa",))
     with pytest.raises(ValueError, match="horizon must be >= 1"):
-        MovingHorizonEstimator(cart, 0.05, horizon=0)
-    est = MovingHorizonEstimator(cart, 0.05, measure="positions")
+        MovingHorizonEstimator(cart, 0.05, horizon=0, estimate=("mu",))
+    est = MovingHorizonEstimator(cart, 0.05, estimate=("mu",), measure="positions")
     with pytest.raises(ValueError, match=r"measurement y must have 2 entries \(positions\)"):
         est.update(np.zeros(4))
     with pytest.raises(ValueError, match="NaN"):
@@ -146,7 +155,17 @@ def test_rti_padding_gives_the_short_window_step(cart):
     (1e-8 leaves room for rounding; here they are in fact bitwise equal).
     """
     ys, us, _ = _data(cart, 0.1, steps=20)
-    short = MovingHorizonEstimator(cart, 0.05, horizon=5, p_init=[0.1], prior_param_std=1.0, mode="rti", codegen=False)
+    short = MovingHorizonEstimator(
+        cart,
+        0.05,
+        horizon=5,
+        estimate=("mu",),
+        substeps=2,
+        p_init=[0.1],
+        prior_param_std=1.0,
+        mode="rti",
+        codegen=False,
+    )
     a = short.estimate_batch(ys, us)
     b = _estimator(cart, mode="rti", codegen=False).estimate_batch(ys, us)
     np.testing.assert_allclose(a.p_hat[:6], b.p_hat[:6], rtol=0, atol=1e-8)
@@ -196,7 +215,7 @@ def test_estimate_batch_is_the_update_loop(cart):
 
 
 def test_estimate_batch_bad_input_is_named(cart):
-    est = MovingHorizonEstimator(cart, 0.05, horizon=20)
+    est = MovingHorizonEstimator(cart, 0.05, horizon=20, estimate=("mu",))
     with pytest.raises(ValueError, match=r"horizon N=20 samples is longer than the data \(K=5 samples\)"):
         est.estimate_batch(np.zeros((6, 4)), np.zeros((5, 1)))
     with pytest.raises(ValueError, match=r"ys must have shape \(K\+1, 4\) \(state measurements\), got shape \(6, 2\)"):

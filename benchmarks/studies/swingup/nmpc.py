@@ -66,11 +66,19 @@ def run_nmpc_swingup(
         std = max(noise, 1e-3)
         if estimator == "mhe":
             est = MovingHorizonEstimator(
-                system, task.dt, horizon=20, meas_std=std, prior_param_std=1.0, p_init=[model_mu], mode=mhe_mode
+                system,
+                task.dt,
+                horizon=20,
+                estimate=("mu",),
+                substeps=2,
+                meas_std=std,
+                prior_param_std=1.0,
+                p_init=[model_mu],
+                mode=mhe_mode,
             )
         elif estimator in ("ekf", "ukf"):
             cls = ExtendedKalmanEstimator if estimator == "ekf" else UnscentedKalmanEstimator
-            est = cls(system, task.dt, meas_std=std, param_std=3e-3, p_init=[model_mu])
+            est = cls(system, task.dt, estimate=("mu",), substeps=2, meas_std=std, param_std=3e-3, p_init=[model_mu])
         else:
             raise ValueError(f"unknown estimator {estimator!r}; choose 'mhe', 'ekf' or 'ukf'")
         ctrl = AdaptiveController(ctrl, est)

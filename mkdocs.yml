@@ -11,6 +11,7 @@ theme:
     - content.code.copy
 nav:
   - Home: index.md
+  - Examples: examples.md
   - Guide:
       - Models: guide/models.md
       - Optimal control and NMPC: guide/ocp.md

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 
 import casadi as ca
@@ -12,7 +13,14 @@ from ocrl.ocp.problem import OCP
 from ocrl.ocp.solution import OCPSolution
 from ocrl.ocp.transcription import MultipleShooting
 
-__all__ = ["IpoptSolver"]
+__all__ = ["IpoptSolver", "CODEGEN_MAX_INSTRUCTIONS"]
+
+log = logging.getLogger(__name__)
+
+#: With ``codegen="auto"``, NLPs whose interval map has more instructions than this are solved
+#: uncompiled (a UR5 with a payload parameter, 15 239, did not finish generating and compiling in
+#: 15 minutes; the squat's Leo, 7 987, stays compiled as before).
+CODEGEN_MAX_INSTRUCTIONS = 10_000
 
 
 class IpoptSolver:
@@ -26,7 +34,9 @@ class IpoptSolver:
     max_iter : int
     codegen : bool or "auto"
         Compile the NLP functions to C (cached on disk; see :mod:`ocrl.models.codegen`). ``"auto"``: when
-        a compiler exists and the integrator is RK4. Otherwise CasADi's virtual machine evaluates it.
+        a compiler exists, the integrator is RK4 and the interval map is at most
+        :data:`CODEGEN_MAX_INSTRUCTIONS` long (a larger one is logged and not compiled). Otherwise
+        CasADi's virtual machine evaluates it.
     print_level : int
         IPOPT verbosity (0: silent).
     options : dict, optional
@@ -70,6 +80,14 @@ class IpoptSolver:
         opts.update(options or {})
         t0 = time.perf_counter()
         use_cg = self.ms.expandable and codegen_enabled(codegen)
+        size = self.ms.F.n_instructions() if self.ms.expandable else 0
+        if use_cg and codegen == "auto" and size > CODEGEN_MAX_INSTRUCTIONS:
+            # the exact Hessian of a large model's interval map is generated once but is huge:
+            # for a UR5 (13 719 instructions per interval) generating and compiling took > 15 min
+            log.warning("not compiling the IPOPT NLP: the interval map has %d instructions (> %d), whose "
+                        "derivatives would take many minutes to compile; solving with CasADi's virtual machine "
+                        "(codegen=True compiles anyway)", size, CODEGEN_MAX_INSTRUCTIONS)
+            use_cg = False
         if use_cg:
             self.solver = compile_nlpsol("ocp_ipopt", "ipopt", self.ms.nlp, opts, tag="ocp_ipopt")
         else:

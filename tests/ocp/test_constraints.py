@@ -72,3 +72,21 @@ def test_constraint_functions_are_checked_and_rti_says_what_it_does_not_take():
         IpoptSolver(_energy_ocp(terminal_constraints=lambda x: []))
     with pytest.raises(ValueError, match="does not impose terminal constraints"):
         RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x))
+
+
+def test_a_large_models_nlp_is_not_compiled_by_default_and_the_log_says_why(caplog):
+    """A UR5's exact-Hessian NLP did not generate and compile within 15 minutes: with
+    ``codegen="auto"`` it is solved uncompiled, and a warning says so."""
+    import logging
+
+    from ocrl.models import from_urdf
+    from ocrl.ocp.ipopt import CODEGEN_MAX_INSTRUCTIONS
+
+    ur5 = from_urdf("ur5", params=["payload"])
+    ocp = OCP.from_system(ur5, horizon=0.2, dt=0.05, x0=np.zeros(12), substeps=2,
+                          cost=QuadraticCost(np.eye(12), 1e-3 * np.eye(6)))
+    with caplog.at_level(logging.WARNING, logger="ocrl.ocp.ipopt"):
+        solver = IpoptSolver(ocp)
+    assert not solver.codegen and "not compiling the IPOPT NLP" in caplog.text
+    assert f"(> {CODEGEN_MAX_INSTRUCTIONS})" in caplog.text
+    assert solver.solve().success  # and it solves

@@ -49,34 +49,15 @@ def main(argv: list[str] | None = None) -> int:
         xs.append(cart.simulate(xs[-1], u, 0.05, p=[args.mu]))
     ys = [x + rng.normal(0, args.noise, 4) for x in xs]
     std = max(args.noise, 1e-6)
+    # the estimators as the swing-up study configures them (2 RK4 substeps per sample)
+    common = dict(estimate=("mu",), substeps=2, meas_std=std, p_init=[0.0])
     make = {
-        "mhe_ideal": lambda: MovingHorizonEstimator(
-            cart,
-            0.05,
-            horizon=args.window,
-            estimate=("mu",),
-            substeps=2,
-            meas_std=std,
-            prior_param_std=1.0,
-            p_init=[0.0],
-        ),
+        "mhe_ideal": lambda: MovingHorizonEstimator(cart, 0.05, horizon=args.window, prior_param_std=1.0, **common),
         "mhe_rti": lambda: MovingHorizonEstimator(
-            cart,
-            0.05,
-            horizon=args.window,
-            estimate=("mu",),
-            substeps=2,
-            meas_std=std,
-            prior_param_std=1.0,
-            p_init=[0.0],
-            mode="rti",
+            cart, 0.05, horizon=args.window, prior_param_std=1.0, mode="rti", **common
         ),
-        "ekf": lambda: ExtendedKalmanEstimator(
-            cart, 0.05, estimate=("mu",), substeps=2, meas_std=std, param_std=3e-3, p_init=[0.0]
-        ),
-        "ukf": lambda: UnscentedKalmanEstimator(
-            cart, 0.05, estimate=("mu",), substeps=2, meas_std=std, param_std=3e-3, p_init=[0.0]
-        ),
+        "ekf": lambda: ExtendedKalmanEstimator(cart, 0.05, param_std=3e-3, **common),
+        "ukf": lambda: UnscentedKalmanEstimator(cart, 0.05, param_std=3e-3, **common),
     }
     variants = {}
     for name, factory in make.items():

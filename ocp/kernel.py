@@ -30,7 +30,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ocrl.models.codegen import cache_dir, codegen_enabled, compiler_available
+from ocrl.models.codegen import LARGE_SOURCE, cache_dir, codegen_enabled, compiler_available
 
 __all__ = ["RTIKernel", "kernel_available", "KERNEL_STATUS"]
 
@@ -96,7 +96,9 @@ def _build(lin: ca.Function, tag: str) -> Path:
             os.chdir(cwd)
         (tdp / "rti_kernel.c").write_text(src)
         tmp = so.with_suffix(f".{os.getpid()}.tmp.so")
-        cmd = [cc, *_FLAGS, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), "-o", str(tmp),
+        size = (tdp / "ocrl_rti_lin.c").stat().st_size
+        flags = ["-O1" if size > LARGE_SOURCE else _FLAGS[0], *_FLAGS[1:]]  # see models.codegen
+        cmd = [cc, *flags, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), "-o", str(tmp),
                f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", "-lm", f"-Wl,-rpath,{cdir}"]
         out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode:
@@ -104,8 +106,8 @@ def _build(lin: ca.Function, tag: str) -> Path:
         os.replace(tmp, so)
     took = time.perf_counter() - t0
     (log.warning if took > 5.0 else log.info)(
-        "compiled the RTI kernel of %s (the problem's linearisation and HPIPM) in %.1f s; cached as %s; "
-        "codegen=False or OCRL_CODEGEN=0 turns compilation off", tag, took, so)
+        "compiled the RTI kernel of %s (the problem's linearisation, %.1f MB of C at %s, and HPIPM) in %.1f s; "
+        "cached as %s; codegen=False or OCRL_CODEGEN=0 turns compilation off", tag, size / 1e6, flags[0], took, so)
     return so
 
 

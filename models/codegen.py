@@ -79,14 +79,17 @@ def _workdir(path: Path):
 LARGE_SOURCE = 1_000_000
 
 
+def compile_flags(size: int) -> list[str]:
+    """The compiler flags for ``size`` bytes of generated C (:data:`FLAGS`, -O1 above :data:`LARGE_SOURCE`)."""
+    return ["-O1" if size > LARGE_SOURCE else FLAGS[0], *FLAGS[1:]]
+
+
 def _compile(c_file: Path, so_file: Path, what: str = "") -> None:
     cc = compiler_available()
     if cc is None:
         raise RuntimeError("no C compiler found for code generation")
     size = c_file.stat().st_size
-    flags = list(FLAGS)
-    if size > LARGE_SOURCE:
-        flags[0] = "-O1"
+    flags = compile_flags(size)
     tmp = so_file.with_suffix(f".{os.getpid()}.tmp.so")
     t0 = time.perf_counter()
     subprocess.run([cc, *flags, str(c_file), "-o", str(tmp), "-lm"], check=True, capture_output=True)

@@ -204,17 +204,13 @@ def from_urdf(
         log.warning("%s: the URDF's joint friction %s is not modelled (Coulomb friction can be given to the plant "
                     "with PlantOptions(coulomb=...))", robot, np.asarray(model.friction).tolist())
 
-    act_idx = [vidx[j] for j in actuated]
-    const_damping = damping.copy()
+    control_of = {vidx[j]: n for n, j in enumerate(actuated)}  # velocity index -> entry of u
 
     def actuation(q, v, u, p, cat):
         tau = []
         for i in range(nv):
-            b = p[damp_param[i]] if i in damp_param else const_damping[i]
-            t = -b * v[i] if (i in damp_param or const_damping[i] != 0) else 0 * v[i]
-            if i in act_idx:
-                t = t + u[act_idx.index(i)]
-            tau.append(t)
+            t = -(p[damp_param[i]] if i in damp_param else damping[i]) * v[i]
+            tau.append(t + u[control_of[i]] if i in control_of else t)
         return cat(tau)
 
     lo, hi = np.array(model.lowerPositionLimit, float), np.array(model.upperPositionLimit, float)

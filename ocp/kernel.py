@@ -30,7 +30,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ocrl.models.codegen import LARGE_SOURCE, cache_dir, codegen_enabled, compiler_available
+from ocrl.models.codegen import FLAGS, cache_dir, codegen_enabled, compile_flags, compiler_available
 
 __all__ = ["RTIKernel", "kernel_available", "KERNEL_STATUS"]
 
@@ -48,7 +48,6 @@ KERNEL_STATUS = {
     7: "linearisation_failed",
 }
 
-_FLAGS = ("-O2", "-fPIC", "-shared")
 
 
 def _casadi_dir() -> Path:
@@ -73,7 +72,7 @@ def _build(lin: ca.Function, tag: str) -> Path:
     """The cached library of ``lin`` and the kernel (compiled when absent)."""
     src = _kernel_source()
     h = hashlib.sha256()
-    for part in (ca.__version__, *_FLAGS, src, lin.serialize()):
+    for part in (ca.__version__, *FLAGS, src, lin.serialize()):
         h.update(part.encode())
         h.update(b"\0")
     so = cache_dir() / f"{tag}_{h.hexdigest()[:24]}.so"
@@ -97,7 +96,7 @@ def _build(lin: ca.Function, tag: str) -> Path:
         (tdp / "rti_kernel.c").write_text(src)
         tmp = so.with_suffix(f".{os.getpid()}.tmp.so")
         size = (tdp / "ocrl_rti_lin.c").stat().st_size
-        flags = ["-O1" if size > LARGE_SOURCE else _FLAGS[0], *_FLAGS[1:]]  # see models.codegen
+        flags = compile_flags(size)
         cmd = [cc, *flags, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), "-o", str(tmp),
                f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", "-lm", f"-Wl,-rpath,{cdir}"]
         out = subprocess.run(cmd, capture_output=True, text=True)

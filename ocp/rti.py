@@ -360,12 +360,8 @@ class RealTimeIteration(ControllerBase):
 
     def _build_rollout(self, compiled: bool) -> ca.Function:
         """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``."""
-        ocp = self.ocp
-        N = ocp.N
-        x0, U, p = ca.MX.sym("x0", ocp.nx), ca.MX.sym("U", ocp.nu, N), ca.MX.sym("p", ocp.np)
-        X = self.ms.F.mapaccum(N)(x0, U, ca.repmat(p, 1, N))
-        fn = ca.Function("rti_rollout", [x0, U, p], [X])
-        if compiled and ocp.integrator == "rk4":
+        fn = self.ms.rollout_function()
+        if compiled and self.ocp.integrator == "rk4":
             (fn,) = compile_functions([fn], tag="rti_rollout")
         return fn
 

@@ -166,10 +166,19 @@ class MultipleShooting:
         u_new = np.vstack([u[1:], u[-1:]])
         return self.pack(x_new, u_new)
 
+    def rollout_function(self) -> ca.Function:
+        """``(x0, U, p) -> X``: the states at nodes 1..N under the controls ``U`` (``nu x N``), the
+        interval map accumulated over the horizon in one function (built once)."""
+        if getattr(self, "_rollout_fn", None) is None:
+            ocp = self.ocp
+            x0, U, p = ca.MX.sym("x0", ocp.nx), ca.MX.sym("U", ocp.nu, self.N), ca.MX.sym("p", ocp.np)
+            X = self.F.mapaccum(self.N)(x0, U, ca.repmat(p, 1, self.N))
+            self._rollout_fn = ca.Function("ms_rollout", [x0, U, p], [X])
+        return self._rollout_fn
+
     def rollout(self, x0, u, p=None) -> np.ndarray:
         """States from ``x0`` under the controls ``u`` through the interval map (single shooting)."""
         p = self.check_p(p)
-        xs = [self.check_x0(x0)]
-        for uk in np.asarray(u, float).reshape(self.N, self.nu):
-            xs.append(np.array(self.F(xs[-1], uk, p)).ravel())
-        return np.array(xs)
+        x0 = self.check_x0(x0)
+        U = np.asarray(u, float).reshape(self.N, self.nu)
+        return np.vstack([x0, np.asarray(self.rollout_function()(x0, U.T, p)).T])

@@ -90,3 +90,20 @@ def test_a_large_models_nlp_is_not_compiled_by_default_and_the_log_says_why(capl
     assert not solver.codegen and "not compiling the IPOPT NLP" in caplog.text
     assert f"(> {CODEGEN_MAX_INSTRUCTIONS})" in caplog.text
     assert solver.solve().success  # and it solves
+
+
+def test_the_rollout_is_the_exact_discretisation_of_the_double_integrator():
+    """``MultipleShooting.rollout`` (the accumulated interval map RTI restores failed plans with)
+    against ``x_{k+1} = A x_k + B u_k``, exact for RK4 with a held control."""
+    from ocrl.ocp import MultipleShooting
+
+    ms = MultipleShooting(_energy_ocp())
+    u = np.sin(np.arange(N))[:, None]
+    A = np.array([[1.0, DT], [0.0, 1.0]])
+    B = np.array([DT**2 / 2, DT])
+    x, expected = np.array([0.3, -0.2]), []
+    for k in range(N):
+        expected.append(x)
+        x = A @ x + B * u[k, 0]
+    expected.append(x)
+    assert np.allclose(ms.rollout([0.3, -0.2], u), np.array(expected), rtol=0, atol=1e-12)

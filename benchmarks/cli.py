@@ -60,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_check.add_argument("--tol", type=float, default=1e-9, help="largest accepted relative error")
     p_check.set_defaults(func=_models_check)
 
+    from ocrl.benchmarks.mismatch.cli import add_parsers as mismatch
     from ocrl.benchmarks.studies.curriculum.cli import add_parsers as curriculum
     from ocrl.benchmarks.studies.diffmodel.cli import add_parsers as diffmodel
     from ocrl.benchmarks.studies.squat.cli import add_parsers as squat
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     walking(sub)
     diffmodel(sub)
     curriculum(sub)
+    mismatch(sub)
     return parser
 
 

@@ -1,0 +1,108 @@
+"""``ocrl mismatch``: a regret study against one plant knob, for a named problem or any robot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+
+from ocrl.benchmarks.cli_args import finite_float, positive_int
+
+__all__ = ["add_parsers"]
+
+DEFAULT_OUT = "results/mismatch"
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    """A comma list of numbers; ``pi`` and ``-pi`` are understood."""
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        sign = -1.0 if part.startswith("-") else 1.0
+        core = part.lstrip("+-")
+        try:
+            out.append(sign * math.pi if core == "pi" else float(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a comma list of numbers: {text!r}") from None
+    return tuple(out)
+
+
+def _problem(args: argparse.Namespace):
+    from ocrl.benchmarks.mismatch import MismatchProblem, get_problem
+
+    if args.robot:
+        if args.x0 is None:
+            raise ValueError("--robot needs --x0 (the start state)")
+        return MismatchProblem(robot=args.robot, x0=args.x0, goal=args.goal, horizon=args.horizon or 4.0,
+                               dt=args.dt or 0.02, q_weights=args.q, r_weights=args.r,
+                               actuated=args.actuated, u_max=args.u_max, gamma=args.gamma or 1.0,
+                               rti_horizon=args.rti_horizon)
+    base = get_problem(args.problem)
+    return base.with_overrides(x0=args.x0, goal=args.goal, horizon=args.horizon, dt=args.dt, q_weights=args.q,
+                               r_weights=args.r, actuated=args.actuated, u_max=args.u_max, gamma=args.gamma,
+                               rti_horizon=args.rti_horizon)
+
+
+def _cmd_mismatch(args: argparse.Namespace) -> int:
+    from ocrl.benchmarks.mismatch import StudySettings, parse_values, run_mismatch
+
+    problem = _problem(args)
+    settings = StudySettings(nominal=args.nominal, estimate=tuple(args.estimate or ()), mhe_window=args.mhe_window,
+                             rl_steps=args.rl_steps, rl_algo=args.rl_algo,
+                             rl_hyperparams=json.loads(args.rl_hyperparams) if args.rl_hyperparams else {})
+    workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
+    summary = run_mismatch(problem, args.knob, parse_values(args.values), args.out, methods=args.methods,
+                           seeds=args.seeds, settings=settings, workers=workers, dask=args.dask)
+    for m in summary["methods"]:
+        if m != "OC":
+            regrets = ", ".join("-" if r is None else f"{r:.3g}" for r in summary["rows"][m]["regret"])
+            print(f"{m:12s} regret: {regrets}")
+    failed = summary.get("failed_cells", [])
+    if failed:
+        print(f"{len(failed)} cell(s) raised; see {args.out}/report.md")
+    return 1 if failed else 0
+
+
+def add_parsers(sub) -> None:
+    """Add ``mismatch`` to the ``ocrl`` sub-commands."""
+    from ocrl.benchmarks.mismatch import METHODS, PROBLEMS
+
+    p = sub.add_parser(
+        "mismatch",
+        help="regret of OC, NMPC, adaptive NMPC and RL against a plant knob, for any robot",
+        description="A regret study: the plant differs from the controllers' model in one knob (a model "
+        "parameter such as damping:joint2 or payload, or a plant option plant.coulomb, plant.viscous, "
+        "plant.delay); every method runs on the plant at each value, scored against OC with the plant's "
+        "value. Cells are saved as they finish and a second call resumes. Writes cells/, summary.json, "
+        "regret.png and report.md.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--problem", default="acrobot", choices=list(PROBLEMS), help="a named problem")
+    p.add_argument("--robot", help="instead of --problem: a built-in system, example-robot-data name or URDF path")
+    p.add_argument("--x0", type=_floats, help="start state, comma list ('pi' understood)")
+    p.add_argument("--goal", type=_floats, help="goal state (default: zeros)")
+    p.add_argument("--actuated", nargs="+", metavar="JOINT", help="torque-driven joints (URDF robots)")
+    p.add_argument("--u-max", type=_floats, help="torque bounds of the actuated joints")
+    p.add_argument("--horizon", type=finite_float, help="OCP horizon and closed-loop length (s)")
+    p.add_argument("--dt", type=finite_float, help="sampling time (s)")
+    p.add_argument("--rti-horizon", type=finite_float, help="prediction horizon of the RTI methods (s)")
+    p.add_argument("--q", type=_floats, help="diagonal state weights")
+    p.add_argument("--r", type=_floats, help="diagonal control weights")
+    p.add_argument("--gamma", type=finite_float, help="discount per sample")
+    p.add_argument("--knob", default="damping:joint2", help="what the plant changes")
+    p.add_argument("--values", default="0:0.1:0.025", metavar="START:STOP:STEP", help="the plant's knob values")
+    p.add_argument("--nominal", type=finite_float, help="the models' value of a parameter knob (default: the System's)")
+    p.add_argument("--methods", nargs="+", default=["OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt"],
+                   choices=list(METHODS), metavar="METHOD", help=f"of {', '.join(METHODS)}")
+    p.add_argument("--estimate", nargs="+", metavar="PARAM", help="parameters the adaptive methods estimate "
+                   "(default: the knob)")
+    p.add_argument("--mhe-window", type=positive_int, default=20, help="MHE window in samples")
+    p.add_argument("--seeds", type=positive_int, default=1, help="seeds of RL")
+    p.add_argument("--rl-steps", type=positive_int, default=20_000, help="RL training steps (nominal plant)")
+    p.add_argument("--rl-algo", default="sac", help="SB3 algorithm")
+    p.add_argument("--rl-hyperparams", metavar="JSON", help='SB3 constructor overrides, e.g. \'{"gamma": 0.98}\'')
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help="the study folder")
+    p.add_argument("--workers", type=positive_int, help="worker processes (default: min(2, CPUs))")
+    p.add_argument("--dask", metavar="ADDRESS", help="run the cells on this Dask scheduler")
+    p.set_defaults(func=_cmd_mismatch)

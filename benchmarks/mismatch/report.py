@@ -1,0 +1,132 @@
+"""The figure and the report of a mismatch study (matplotlib Agg; PNG with provenance metadata)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ocrl.io import write_atomic
+
+__all__ = ["plot_regret", "write_report", "REGRET_FLOOR"]
+
+#: Regrets at or below this are drawn at it on the log axis.
+REGRET_FLOOR = 1e-6
+
+_STYLE = {
+    "iNMPC": ("tab:blue", "-", "o"),
+    "NMPC": ("tab:orange", "-", "s"),
+    "iNMPC-adapt": ("tab:blue", ":", "^"),
+    "NMPC-adapt": ("tab:orange", ":", "v"),
+    "RL": ("tab:green", "-", "D"),
+}
+
+
+def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path:
+    """Regret against the knob on a log axis (95 % bands for several seeds); values where OC found
+    no solution are shaded, the models' nominal value is marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    v = np.asarray(summary["values"], float)
+    fig, ax = plt.subplots(figsize=(7.0, 4.4))
+    drawn = False
+    for m in summary["methods"]:
+        if m == "OC":
+            continue
+        col = summary["rows"][m]
+        y = np.array([np.nan if r is None else max(r, REGRET_FLOOR) for r in col["regret"]])
+        color, ls, marker = _STYLE.get(m, ("gray", "-", "."))
+        ax.plot(v, y, color=color, ls=ls, marker=marker, label=m)
+        drawn |= bool(np.any(np.isfinite(y)))
+        lo = np.array([np.nan if r is None else max(r, REGRET_FLOOR) for r in col["ci_low"]])
+        hi = np.array([np.nan if r is None else max(r, REGRET_FLOOR) for r in col["ci_high"]])
+        if np.any(np.isfinite(lo)):
+            ax.fill_between(v, lo, hi, color=color, alpha=0.15, lw=0)
+    for x, ok in zip(v, summary["oc_converged"], strict=True):
+        if not ok:
+            ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), color="0.85", lw=0)
+    if summary.get("nominal") is not None:
+        ax.axvline(summary["nominal"], color="black", lw=0.8, ls="--", label="model's value")
+    if drawn:
+        ax.set_yscale("log")
+    ax.set_xlabel(summary["knob"] + " of the plant")
+    ax.set_ylabel("regret (cost - OC cost with the plant's value)")
+    ax.set_title(f"{summary['problem']}: regret against {summary['knob']}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    meta = {"Software": "ocrl mismatch"}
+    if provenance is not None:
+        meta["Description"] = json.dumps(provenance, default=str)
+    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
+    os.close(fd)
+    fig.savefig(tmp, dpi=110, metadata=meta)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _spacing(v: np.ndarray) -> float:
+    return float(np.min(np.diff(v))) if v.size > 1 else 1.0
+
+
+def _fmt(x, digits: int = 4) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def write_report(summary: dict[str, Any], path: str | Path) -> Path:
+    """``report.md``: the regret table, failed steps and violations per method, the estimates."""
+    values = summary["values"]
+    lines = [f"# Mismatch study: {summary['problem']}, knob `{summary['knob']}`", ""]
+    if summary.get("nominal") is not None:
+        lines.append(f"The controllers' model has {summary['knob']} = {summary['nominal']:g}; the plant has the "
+                     "value of each column. Regret = the closed loop's trajectory cost minus OC's with the "
+                     "plant's value.")
+    else:
+        lines.append("The plant option is not in any model; OC (the baseline) is the nominal model's optimum, so "
+                     "a regret may be negative.")
+    if summary["estimate"]:
+        lines.append(f"The adaptive methods estimate {', '.join(summary['estimate'])} with MHE.")
+    lines += ["", "| method | " + " | ".join(f"{v:g}" for v in values) + " |",
+              "|---|" + "---|" * len(values)]
+    lines.append("| OC cost | " + " | ".join(_fmt(c) if c is not None else "no solution" for c in summary["oc_cost"])
+                 + " |")
+    for m in summary["methods"]:
+        if m == "OC":
+            continue
+        col = summary["rows"][m]
+        cells = []
+        for i in range(len(values)):
+            r = col["regret"][i]
+            txt = _fmt(r)
+            if col["failures"][i]:
+                txt += f" ({col['failures'][i]} failed)"
+            if col["violation_samples"][i]:
+                txt += " [bounds violated]"
+            cells.append(txt)
+        lines.append(f"| {m} regret | " + " | ".join(cells) + " |")
+    for m in summary["methods"]:
+        hats = summary["rows"][m]["p_hat_final"]
+        if any(h is not None for h in hats):
+            lines.append(f"| {m} final estimate | " + " | ".join("-" if h is None else ", ".join(f"{x:.4g}" for x in h)
+                                                                 for h in hats) + " |")
+    for m in summary["methods"]:
+        errs = summary["rows"][m]["final_error"]
+        if any(e is not None for e in errs):
+            lines.append(f"| {m} final distance to goal | " + " | ".join(_fmt(e, 3) for e in errs) + " |")
+    if summary.get("break_even"):
+        lines += ["", "RL's regret is first below the frozen NMPC's at: "
+                  + ", ".join(f"{m}: {'nowhere' if b is None else f'{b:g}'}" for m, b in summary["break_even"].items())]
+    if summary.get("failed_cells"):
+        lines += ["", "Cells that raised (not in the table):"]
+        lines += [f"- {f['cell']}: {f['error']}" for f in summary["failed_cells"]]
+    lines += ["", "![regret](regret.png)", ""]
+    return write_atomic(path, "\n".join(lines).encode())

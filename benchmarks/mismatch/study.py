@@ -1,0 +1,216 @@
+"""A mismatch study end to end: plan the cells, run the missing ones, write summary, plot and report.
+
+Outputs in the study folder (a contract for outside scripts): ``cells/<cell>.json`` (one per
+finished cell, with the configuration), ``summary.json``, ``regret.png`` and ``report.md``;
+``summary.json``, the plot and the report are rewritten after each stage, so a run that stops
+leaves what it had.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from ocrl.benchmarks.engine.cells import run_json_cells
+from ocrl.benchmarks.mismatch.methods import METHODS, STOCHASTIC, CellTask, StudySettings, cell_name
+from ocrl.benchmarks.mismatch.problem import Knob, MismatchProblem
+from ocrl.io import provenance, write_json
+
+__all__ = ["run_mismatch", "plan", "summarise", "check_methods", "parse_values"]
+
+#: Bump when a cell's computation changes so that stored cells are not reused.
+CELL_VERSION = 1
+
+
+def check_methods(names: Sequence[str]) -> tuple[str, ...]:
+    """Validate method names; ``ValueError`` listing the valid ones. Returns them in canonical order."""
+    names = tuple(names)
+    bad = [n for n in names if n not in METHODS]
+    if bad or not names:
+        raise ValueError(f"unknown or no method(s) {bad}; methods are {', '.join(METHODS)}")
+    return tuple(m for m in METHODS if m in names)
+
+
+def parse_values(text: str) -> tuple[float, ...]:
+    """``START:STOP:STEP`` (``STOP`` included) or a comma list, as sorted unique finite floats."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if not step > 0 or stop < start:
+                raise ValueError
+            n = math.floor((stop - start) / step + 1e-9) + 1
+            values = [round(start + i * step, 9) for i in range(n)]
+        else:
+            values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"invalid values {text!r}: use START:STOP:STEP with STEP > 0 or a comma list") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"invalid values {text!r}: need at least one finite number")
+    return tuple(sorted(set(values)))
+
+
+def plan(methods: Sequence[str], values: Sequence[float], seeds: int) -> list[tuple[str, float, int]]:
+    """``(method, value, seed)`` of every cell: the stochastic methods get seeds ``0..seeds-1``, the others 0."""
+    return [(m, float(v), s) for m in methods for v in values for s in (range(seeds) if m in STOCHASTIC else (0,))]
+
+
+def run_mismatch(
+    problem: MismatchProblem,
+    knob: str,
+    values: Sequence[float],
+    out_dir: str | Path,
+    *,
+    methods: Sequence[str] = ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt"),
+    seeds: int = 1,
+    settings: StudySettings | None = None,
+    workers: int = 1,
+    dask: str | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run (or resume) a mismatch study and write its outputs; returns the summary.
+
+    Parameters
+    ----------
+    problem : MismatchProblem
+        The robot and the task.
+    knob : str
+        What the plant changes: a parameter of the System (``"damping:joint2"``) or a plant
+        option (``"plant.coulomb"``, ``"plant.delay"``), see :class:`~ocrl.benchmarks.mismatch.problem.Knob`.
+    values : sequence of float
+        The plant's values of the knob.
+    out_dir : path
+        The study folder; cells already in it (of the same configuration) are not recomputed.
+    methods : sequence of str
+        Names of :data:`~ocrl.benchmarks.mismatch.methods.METHODS`.
+    seeds : int
+        Seeds of the stochastic methods (``RL``).
+    settings : StudySettings, optional
+        Nominal value, estimator and RL settings.
+    workers, dask
+        Local worker processes, or the address of a Dask scheduler.
+    log : callable
+        Receives one line per event.
+    """
+    methods = check_methods(methods)
+    values = tuple(sorted({float(v) for v in values}))
+    if not values:
+        raise ValueError("no knob values given")
+    if int(seeds) < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds!r}")
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} exists and is not a folder")
+    settings = settings or StudySettings()
+    settings = StudySettings(**{**settings.__dict__, "out_dir": str(out)})
+    system, ocp = problem.build(knob)  # fail here, not in every worker, on a bad problem or knob
+    k = Knob(knob)
+    if any(m in ("iNMPC-adapt", "NMPC-adapt") for m in methods) and not (settings.estimate or k.is_parameter):
+        raise ValueError(f"the knob {knob!r} is not a model parameter: give the parameters the adaptive methods "
+                         "estimate (estimate=..., --estimate)")
+    for name in settings.estimate:
+        if name not in system.param_names:
+            raise ValueError(f"cannot estimate {name!r}: {system.name}'s parameters are {list(system.param_names)}")
+    config = {"cell_version": CELL_VERSION, "problem": problem.to_dict(), "knob": knob, "settings": settings.to_dict()}
+    tasks = {cell_name(m, v, s): CellTask(m, v, s, problem, knob, settings) for m, v, s in plan(methods, values, seeds)}
+    # RL trains once per seed: its first value's cells go first (with everything else), the rest after
+    first = {n for n, t in tasks.items() if t.method not in STOCHASTIC or t.value == values[0]}
+    stages = [{n: tasks[n] for n in tasks if n in first}, {n: tasks[n] for n in tasks if n not in first}]
+    log(f"mismatch study of {problem.name}: knob {knob}, {len(values)} values, methods {', '.join(methods)}, "
+        f"{len(tasks)} cells -> {out}")
+    done: dict[str, dict] = {}
+    failures: list[dict] = []
+    for stage in stages:
+        if not stage:
+            continue
+        d, f = run_json_cells(stage, _run, out / "cells", config, workers=workers, dask=dask, log=log,
+                              describe=_describe)
+        done.update(d)
+        failures.extend(f)
+        summary = summarise(done, methods, values, seeds, problem, knob, settings, system)
+        summary["failed_cells"] = [{"cell": x["cell"], "error": x.get("error")} for x in failures]
+        write_outputs(summary, out, config)
+    log(f"summary, regret.png and report.md in {out}")
+    return summary
+
+
+def _run(task: CellTask) -> dict[str, Any]:
+    from ocrl.benchmarks.mismatch.methods import run_cell
+
+    return run_cell(task)
+
+
+def _describe(name: str, res: dict[str, Any]) -> str:
+    cost = res.get("cost")
+    return f"cost {cost:.4g}, {res.get('failures', 0)} failed steps, {res['wall_s']:.1f} s " if cost is not None \
+        else f"no cost ({res.get('solver_status', 'diverged')}), {res['wall_s']:.1f} s "
+
+
+def summarise(done: dict[str, dict], methods, values, seeds: int, problem: MismatchProblem, knob: str,
+              settings: StudySettings, system) -> dict[str, Any]:
+    """Per method and value: mean cost and regret (cost - OC's cost at that value, Student-t 95 % CI
+    over seeds), failed steps, bound violations, the final distance to the goal, the estimate."""
+    from ocrl.benchmarks.engine.stats import mean_ci
+
+    oc = [done.get(cell_name("OC", v, 0), {}).get("cost") for v in values]
+    rows: dict[str, dict[str, list]] = {}
+    for m in methods:
+        col: dict[str, list] = {k: [] for k in ("cost", "regret", "ci_low", "ci_high", "n", "failures",
+                                                "violation_samples", "final_error", "p_hat_final")}
+        for i, v in enumerate(values):
+            runs = [done[n] for n in (cell_name(m, v, s) for s in range(seeds if m in STOCHASTIC else 1)) if n in done]
+            costs = [r["cost"] for r in runs if r.get("cost") is not None]
+            c = mean_ci(costs)
+            col["cost"].append(c["mean"])
+            if oc[i] is None or not costs:
+                r = {"mean": None, "ci_low": None, "ci_high": None}
+            else:
+                r = mean_ci([x - oc[i] for x in costs])
+            col["regret"].append(r["mean"])
+            col["ci_low"].append(r["ci_low"])
+            col["ci_high"].append(r["ci_high"])
+            col["n"].append(len(runs))
+            col["failures"].append(sum(int(x.get("failures", 0)) for x in runs) if runs else None)
+            col["violation_samples"].append(sum(int(x.get("violation_samples", 0)) for x in runs) if runs else None)
+            errs = [x["final_error"] for x in runs if "final_error" in x]
+            col["final_error"].append(max(errs) if errs else None)
+            hats = [x["p_hat_final"] for x in runs if "p_hat_final" in x]
+            col["p_hat_final"].append(hats[0] if hats else None)
+        rows[m] = col
+    nominal = settings.nominal
+    if nominal is None and Knob(knob).is_parameter:
+        nominal = float(system.p0[list(system.param_names).index(knob)])
+    return {"problem": problem.name, "knob": knob, "nominal": nominal, "values": list(values),
+            "methods": list(methods), "seeds": int(seeds), "oc_cost": oc, "oc_converged": [c is not None for c in oc],
+            "estimate": list(settings.estimate or ((knob,) if Knob(knob).is_parameter else ())), "rows": rows,
+            "break_even": break_even(rows, values)}
+
+
+def break_even(rows: dict[str, dict[str, list]], values) -> dict[str, float | None]:
+    """Per frozen NMPC method: the first knob value at which RL's mean regret is below it (``None``: nowhere)."""
+    if "RL" not in rows:
+        return {}
+    out = {}
+    for m in ("iNMPC", "NMPC"):
+        if m not in rows:
+            continue
+        out[m] = next((float(v) for v, a, b in zip(values, rows["RL"]["regret"], rows[m]["regret"], strict=True)
+                       if a is not None and b is not None and a < b), None)
+    return out
+
+
+def write_outputs(summary: dict[str, Any], out: Path, config: dict[str, Any]) -> None:
+    """``summary.json`` (with provenance), ``regret.png`` and ``report.md``, each written atomically."""
+    from ocrl.benchmarks.mismatch.report import plot_regret, write_report
+
+    prov = provenance(config)
+    write_json(out / "summary.json", {**summary, "provenance": prov})
+    plot_regret(summary, out / "regret.png", prov)
+    write_report(summary, out / "report.md")
+
+
+def load_summary(out_dir: str | Path) -> dict[str, Any]:
+    """The ``summary.json`` of a study folder."""
+    return json.loads((Path(out_dir) / "summary.json").read_text())

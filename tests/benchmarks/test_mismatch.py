@@ -1,0 +1,102 @@
+"""The generic mismatch study: its numbers against the swing-up study's own code, the properties a
+regret must have, resumption, outputs, and errors that name the problem."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ocrl.benchmarks.cli import main as ocrl_main
+from ocrl.benchmarks.mismatch import Knob, MismatchProblem, StudySettings, get_problem, parse_values, run_mismatch
+
+
+@pytest.fixture(scope="module")
+def cart_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cart")
+    lines: list[str] = []
+    summary = run_mismatch(get_problem("cart_pendulum"), "mu", [0.0, 0.1], out,
+                           methods=["OC", "iNMPC", "NMPC", "NMPC-adapt"], workers=2, log=lines.append)
+    return out, summary, lines
+
+
+def test_frozen_nmpc_cells_equal_the_swingup_studys_own_closed_loops(cart_study):
+    """A second implementation: the thesis study's ``run_nmpc_swingup`` (its own OCP, plant call
+    and regret) gives the same costs and OC baselines as the generic study."""
+    from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
+
+    _, s, _ = cart_study
+    for controller, method in (("rti", "NMPC"), ("inmpc", "iNMPC")):
+        ref = run_nmpc_swingup(controller=controller, mu=0.1, model_mu=0.0)
+        assert s["rows"][method]["cost"][1] == pytest.approx(ref["cost"], rel=1e-6)
+        assert s["oc_cost"][1] == pytest.approx(ref["oc_cost"], rel=1e-5)
+        assert s["rows"][method]["regret"][1] == pytest.approx(ref["regret"], rel=1e-4, abs=1e-4)
+
+
+def test_regret_is_zero_with_the_true_model_and_the_estimate_finds_the_plant(cart_study):
+    out, s, _ = cart_study
+    # the ideal NMPC with the exact model re-solves OC every sample: no regret (up to the tail)
+    assert abs(s["rows"]["iNMPC"]["regret"][0]) < 1e-3 * s["oc_cost"][0]
+    # OC with the plant's value is optimal for the plant's OCP: no closed loop beats it
+    for m in ("iNMPC", "NMPC", "NMPC-adapt"):
+        assert all(r > -1e-6 * c for r, c in zip(s["rows"][m]["regret"], s["oc_cost"], strict=True))
+    # MHE recovers the plant's friction and the adaptive RTI's regret is below the frozen one's
+    assert s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] == pytest.approx(0.1, rel=0.1)
+    assert s["rows"]["NMPC-adapt"]["regret"][1] < s["rows"]["NMPC"]["regret"][1]
+    assert s["nominal"] == 0.0 and s["estimate"] == ["mu"]
+    for name in ("summary.json", "regret.png", "report.md"):
+        assert (out / name).stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["provenance"]["config"]["knob"] == "mu"
+    assert "| NMPC-adapt final estimate |" in (out / "report.md").read_text()
+
+
+def test_a_second_call_resumes_and_another_configuration_is_refused(cart_study):
+    out, s, _ = cart_study
+    lines: list[str] = []
+    again = run_mismatch(get_problem("cart_pendulum"), "mu", [0.0, 0.1], out,
+                         methods=["OC", "iNMPC", "NMPC", "NMPC-adapt"], log=lines.append)
+    assert "8 cells done, 0 to run" in lines
+    assert again["rows"] == s["rows"]
+    with pytest.raises(ValueError, match="another configuration"):
+        run_mismatch(get_problem("cart_pendulum"), "mu", [0.0], out, methods=["OC"],
+                     settings=StudySettings(mhe_window=7), log=lambda _: None)
+
+
+def test_plant_option_knobs_and_bad_inputs_name_the_problem(tmp_path):
+    assert Knob("plant.coulomb:joint2").plant_options(0.3).coulomb == (("joint2", 0.3),)
+    assert Knob("plant.delay").plant_options(0.01).delay == 0.01
+    with pytest.raises(ValueError, match="plant field must be one of"):
+        Knob("plant.mass").plant_options(1.0)
+    cart = get_problem("cart_pendulum")
+    with pytest.raises(ValueError, match=r"knob 'damping:x' is not a parameter of cart_pendulum.*\['mu'\]"):
+        run_mismatch(cart, "damping:x", [0.0], tmp_path, methods=["OC"])
+    with pytest.raises(ValueError, match="not a model parameter: give the parameters the adaptive methods estimate"):
+        run_mismatch(cart, "plant.coulomb", [0.0], tmp_path, methods=["NMPC-adapt"])
+    with pytest.raises(ValueError, match="unknown or no method"):
+        run_mismatch(cart, "mu", [0.0], tmp_path, methods=["MPC"])
+    with pytest.raises(ValueError, match="needs 4 entries"):
+        MismatchProblem(robot="double_pendulum", actuated=("joint2",), u_max=(2.0,), x0=(0.0, 0.0)).build()
+    with pytest.raises(ValueError, match="unknown problem 'ur10'"):
+        get_problem("ur10")
+    with pytest.raises(ValueError, match="STEP > 0"):
+        parse_values("0:1:0")
+    assert parse_values("0:0.1:0.05") == (0.0, 0.05, 0.1)
+
+
+@pytest.mark.slow
+def test_the_acrobot_study_runs_from_one_command_and_writes_its_regret_plot(tmp_path, capsys):
+    """The example-robot-data double pendulum driven at joint2, the plant's joint-2 damping at the
+    model's value (0.05, from the URDF) and at twice it."""
+    out = tmp_path / "acrobot"
+    rc = ocrl_main(["mismatch", "--problem", "acrobot", "--knob", "damping:joint2", "--values", "0.05,0.1",
+                    "--methods", "OC", "NMPC", "NMPC-adapt", "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["nominal"] == 0.05
+    # the model is right at 0.05: RTI follows OC; at 0.1 MHE finds the damping
+    assert s["rows"]["NMPC"]["regret"][0] < 1e-2 * s["oc_cost"][0]
+    assert s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] == pytest.approx(0.1, rel=0.1)
+    assert (out / "regret.png").stat().st_size > 10_000
+    assert "NMPC-adapt   regret:" in capsys.readouterr().out
+    assert np.isfinite(s["oc_cost"]).all()

@@ -14,7 +14,7 @@ from ocrl.io import write_atomic
 
 __all__ = ["plot_regret", "write_report", "REGRET_FLOOR"]
 
-#: Regrets at or below this are drawn at it on the log axis.
+#: The regret axis is linear within +-max(REGRET_FLOOR, 1e-5 x the largest regret), logarithmic beyond.
 REGRET_FLOOR = 1e-6
 
 _STYLE = {
@@ -38,16 +38,17 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
     v = np.asarray(summary["values"], float)
     fig, ax = plt.subplots(figsize=(7.0, 4.4))
     drawn = False
+    biggest = max([abs(r) for m in summary["methods"] for r in summary["rows"][m]["regret"] if r is not None] or [1.0])
     for m in summary["methods"]:
         if m == "OC":
             continue
         col = summary["rows"][m]
-        y = np.array([np.nan if r is None else max(r, REGRET_FLOOR) for r in col["regret"]])
+        y = np.array([np.nan if r is None else r for r in col["regret"]], float)
         color, ls, marker = _STYLE.get(m, ("gray", "-", "."))
         ax.plot(v, y, color=color, ls=ls, marker=marker, label=m)
         drawn |= bool(np.any(np.isfinite(y)))
-        lo = np.array([np.nan if r is None else max(r, REGRET_FLOOR) for r in col["ci_low"]])
-        hi = np.array([np.nan if r is None else max(r, REGRET_FLOOR) for r in col["ci_high"]])
+        lo = np.array([np.nan if r is None else r for r in col["ci_low"]], float)
+        hi = np.array([np.nan if r is None else r for r in col["ci_high"]], float)
         if np.any(np.isfinite(lo)):
             ax.fill_between(v, lo, hi, color=color, alpha=0.15, lw=0)
     for x, ok in zip(v, summary["oc_converged"], strict=True):
@@ -55,8 +56,8 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
             ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), color="0.85", lw=0)
     if summary.get("nominal") is not None:
         ax.axvline(summary["nominal"], color="black", lw=0.8, ls="--", label="model's value")
-    if drawn:
-        ax.set_yscale("log")
+    if drawn:  # logarithmic beyond +-REGRET_FLOOR, linear inside (a closed loop may beat a local OC)
+        ax.set_yscale("symlog", linthresh=max(REGRET_FLOOR, 1e-5 * biggest))
     ax.set_xlabel(summary["knob"] + " of the plant")
     ax.set_ylabel("regret (cost - OC cost with the plant's value)")
     ax.set_title(f"{summary['problem']}: regret against {summary['knob']}")
@@ -122,6 +123,10 @@ def write_report(summary: dict[str, Any], path: str | Path) -> Path:
         errs = summary["rows"][m]["final_error"]
         if any(e is not None for e in errs):
             lines.append(f"| {m} final distance to goal | " + " | ".join(_fmt(e, 3) for e in errs) + " |")
+    negative = [m for m in summary["methods"] if any(r is not None and r < 0 for r in summary["rows"][m]["regret"])]
+    if negative:
+        lines += ["", f"Negative regrets ({', '.join(negative)}): the closed loop found a cheaper trajectory than OC, "
+                  "whose multistart solution there is a local optimum of the OCP."]
     if summary.get("break_even"):
         lines += ["", "RL's regret is first below the frozen NMPC's at: "
                   + ", ".join(f"{m}: {'nowhere' if b is None else f'{b:g}'}" for m, b in summary["break_even"].items())]

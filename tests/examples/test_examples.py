@@ -20,7 +20,7 @@ def _load(name: str):
 
 
 def test_every_example_is_tested_here():
-    tested = {"acrobot_swingup"}
+    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret"}
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -28,3 +28,31 @@ def test_acrobot_swingup(tmp_path):
     out = _load("acrobot_swingup").main(["--quick", "--out", str(tmp_path)])
     assert (tmp_path / "ocp.png").stat().st_size > 0 and (tmp_path / "nmpc.png").stat().st_size > 0
     assert out["failures"] == 0 and np.all(np.abs(out["final_angles"]) < 0.05)  # up within the 2 s
+
+
+def test_acrobot_mhe(tmp_path):
+    """Five times the model's damping: the frozen RTI does not hold the acrobot up, the one with MHE does."""
+    out = _load("acrobot_mhe").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "acrobot_mhe.png").stat().st_size > 0
+    assert abs(out["p_hat_1s"] - out["p_plant"]) < 0.1 * out["p_plant"]  # within 10 % after 1 s
+    assert out["failures"] == {"frozen": 0, "with MHE": 0}
+    assert np.abs(out["final_q"]["with MHE"]).max() < 0.05 < np.abs(out["final_q"]["frozen"]).max()
+    assert out["cost"]["with MHE"] < 0.5 * out["cost"]["frozen"]
+
+
+def test_ur5_payload(tmp_path):
+    """Told the payload the arm reaches the goal; the nominal model leaves the gravity offset."""
+    out = _load("ur5_payload").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "ur5_payload.png").stat().st_size > 0
+    nominal, told = out["nominal model (0 kg)"], out["model told 2 kg"]
+    assert nominal["failures"] == told["failures"] == 0
+    assert nominal["u_within_bounds"] and told["u_within_bounds"]
+    assert told["final_error"] < 0.01 < nominal["final_error"]
+
+
+def test_acrobot_regret(tmp_path):
+    """At the model's damping RTI follows OC; at twice it MHE finds the plant's damping."""
+    s = _load("acrobot_regret").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "regret.png").stat().st_size > 0 and (tmp_path / "report.md").exists()
+    assert s["rows"]["NMPC"]["regret"][0] < 1e-2 * s["oc_cost"][0]
+    assert abs(s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] - 0.1) < 0.01

@@ -168,6 +168,7 @@ def simulate_closed_loop(
     seed: int = 0,
     cost: QuadraticCost | None = None,
     gamma: float = 1.0,
+    reference=None,
     progress: bool = False,
 ) -> ClosedLoopResult:
     """Run ``controller`` on the plant ``system.simulate`` for ``duration`` seconds at sampling time ``dt``.
@@ -203,6 +204,9 @@ def simulate_closed_loop(
         Stage cost for the trajectory cost (3.6) of the run.
     gamma : float
         Discount per sample of the trajectory cost.
+    reference : callable, optional
+        A time-varying reference ``t -> r`` (as :attr:`ocrl.ocp.OCP.reference`) the cost is scored
+        against, e.g. ``ocp.reference``.
     progress : bool
         Show a ``tqdm`` progress bar.
 
@@ -279,7 +283,15 @@ def simulate_closed_loop(
             raise
         u_prev = uk
 
-    value = None if cost is None else trajectory_cost(x, u, cost, gamma, dt)
+    refs = {}
+    if cost is not None and reference is not None:
+        r = np.asarray(reference(t), float).reshape(len(t), -1)
+        if r.shape[1] not in (cost.nx, cost.nx + cost.nu):
+            raise ValueError(f"reference(t) must return {cost.nx} or {cost.nx + cost.nu} columns, got {r.shape[1]}")
+        refs = {"x_ref": r[:, : cost.nx]}
+        if r.shape[1] > cost.nx:
+            refs["u_ref"] = r[:-1, cost.nx :]
+    value = None if cost is None else trajectory_cost(x, u, cost, gamma, dt, **refs)
     return ClosedLoopResult(
         t=t,
         x=x,

@@ -76,7 +76,7 @@ class QuadraticCost:
         return self(x, self.u_ref if not isinstance(x, (ca.SX, ca.MX)) else ca.DM(self.u_ref))
 
 
-def trajectory_cost(x, u, cost: QuadraticCost, gamma: float, dt: float) -> float:
+def trajectory_cost(x, u, cost: QuadraticCost, gamma: float, dt: float, x_ref=None, u_ref=None) -> float:
     """The thesis's trajectory cost (3.6): ``sum_{i=0..K} gamma^i L(x_i, u_i) T_s``.
 
     Parameters
@@ -91,6 +91,8 @@ def trajectory_cost(x, u, cost: QuadraticCost, gamma: float, dt: float) -> float
         Discount per sample.
     dt : float
         Sampling time ``T_s``.
+    x_ref, u_ref : array_like, shape (K + 1, nx) and (K, nu), optional
+        Time-varying references per sample, instead of the cost's fixed ones.
     """
     x = np.asarray(x, float)
     u = np.asarray(u, float).reshape(len(x) - 1, -1) if len(x) > 1 else np.zeros((0, cost.nu))
@@ -98,8 +100,10 @@ def trajectory_cost(x, u, cost: QuadraticCost, gamma: float, dt: float) -> float
         raise ValueError(f"x must have shape (K+1, {cost.nx}), got {x.shape}")
     if u.shape != (x.shape[0] - 1, cost.nu):
         raise ValueError(f"u must have shape ({x.shape[0] - 1}, {cost.nu}), got {u.shape}")
-    dx = x - cost.x_ref
-    du = u - cost.u_ref
+    xr = cost.x_ref if x_ref is None else np.asarray(x_ref, float).reshape(x.shape)
+    ur = cost.u_ref if u_ref is None else np.asarray(u_ref, float).reshape(u.shape)
+    dx = x - xr
+    du = u - ur
     stage = np.einsum("ki,ij,kj->k", dx, cost.W, dx)
     stage[:-1] += np.einsum("ki,ij,kj->k", du, cost.V, du)
     disc = gamma ** np.arange(len(x))

@@ -69,6 +69,7 @@ def solve_multistart(
     x0=None,
     p=None,
     guesses: dict[str, tuple] | None = None,
+    t0: float = 0.0,
 ) -> OCPSolution:
     """Solve from every guess and keep the best converged solution.
 
@@ -78,6 +79,8 @@ def solve_multistart(
         Any solver with ``solve(x0, p, guess)``.
     guesses : dict name -> (x, u), optional
         Candidates; default :func:`structured_guesses`.
+    t0 : float
+        Time of the first node (for a time-varying reference).
 
     Returns
     -------
@@ -89,7 +92,7 @@ def solve_multistart(
     guesses = guesses or structured_guesses(ms, x0)
     candidates, report = {}, {}
     for name, g in guesses.items():
-        sol = solver.solve(x0, p, guess=g)
+        sol = solver.solve(x0, p, guess=g, t0=t0) if t0 else solver.solve(x0, p, guess=g)
         candidates[name] = sol
         report[name] = {"cost": sol.cost, "status": sol.status, "success": sol.success, "iterations": sol.iterations}
     ok = {k: s for k, s in candidates.items() if s.success and np.isfinite(s.cost)}

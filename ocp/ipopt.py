@@ -97,17 +97,20 @@ class IpoptSolver:
         self.codegen = use_cg
         self.build_time_s = time.perf_counter() - t0
 
-    def solve(self, x0=None, p=None, guess=None, lam_g=None, lam_x=None, options: dict | None = None) -> OCPSolution:
+    def solve(self, x0=None, p=None, guess=None, lam_g=None, lam_x=None, options: dict | None = None,
+              t0: float = 0.0) -> OCPSolution:
         """Solve from ``x0`` (default: the OCP's) with parameters ``p`` (default: the OCP's).
 
         Parameters
         ----------
         guess : OCPSolution, array ``w`` or ``(x, u)`` tuple, optional
             Initial guess; a previous solution also warm-starts the multipliers.
+        t0 : float
+            Time of the first node (where a time-varying ``reference`` is read from).
         """
         ms = self.ms
         x0 = ms.check_x0(x0)
-        p = ms.check_p(p)
+        p = ms.nlp_parameters(p, t0)
         lbw, ubw = ms.bounds(x0)
         args = {"lbx": lbw, "ubx": ubw, "lbg": ms.lbg, "ubg": ms.ubg, "p": p}
         if isinstance(guess, OCPSolution):

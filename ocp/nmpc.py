@@ -70,10 +70,10 @@ class IdealNMPC(ControllerBase):
             return self.clip(sol.u[0])
         self._fresh = False
         guess = self.ms.shift(self.solution.w)
-        sol = self.solver.solve(x0=x, p=self.p, guess=guess)
+        sol = self.solver.solve(x0=x, p=self.p, guess=guess, t0=t)
         tries = 1
         if not sol.success:
-            sol = solve_multistart(self.solver, x0=x, p=self.p)
+            sol = solve_multistart(self.solver, x0=x, p=self.p, t0=t)
             tries += 1
         if sol.success:
             self.solution = sol

@@ -86,6 +86,13 @@ class OCP:
         ``x -> h`` with ``h >= 0`` required at ``x_N`` (a terminal set).
     terminal_equality : callable, optional
         ``x -> e`` with ``e = 0`` required at ``x_N`` (e.g. ``lambda x: x - x_goal``).
+    reference : callable, optional
+        A time-varying reference of the ``QuadraticCost``: ``t -> r`` on an array of times (shape
+        ``(K,)``) returning shape ``(K, nx)`` (state references) or ``(K, nx + nu)`` (states and
+        controls). Every solve evaluates it at the nodes' times ``t0 + k dt`` (``t0``: 0 for an OCP
+        solve, the sample time in a controller), so the reference moves along the horizon and from
+        sample to sample; the cost's ``x_ref`` / ``u_ref`` are not used (``u_ref`` is, for a state-only
+        reference).
     integrator : {"rk4", "cvodes"}
         Fixed-step RK4 with ``substeps`` steps per interval, or CVODES with ``tol``.
     substeps : int
@@ -112,6 +119,7 @@ class OCP:
     path_at_terminal: bool = False
     terminal_constraints: Callable | None = None
     terminal_equality: Callable | None = None
+    reference: Callable | None = None
     integrator: str = "rk4"
     substeps: int = 5
     tol: float = 1e-6
@@ -176,6 +184,36 @@ class OCP:
             raise ValueError("path_at_terminal=True needs path_constraints")
         if self.terminal_cost == "stage" and self.cost is None:
             raise ValueError('terminal_cost="stage" needs a QuadraticCost; pass terminal_cost explicitly')
+        if self.reference is not None:
+            if not callable(self.reference):
+                raise ValueError(f"reference must be a callable t -> r, got {type(self.reference).__name__}")
+            if self.cost is None:
+                raise ValueError("a time-varying reference needs cost=QuadraticCost(...): it moves that cost's x_ref")
+            self.references(0.0)  # a bad shape or value is reported now, not in the first solve
+
+    # ---------------------------------------------------------------- references
+    def references(self, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The references at the nodes' times ``t0 + k dt``: states ``(N + 1, nx)``, controls ``(N, nu)``
+        (the cost's fixed ``x_ref`` / ``u_ref`` without a ``reference``)."""
+        nx, nu, N = self.nx, self.nu, self.N
+        if self.reference is None:
+            return np.tile(self.cost.x_ref, (N + 1, 1)), np.tile(self.cost.u_ref, (N, 1))
+        t = float(t0) + self.dt * np.arange(N + 1)
+        r = np.asarray(self.reference(t), float)
+        if r.ndim == 1 and nx == 1:
+            r = r.reshape(-1, 1)
+        if r.shape not in ((N + 1, nx), (N + 1, nx + nu)):
+            raise ValueError(f"reference(t) for {N + 1} times must return shape ({N + 1}, {nx}) or "
+                             f"({N + 1}, {nx + nu}), got {r.shape}")
+        if not np.all(np.isfinite(r)):
+            raise ValueError(f"reference(t) returned NaN or inf at t0 = {t0}")
+        ur = r[:N, nx:] if r.shape[1] == nx + nu else np.tile(self.cost.u_ref, (N, 1))
+        return r[:, :nx], ur
+
+    def stage_tracking(self, x, u, xr, ur):
+        """The ``QuadraticCost`` stage term with the references ``xr``, ``ur`` as arguments."""
+        dx, du = x - xr, u - ur
+        return ca.mtimes([dx.T, ca.DM(self.cost.W), dx]) + ca.mtimes([du.T, ca.DM(self.cost.V), du])
 
     # ---------------------------------------------------------------- sizes
     @property

@@ -253,6 +253,8 @@ class RealTimeIteration(ControllerBase):
                              "terminal_constraints, terminal_equality); use a terminal cost, or IdealNMPC")
         self.qp_name = qp
         self.p = ocp.p.copy()
+        #: time of the sample the prepared QP is for (where a time-varying reference is read)
+        self._t_prep = 0.0
         self._init_solver = init_solver
         self.init_multistart = bool(init_multistart)
         self.deadline_ms = None if deadline_ms is None else float(deadline_ms)
@@ -393,14 +395,23 @@ class RealTimeIteration(ControllerBase):
             # Gauss-Newton: L = r^T r, Hessian 2 J^T J (positive semidefinite), gradient 2 J^T r
             Jr = ca.jacobian(res, z)
             Hl, gl = 2 * ca.mtimes(Jr.T, Jr), 2 * ca.mtimes(Jr.T, res)
+        elif ms.n_ref:
+            xr, ur = ca.SX.sym("xr", nx), ca.SX.sym("ur", nu)
+            Hl, gl = ca.hessian(ms.Lr(x, u, xr, ur), z)
         else:
             Lz = ms.L(x, u)
             Hl, gl = ca.hessian(Lz, z)
         self.gauss_newton = res is not None
-        cost = ca.Function("rti_cost", [x, u], [ca.densify(Hl), ca.densify(gl)])
-        Vf = ms.Vf(x)
-        Hv, gv = ca.hessian(Vf, x)
-        term = ca.Function("rti_term", [x], [ca.densify(Hv), ca.densify(gv)])
+        if ms.n_ref:  # the references are inputs: (x, u, x_ref, u_ref) and (x_N, x_ref_N)
+            cost = ca.Function("rti_cost", [x, u, xr, ur], [ca.densify(Hl), ca.densify(gl)])
+            Vf = ocp.dt * ms.Lr(x, ca.DM.zeros(nu), xr, ca.DM.zeros(nu)) if ocp.terminal_cost == "stage" else ms.Vf(x)
+            Hv, gv = ca.hessian(Vf, x)
+            term = ca.Function("rti_term", [x, xr], [ca.densify(Hv), ca.densify(gv)])
+        else:
+            cost = ca.Function("rti_cost", [x, u], [ca.densify(Hl), ca.densify(gl)])
+            Vf = ms.Vf(x)
+            Hv, gv = ca.hessian(Vf, x)
+            term = ca.Function("rti_term", [x], [ca.densify(Hv), ca.densify(gv)])
         path = None
         self._path_nodes = np.zeros(0, int)
         self._path0 = False
@@ -423,22 +434,29 @@ class RealTimeIteration(ControllerBase):
         nz = nx + nu
         lin, cost, term, path = self._stage_functions()
         # MX keeps the maps as loops (small generated code that compiles in seconds)
-        W, P, S = ca.MX.sym("w", N * nz + nx), ca.MX.sym("p", npar), ca.MX.sym("shift")
+        n_ref = self.ms.n_ref
+        W, Pall, S = ca.MX.sym("w", N * nz + nx), ca.MX.sym("p", npar + n_ref), ca.MX.sym("shift")
+        P = Pall[:npar]
         XU = ca.reshape(W[: N * nz], nz, N)
         X, U, xN_in = XU[:nx, :], XU[nx:, :], W[N * nz :]
         Fk, Ak, Bk = lin.map(N)(X, U, ca.repmat(P, 1, N))
-        Hk, gk = cost.map(N)(X, U)
+        if n_ref:
+            XR = ca.reshape(Pall[npar : npar + nx * (N + 1)], nx, N + 1)
+            UR = ca.reshape(Pall[npar + nx * (N + 1) :], nu, N)
+            Hk, gk = cost.map(N)(X, U, XR[:, :N], UR)
+        else:
+            Hk, gk = cost.map(N)(X, U)
         disc = ocp.gamma ** np.arange(N) * ocp.dt
         Hk = Hk * ca.DM(np.kron(disc, np.ones((nz, nz))))
         gk = gk * ca.DM(np.tile(disc, (nz, 1)))
         # after a shift the new last node is the model's prediction from the old one
         xN = ca.if_else(S > 0.5, Fk[:, N - 1], xN_in)
-        HN, gN = term(xN)
+        HN, gN = term(xN, XR[:, N]) if n_ref else term(xN)
         outs = [Fk, Ak, Bk, Hk, gk, HN * ocp.gamma**N, gN * ocp.gamma**N, xN]
         ng = self.ms.ng_path
         if path is not None:
             outs += list(path.map(N)(X, U))
-        fn = ca.Function("ocrl_rti_lin", [W, P, S], [ca.densify(o) for o in outs])
+        fn = ca.Function("ocrl_rti_lin", [W, Pall, S], [ca.densify(o) for o in outs])
         if condensing == "auto":
             # block inputs ~ block state; measured flat around it on the swing-up (nx/nu = 4) and
             # best on the squat (nx/nu = 3), where blocks of 12 intervals took 1.6x longer
@@ -450,13 +468,13 @@ class RealTimeIteration(ControllerBase):
         n_soft = len(self._bounded) + len(self._path_nodes) * ng
         self.soft_mode = soft_mode if n_soft else "never"
         self._kernel = RTIKernel(
-            fn, N, nx, nu, npar, ng, self._path0, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, N2=N2,
+            fn, N, nx, nu, npar + n_ref, ng, self._path0, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, N2=N2,
             soft_mode=self.soft_mode, slack_weights=self.slack_weights, iter_max=self.qp_iter_max,
             tol=self.qp_tol, max_step=self.max_step, tag="rti_kernel",
         )
         self.condensing_blocks = self._kernel.N2
         self.codegen = True
-        self._kernel.set_parameters(self.p)
+        self._kernel.set_parameters(self._parameters())
 
     def _build_functions(self, codegen) -> None:
         ocp = self.ocp
@@ -465,17 +483,25 @@ class RealTimeIteration(ControllerBase):
         lin_m, cost_m = lin.map(N), cost.map(N)
         # MX keeps the maps as loops (small generated code that compiles in seconds); SX would
         # unroll all N intervals into one huge function.
-        X, U, P = ca.MX.sym("X", nx, N), ca.MX.sym("U", nu, N), ca.MX.sym("P", ocp.np)
+        n_ref = self.ms.n_ref
+        X, U, Pall = ca.MX.sym("X", nx, N), ca.MX.sym("U", nu, N), ca.MX.sym("P", ocp.np + n_ref)
+        P = Pall[: ocp.np]
         xN = ca.MX.sym("xN", nx)
         Fk, Ak, Bk = lin_m(X, U, ca.repmat(P, 1, N))
-        Hk, gk = cost_m(X, U)
-        HN, gN = term(xN)
+        if n_ref:
+            XR = ca.reshape(Pall[ocp.np : ocp.np + nx * (N + 1)], nx, N + 1)
+            UR = ca.reshape(Pall[ocp.np + nx * (N + 1) :], nu, N)
+            Hk, gk = cost_m(X, U, XR[:, :N], UR)
+            HN, gN = term(xN, XR[:, N])
+        else:
+            Hk, gk = cost_m(X, U)
+            HN, gN = term(xN)
         # one flat output: a single call and a single conversion per preparation
         parts = [Fk, Ak, Bk, Hk, gk, HN, gN]
         if path is not None:
             parts += list(path.map(N)(X, U))
         self._sizes = [int(a.numel()) for a in parts]
-        fn = ca.Function("rti_eval", [X, U, P, xN], [ca.vertcat(*[ca.vec(a) for a in parts])])
+        fn = ca.Function("rti_eval", [X, U, Pall, xN], [ca.vertcat(*[ca.vec(a) for a in parts])])
         self.codegen = codegen_enabled(codegen) and ocp.integrator == "rk4"
         if self.codegen:
             (fn,) = compile_functions([fn], tag="rti")
@@ -486,7 +512,11 @@ class RealTimeIteration(ControllerBase):
         """Model parameters for the next preparation (e.g. an estimate from MHE)."""
         self.p = self.ms.check_p(p)
         if self._kernel is not None:
-            self._kernel.set_parameters(self.p)
+            self._kernel.set_parameters(self._parameters())
+
+    def _parameters(self) -> np.ndarray:
+        """The linearisation's parameters: ``p`` and the references of the prepared sample's nodes."""
+        return self.ms.nlp_parameters(self.p, self._t_prep)
 
     # ------------------------------------------------------------------ protocol hooks
     def _reset(self, x0) -> None:
@@ -496,6 +526,7 @@ class RealTimeIteration(ControllerBase):
         self.reinits = 0
         self.deadline_misses = 0
         self.restorations = 0
+        self._t_prep = 0.0
         self._reinit(x0)
         self.init_time_s = time.perf_counter() - t0
 
@@ -505,13 +536,16 @@ class RealTimeIteration(ControllerBase):
 
         if self._init_solver is None:
             self._init_solver = IpoptSolver(self.ocp)
+        t = self._t_prep
         if self.init_multistart:
-            sol = solve_multistart(self._init_solver, x0=x0, p=self.p)
+            sol = solve_multistart(self._init_solver, x0=x0, p=self.p, t0=t)
         else:
-            sol = self._init_solver.solve(x0=x0, p=self.p)
+            sol = self._init_solver.solve(x0=x0, p=self.p, t0=t)
         self.init_solution = sol
         self.w = sol.w.copy()
         if self._kernel is not None:
+            if self.ms.n_ref:
+                self._kernel.set_parameters(self._parameters())
             self._prep_status = self._kernel.prepare(shift=False)
             return
         self._z = None
@@ -519,6 +553,7 @@ class RealTimeIteration(ControllerBase):
         self._prepare_qp()
 
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
+        self._t_prep = float(t)  # a re-initialisation in this call plans from now
         if self._kernel is not None:
             return self._compute_kernel(x)
         ms = self.ms
@@ -580,7 +615,10 @@ class RealTimeIteration(ControllerBase):
                             deadline_misses=self.deadline_misses, **extra)
 
     def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
+        self._t_prep = float(t) + self.ocp.dt  # the next sample's QP
         if self._kernel is not None:
+            if self.ms.n_ref:
+                self._kernel.set_parameters(self._parameters())
             self._prep_status = self._kernel.prepare(shift=True)
             return
         self.w = self.ms.shift(self.w)
@@ -621,7 +659,7 @@ class RealTimeIteration(ControllerBase):
         ms, ocp = self.ms, self.ocp
         nx, nu, N = ms.nx, ms.nu, ms.N
         xs, us = ms.unpack(self.w)
-        flat = np.asarray(self._eval(xs[:-1].T, us.T, self.p, xs[-1])).ravel()
+        flat = np.asarray(self._eval(xs[:-1].T, us.T, self._parameters(), xs[-1])).ravel()
         Fk, Ak, Bk, Hk, gk, HN, gN, *path = np.split(flat, np.cumsum(self._sizes)[:-1])
         nz = nx + nu
         # CasADi is column-major: a (r, c) block comes back as its transpose when reshaped row-major

@@ -134,11 +134,12 @@ class SQPSolver:
             relaxed = True
         return res, f, g, gf, Jg, relaxed
 
-    def solve(self, x0=None, p=None, guess=None) -> OCPSolution:
-        """Solve from ``x0`` with parameters ``p``, starting from ``guess`` (as for IPOPT)."""
+    def solve(self, x0=None, p=None, guess=None, t0: float = 0.0) -> OCPSolution:
+        """Solve from ``x0`` with parameters ``p``, starting from ``guess`` (as for IPOPT; ``t0``: the
+        time of the first node, for a time-varying reference)."""
         ms = self.ms
         x0 = ms.check_x0(x0)
-        p = ms.check_p(p)
+        p = ms.nlp_parameters(p, t0)
         lbw, ubw = ms.bounds(x0)
         if isinstance(guess, OCPSolution):
             w = guess.w.copy()

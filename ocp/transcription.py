@@ -28,7 +28,8 @@ class MultipleShooting:
     Attributes
     ----------
     nlp : dict
-        ``{"x": w, "p": p, "f": J, "g": g}`` in CasADi ``MX``.
+        ``{"x": w, "p": p, "f": J, "g": g}`` in CasADi ``MX``. With a time-varying reference the
+        NLP's parameter is ``[p; vec(X_ref); vec(U_ref)]`` (:meth:`nlp_parameters`).
     F : casadi.Function
         The interval map ``(x, u, p) -> x_next``.
     lbg, ubg : numpy.ndarray
@@ -72,7 +73,10 @@ class MultipleShooting:
             self.GN = ca.Function("GN", [xs, uN], [ca.vertcat(*term)])
 
         w = ca.MX.sym("w", self.nw)
-        p = ca.MX.sym("p", ocp.np)
+        tracking = ocp.reference is not None
+        self.n_ref = (nx * (N + 1) + nu * N) if tracking else 0
+        p_all = ca.MX.sym("p", ocp.np + self.n_ref)
+        p = p_all[: ocp.np]
         XU = ca.reshape(w[: N * (nx + nu)], nx + nu, N)
         X, U = XU[:nx, :], XU[nx:, :]
         xN = w[N * (nx + nu) :]
@@ -85,8 +89,17 @@ class MultipleShooting:
         if self.ng_terminal:
             g = ca.vertcat(g, self.GN(xN, U[:, N - 1]))
         disc = ca.DM(ocp.gamma ** np.arange(N) * ocp.dt).T
-        J = ca.sum2(disc * self.L.map(N)(X, U)) + ocp.gamma**N * self.Vf(xN)
-        self.nlp = {"x": w, "p": p, "f": J, "g": g}
+        if tracking:
+            xr, ur = ca.SX.sym("xr", nx), ca.SX.sym("ur", nu)
+            self.Lr = ca.Function("Lr", [xs, us, xr, ur], [ocp.stage_tracking(xs, us, xr, ur)])
+            XR = ca.reshape(p_all[ocp.np : ocp.np + nx * (N + 1)], nx, N + 1)
+            UR = ca.reshape(p_all[ocp.np + nx * (N + 1) :], nu, N)
+            VfN = ocp.dt * self.Lr(xN, ca.DM(np.zeros(nu)), XR[:, N], ca.DM(np.zeros(nu))) \
+                if ocp.terminal_cost == "stage" else self.Vf(xN)
+            J = ca.sum2(disc * self.Lr.map(N)(X, U, XR[:, :N], UR)) + ocp.gamma**N * VfN
+        else:
+            J = ca.sum2(disc * self.L.map(N)(X, U)) + ocp.gamma**N * self.Vf(xN)
+        self.nlp = {"x": w, "p": p_all, "f": J, "g": g}
         self.ng = g.numel()
         per = np.concatenate([np.zeros(nx), np.zeros(self.ng_path)])
         per_hi = np.concatenate([np.zeros(nx), np.full(self.ng_path, np.inf)])
@@ -140,6 +153,15 @@ class MultipleShooting:
         if not np.all(np.isfinite(p)):
             raise ValueError(f"p contains NaN or inf: {p}")
         return p
+
+    def nlp_parameters(self, p=None, t0: float = 0.0) -> np.ndarray:
+        """The NLP's parameter vector: the model's ``p`` and, with a time-varying reference, the
+        references at the nodes' times ``t0 + k dt`` (column-major, as the NLP reads them)."""
+        p = self.check_p(p)
+        if not self.n_ref:
+            return p
+        xr, ur = self.ocp.references(t0)
+        return np.concatenate([p, xr.ravel(), ur.ravel()])
 
     def pack(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Trajectories ``x`` (N+1, nx) and ``u`` (N, nu) to the variable vector ``w``."""

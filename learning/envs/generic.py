@@ -4,7 +4,9 @@ The environment is the OCP's task on the plant: the System's numeric ``simulate`
 the plant's parameters and :class:`~ocrl.models.PlantOptions`), actions scaled to the OCP's control
 bounds, the reward the negative stage cost of the OCP (times ``dt``, so that an episode's
 discounted return is minus the OCP's objective without its terminal cost), termination with a
-penalty when a state leaves the OCP's bounds, truncation at the OCP's horizon.
+penalty when a state leaves the OCP's bounds, truncation at the OCP's horizon. With a time-varying
+``reference`` the stage cost is the one at each step's time, and the default observation is the state
+followed by the reference state at that time (a policy cannot track what it does not see).
 """
 
 from __future__ import annotations
@@ -50,12 +52,18 @@ class OCPEnv(gym.Env):
         if self.max_steps < 1:
             raise ValueError(f"horizon {horizon} is shorter than one sample of {self.dt} s")
         xs, us = ca.SX.sym("x", problem.nx), ca.SX.sym("u", problem.nu)
-        self._stage = ca.Function("stage", [xs, us], [problem.stage(xs, us)])
+        if problem.reference is None:
+            self._stage = ca.Function("stage", [xs, us], [problem.stage(xs, us)])
+        else:
+            xr, ur = ca.SX.sym("xr", problem.nx), ca.SX.sym("ur", problem.nu)
+            self._stage = ca.Function("stage", [xs, us, xr, ur], [problem.stage_tracking(xs, us, xr, ur)])
         self._mid = 0.5 * (problem.u_max + problem.u_min)
         self._half = 0.5 * (problem.u_max - problem.u_min)
         self._obs = observation or (lambda x: x)
+        self._track = problem.reference is not None and observation is None
+        self.k = 0
         self.action_space = spaces.Box(-1.0, 1.0, shape=(problem.nu,), dtype=np.float32)
-        n_obs = np.asarray(self._obs(problem.x0), float).size
+        n_obs = self.observe(problem.x0).size
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
         self.x = problem.x0.copy()
         self.k = 0
@@ -67,8 +75,21 @@ class OCPEnv(gym.Env):
             raise ValueError(f"action must be {self.problem.nu} finite numbers, got {action!r}")
         return self._mid + self._half * np.clip(a, -1.0, 1.0)
 
-    def observe(self, x) -> np.ndarray:
-        return np.asarray(self._obs(x), dtype=np.float32).reshape(-1)
+    def observe(self, x, k: int | None = None) -> np.ndarray:
+        """The observation of state ``x`` at step ``k`` (default: the current step)."""
+        obs = np.asarray(self._obs(x), dtype=np.float32).reshape(-1)
+        if self._track:
+            xr, _ = self.references(self.k if k is None else k)
+            obs = np.concatenate([obs, xr.astype(np.float32)])
+        return obs
+
+    def references(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """State and control references at step ``k`` (time ``k dt``)."""
+        p = self.problem
+        if p.reference is None:
+            return p.cost.x_ref, p.cost.u_ref
+        r = np.asarray(p.reference(np.array([k * self.dt])), float).reshape(1, -1)[0]
+        return r[: p.nx], (r[p.nx :] if r.size > p.nx else p.cost.u_ref)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -80,7 +101,10 @@ class OCPEnv(gym.Env):
 
     def step(self, action):
         u = self.action_to_control(action)
-        cost = float(self._stage(self.x, u)) * self.dt
+        if self.problem.reference is None:
+            cost = float(self._stage(self.x, u)) * self.dt
+        else:
+            cost = float(self._stage(self.x, u, *self.references(self.k))) * self.dt
         xn = self.system.simulate(self.x, u, self.dt, p=self.p_plant, options=self.plant)
         self.k += 1
         out = (xn < self.problem.x_min) | (xn > self.problem.x_max)

@@ -20,7 +20,7 @@ def _load(name: str):
 
 
 def test_every_example_is_tested_here():
-    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret"}
+    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret", "cart_tracking"}
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -56,3 +56,15 @@ def test_acrobot_regret(tmp_path):
     assert (tmp_path / "regret.png").stat().st_size > 0 and (tmp_path / "report.md").exists()
     assert s["rows"]["NMPC"]["regret"][0] < 1e-2 * s["oc_cost"][0]
     assert abs(s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] - 0.1) < 0.01
+
+
+def test_cart_tracking(tmp_path):
+    """Seeing the reference along the horizon tracks better than its present value; the path
+    constraint (cart speed, pendulum lean) holds in both."""
+    out = _load("cart_tracking").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "cart_tracking.png").stat().st_size > 0
+    preview, present = out["reference along the horizon"], out["present value only"]
+    assert preview["failures"] == present["failures"] == 0
+    assert preview["cost"] < 0.5 * present["cost"]
+    for r in (preview, present):
+        assert r["max_speed"] <= 0.8 + 1e-3 and r["max_lean"] <= 0.25 + 1e-3

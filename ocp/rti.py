@@ -203,6 +203,9 @@ class RealTimeIteration(ControllerBase):
 
     Path constraints ``g(x, u) >= 0`` of the OCP are linearised into the QP (nodes 1..N-1, and
     node 0 when they depend on the control) and softened with the state bounds in the slack QP.
+    Terminal rows (``path_at_terminal``, ``terminal_constraints``, ``terminal_equality``) are
+    linearised at the plan's last node and treated alike (an equality as a row with equal bounds);
+    the compiled kernel does not impose them yet, so such problems run on the NumPy path.
     A least-squares OCP (``stage_residual``) gets the Gauss-Newton Hessian ``2 J^T J``; a
     :class:`~ocrl.ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
 
@@ -248,9 +251,10 @@ class RealTimeIteration(ControllerBase):
         super().__init__(ocp.nu, ocp.nx, ocp.u_min, ocp.u_max)
         self.ocp = ocp
         self.ms = MultipleShooting(ocp)
-        if self.ms.ng_terminal:
-            raise ValueError("RealTimeIteration does not impose terminal constraints yet (path_at_terminal, "
-                             "terminal_constraints, terminal_equality); use a terminal cost, or IdealNMPC")
+        if self.ms.ng_terminal and backend == "kernel":
+            raise ValueError("the compiled kernel does not impose terminal constraints yet (path_at_terminal, "
+                             "terminal_constraints, terminal_equality); backend='python' (the default for such "
+                             "problems) does")
         self.qp_name = qp
         self.p = ocp.p.copy()
         #: time of the sample the prepared QP is for (where a time-varying reference is read)
@@ -283,17 +287,17 @@ class RealTimeIteration(ControllerBase):
             raise ValueError("backend='kernel' needs qp='auto' or 'hpipm', RK4, code generation and a C compiler "
                              "(and CasADi's HPIPM)")
         self._rollout = self._build_rollout(can or codegen_enabled(codegen)) if on_failure == "rollout" else None
-        if can and backend != "python":
+        if can and backend != "python" and not self.ms.ng_terminal:
             self._build_kernel(soft_state_bounds, condensing)
             return
         if deadline_ms is not None:
             raise ValueError("deadline_ms needs the compiled kernel (qp='auto' or 'hpipm' with a C compiler and RK4)")
         self._build_functions(codegen)
         N = ocp.N
-        n_path = self._path_nodes.size * self.ms.ng_path
+        n_path = self._path_nodes.size * self.ms.ng_path + self.ms.ng_terminal
         if n_path and qp not in ("auto", "proxsuite", "osqp"):
             raise ValueError(
-                f"RTI QP backend {qp!r} does not handle path constraints without the compiled kernel; "
+                f"RTI QP backend {qp!r} does not handle path or terminal constraints without the compiled kernel; "
                 "use a condensed one ('auto', 'proxsuite', 'osqp')"
             )
         self.soft_mode = soft_state_bounds if len(self._bounded) + n_path > 0 else "never"
@@ -423,6 +427,13 @@ class RealTimeIteration(ControllerBase):
             # state-only constraint at the measured x_0 is data, not a choice)
             self._path0 = bool(ca.depends_on(gp, u))
             self._path_nodes = np.arange(0 if self._path0 else 1, ocp.N)
+        self._term_rows = None
+        if ms.ng_terminal:
+            # the terminal rows g_N(x_N, u_{N-1}) in [lbg, ubg] (equalities: lbg = ubg), linearised
+            gt = ms.GN(x, u)
+            self._term_rows = ca.Function("rti_terminal_rows", [x, u], [
+                ca.densify(gt), ca.densify(ca.jacobian(gt, x)), ca.densify(ca.jacobian(gt, u))])
+            self._term_lo, self._term_hi = ms.lbg[-ms.ng_terminal:], ms.ubg[-ms.ng_terminal:]
         return lin, cost, term, path
 
     def _build_kernel(self, soft_mode: str, condensing) -> None:
@@ -500,6 +511,8 @@ class RealTimeIteration(ControllerBase):
         parts = [Fk, Ak, Bk, Hk, gk, HN, gN]
         if path is not None:
             parts += list(path.map(N)(X, U))
+        if self._term_rows is not None:
+            parts += list(self._term_rows(xN, U[:, N - 1]))
         self._sizes = [int(a.numel()) for a in parts]
         fn = ca.Function("rti_eval", [X, U, Pall, xN], [ca.vertcat(*[ca.vec(a) for a in parts])])
         self.codegen = codegen_enabled(codegen) and ocp.integrator == "rk4"
@@ -660,7 +673,9 @@ class RealTimeIteration(ControllerBase):
         nx, nu, N = ms.nx, ms.nu, ms.N
         xs, us = ms.unpack(self.w)
         flat = np.asarray(self._eval(xs[:-1].T, us.T, self._parameters(), xs[-1])).ravel()
-        Fk, Ak, Bk, Hk, gk, HN, gN, *path = np.split(flat, np.cumsum(self._sizes)[:-1])
+        Fk, Ak, Bk, Hk, gk, HN, gN, *rest = np.split(flat, np.cumsum(self._sizes)[:-1])
+        path = rest[:3] if ms.ng_path else []
+        term_rows = rest[-3:] if ms.ng_terminal else []
         nz = nx + nu
         # CasADi is column-major: a (r, c) block comes back as its transpose when reshaped row-major
         A = Ak.reshape(N, nx, nx).transpose(0, 2, 1)  # (N, nx, nx)
@@ -740,6 +755,19 @@ class RealTimeIteration(ControllerBase):
             self._Cx_sig = np.concatenate([self._Cx_sig, np.matmul(Gx, sig[nodes, :, None]).reshape(-1)])
             self._lx = np.concatenate([self._lx, -gk_p.reshape(-1)])
             self._ux = np.concatenate([self._ux, np.full(gk_p.size, np.inf)])
+        if term_rows:
+            # lo <= g_N + Gx dx_N + Gu du_{N-1} <= hi with dx_N = Phi_N dx0 + Gam_N dU + sig_N
+            nt = ms.ng_terminal
+            gT = term_rows[0]
+            GxT = term_rows[1].reshape(nx, nt).T
+            GuT = term_rows[2].reshape(nu, nt).T
+            Ct = GxT @ Gam[N]
+            Ct[:, (N - 1) * nu :] += GuT
+            Cx = np.vstack([Cx, Ct])
+            self._Cx_phi = np.vstack([self._Cx_phi, GxT @ Phi[N]])
+            self._Cx_sig = np.concatenate([self._Cx_sig, GxT @ sig[N]])
+            self._lx = np.concatenate([self._lx, self._term_lo - gT])
+            self._ux = np.concatenate([self._ux, self._term_hi - gT])
         self._C = np.vstack([Cx, np.eye(nU)])
         self._Cx = Cx
         self._soft_C = None

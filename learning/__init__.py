@@ -38,6 +38,8 @@ _EXPORTS = {
     "KeepNoiseState": "algorithms",
     "CompensatedController": "compensators",
     "COMPENSATION_MODES": "compensators",
+    "make_compensation_env": "envs.compensation",
+    "CompensationEnv": "envs.compensation",
     "DifferenceModel": "diffmodel",
     "DiffModelConfig": "diffmodel",
     "MirroredReplayBuffer": "buffers",
@@ -79,6 +81,8 @@ __all__ = [
     "KeepNoiseState",
     "CompensatedController",
     "COMPENSATION_MODES",
+    "make_compensation_env",
+    "CompensationEnv",
     "DifferenceModel",
     "DiffModelConfig",
     "MirroredReplayBuffer",
@@ -120,6 +124,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs
     from ocrl.learning.compensators import COMPENSATION_MODES, CompensatedController
     from ocrl.learning.damage import DamageCallback, DamageMonitor, GearboxFatigue, SNCurve
     from ocrl.learning.diffmodel import DifferenceModel, DiffModelConfig
+    from ocrl.learning.envs.compensation import CompensationEnv, make_compensation_env
     from ocrl.learning.exploration import STRATEGIES, ActionGrid, AR1ActionNoise, make_strategy
     from ocrl.learning.sarsa import SarsaLambda, TileCoder
     from ocrl.learning.sb3 import (

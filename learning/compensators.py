@@ -36,24 +36,25 @@ def _policy_action(policy, obs) -> np.ndarray:
 
 
 class CompensatedController(ControllerBase):
-    """``u = clip(nominal(x) + u_rl_max * policy(obs(x)), +-u_max)``.
+    """``u = clip(nominal(x) + u_rl_max * policy(obs(x)), u_min, u_max)``.
 
     Parameters
     ----------
     nominal : Controller
-        The nominal controller (e.g. :func:`ocrl.ocp.problems.squat.squat_nmpc`); ``None`` for plain RL.
+        The nominal controller (any of the protocol: RTI, iNMPC, LQR...); ``None`` for plain RL.
     policy : SB3 model or callable
         ``predict(obs, deterministic=True)`` or ``obs -> action`` with actions in ``[-1, 1]``.
     mode : {"cal", "mpml", "rl"}
         How the policy was rewarded (recorded in the stats; the control law is the same).
-    u_max : float
-        Bound of the total control (thesis: 10 V).
-    u_rl_max : float
-        Scale of the compensation (action 1 = ``u_rl_max`` volts).
+    u_max, u_min : float or array_like, optional
+        Bounds of the total control (default: the nominal controller's ``u_min`` / ``u_max``;
+        a scalar ``u_max`` alone means ``+-u_max``). Needed with ``nominal=None``.
+    u_rl_max : float or array_like, optional
+        Scale of the compensation (action 1 = ``u_rl_max``; default: half the bounds' range).
     observation : callable, optional
-        ``x -> obs`` (default: :func:`ocrl.learning.envs.leo_squat.squat_observation`, Leo's squat).
-    nu : int
-        Number of controls.
+        ``x -> obs`` of the policy (default: the state itself).
+    nu : int, optional
+        Number of controls (default: the nominal controller's).
     """
 
     def __init__(
@@ -61,10 +62,11 @@ class CompensatedController(ControllerBase):
         nominal,
         policy,
         mode: str = "mpml",
-        u_max: float = 10.0,
-        u_rl_max: float = 10.0,
+        u_max=None,
+        u_rl_max=None,
         observation=None,
-        nu: int = 3,
+        nu: int | None = None,
+        u_min=None,
     ) -> None:
         if mode not in COMPENSATION_MODES:
             raise ValueError(f"mode must be one of {COMPENSATION_MODES}, got {mode!r}")
@@ -72,12 +74,27 @@ class CompensatedController(ControllerBase):
             raise ValueError('mode="rl" is the policy alone (nominal=None); "cal" and "mpml" need a nominal controller')
         if nominal is not None:
             check_controller(nominal)
-        super().__init__(nu, None, -u_max * np.ones(nu), u_max * np.ones(nu))
+        nu = int(getattr(nominal, "nu", 0) or 0) if nu is None else int(nu)
+        if nu < 1:
+            raise ValueError("say how many controls there are (nu=...): the nominal controller does not")
+        if u_max is None:
+            u_max = getattr(nominal, "u_max", None)
+            u_min = getattr(nominal, "u_min", None) if u_min is None else u_min
+        if u_max is None:
+            raise ValueError("give the control bounds (u_max=..., u_min=...): there is no nominal controller to take "
+                             "them from")
+        hi = np.broadcast_to(np.asarray(u_max, float), (nu,)).copy()
+        lo = -hi if u_min is None else np.broadcast_to(np.asarray(u_min, float), (nu,)).copy()
+        if u_rl_max is None:
+            u_rl_max = 0.5 * (hi - lo)
+        scale = np.broadcast_to(np.asarray(u_rl_max, float), (nu,)).copy()
+        if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
+            raise ValueError(f"the compensation's scale u_rl_max must be finite and > 0 (infinite control bounds need "
+                             f"it given), got {scale}")
+        super().__init__(nu, None, lo, hi)
         self.nominal, self.policy, self.mode = nominal, policy, mode
-        self.u_rl_max = float(u_rl_max)
-        if observation is None:
-            from ocrl.learning.envs.leo_squat import squat_observation as observation
-        self.observation = observation
+        self.u_rl_max = scale
+        self.observation = observation if observation is not None else (lambda x: np.asarray(x, float))
 
     def _reset(self, x0) -> None:
         if self.nominal is not None:

@@ -18,6 +18,7 @@ from ocrl.learning.envs.cart_pendulum import (
     swingup_trajectory_cost,
     wrap_angle,
 )
+from ocrl.learning.envs.compensation import CompensationEnv, make_compensation_env
 from ocrl.learning.envs.generic import OCPEnv, make_env
 from ocrl.learning.envs.inverted_pendulum import InvertedPendulumEnv
 from ocrl.learning.envs.leo_walk import LeoWalkEnv, WalkReward
@@ -25,6 +26,8 @@ from ocrl.learning.envs.leo_walk import LeoWalkEnv, WalkReward
 __all__ = [
     "make_env",
     "OCPEnv",
+    "make_compensation_env",
+    "CompensationEnv",
     "CartPendulumSwingUpEnv",
     "InvertedPendulumEnv",
     "LeoWalkEnv",

@@ -47,11 +47,16 @@ def test_compensation_adds_and_the_total_is_clipped(leo_pd):
         def __call__(self, x, t):
             return self.u
 
-    c = CompensatedController(Fixed([1.0, 9.5, -2.0]), lambda obs: np.array([0.1, 0.2, -2.0]), u_rl_max=5.0)
+    c = CompensatedController(Fixed([1.0, 9.5, -2.0]), lambda obs: np.array([0.1, 0.2, -2.0]), u_rl_max=5.0,
+                              nu=3, u_max=10.0)
     x = np.r_[np.zeros(8), 0.35]
     np.testing.assert_allclose(c(x, 0.0), [1.5, 10.0, -7.0])  # 9.5 + 1.0 clipped; action -2 clipped to -1
     with pytest.raises(ValueError, match="mode"):
-        CompensatedController(Fixed([0, 0, 0]), lambda o: o, mode="dpg")
+        CompensatedController(Fixed([0, 0, 0]), lambda o: o, mode="dpg", nu=3, u_max=10.0)
+    with pytest.raises(ValueError, match="how many controls"):
+        CompensatedController(Fixed([0, 0, 0]), lambda o: o)
+    with pytest.raises(ValueError, match="give the control bounds"):
+        CompensatedController(None, lambda o: o, mode="rl", nu=3)
     with pytest.raises(ValueError, match="nominal=None"):
         CompensatedController(None, lambda o: o, mode="cal")
     with pytest.raises(ValueError, match="9 entries"):

@@ -185,7 +185,8 @@ def evaluate_compensator(
     nominal = None if mode == "rl" else squat_nmpc(system=system)
     episode = SquatEpisode(system, plant)
     ctrl = CompensatedController(
-        nominal, model, mode=mode, u_rl_max=u_rl_max, observation=lambda x: episode_observation(episode, x)
+        nominal, model, mode=mode, u_rl_max=u_rl_max, observation=lambda x: episode_observation(episode, x),
+        nu=system.nu, u_max=episode.task.u_max,
     )
     res = run_squat(ctrl, episode=episode, start=start, duration=duration, temperature=temperature)
     out = {**res.summary(), "result": res}

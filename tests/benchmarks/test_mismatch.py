@@ -100,3 +100,32 @@ def test_the_acrobot_study_runs_from_one_command_and_writes_its_regret_plot(tmp_
     assert (out / "regret.png").stat().st_size > 10_000
     assert "NMPC-adapt   regret:" in capsys.readouterr().out
     assert np.isfinite(s["oc_cost"]).all()
+
+
+def test_rl_trains_once_per_seed_and_its_cells_replay_from_the_saved_policy(tmp_path):
+    """The RL method with a user's configuration on the motor pendulum (a plant-option knob): one
+    policy per seed, every value's cell the same policy on another plant, replayable."""
+    from stable_baselines3 import SAC
+
+    from ocrl.benchmarks.mismatch.methods import PolicyOnProblem
+    from ocrl.learning.envs import make_env
+    from ocrl.ocp import simulate_closed_loop
+
+    problem = MismatchProblem(robot="inverted_pendulum", x0=(3.0, 0.0), horizon=1.0, dt=0.05)
+    settings = StudySettings(rl_steps=200, rl_hyperparams={"learning_starts": 100, "batch_size": 32})
+    s = run_mismatch(problem, "plant.coulomb", [0.0, 0.01], tmp_path, methods=["OC", "RL"], seeds=2,
+                     settings=settings, workers=2, log=lambda _: None)
+    assert s["rows"]["RL"]["n"] == [2, 2] and s["rows"]["RL"]["ci_low"][0] is not None
+    policies = sorted(tmp_path.glob("policies/rl-*/model.zip"))
+    assert len(policies) == 2  # one per seed, shared by the two plants
+    system, ocp = problem.build("plant.coulomb")
+    cell = json.loads((tmp_path / "cells" / "RL_v0.01_s0.json").read_text())
+    for path in policies:
+        ctrl = PolicyOnProblem(SAC.load(path, device="cpu"), make_env(system, ocp))
+        res = simulate_closed_loop(system, ctrl, ocp.x0, ocp.horizon, ocp.dt, cost=ocp.cost,
+                                   plant_options=Knob("plant.coulomb").plant_options(0.01))
+        if np.allclose(res.x, cell["x"]):
+            break
+    else:
+        raise AssertionError("no saved policy reproduces the RL cell")
+    assert res.cost == pytest.approx(cell["cost"])

@@ -20,7 +20,7 @@ def _load(name: str):
 
 
 def test_every_example_is_tested_here():
-    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret", "cart_tracking"}
+    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret", "cart_tracking", "acrobot_mpml"}
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -68,3 +68,12 @@ def test_cart_tracking(tmp_path):
     assert preview["cost"] < 0.5 * present["cost"]
     for r in (preview, present):
         assert r["max_speed"] <= 0.8 + 1e-3 and r["max_lean"] <= 0.25 + 1e-3
+
+
+def test_acrobot_mpml(tmp_path):
+    """300 SAC steps cannot learn the compensation: the quick run checks the pipeline (environment,
+    training, the trained pair in the closed loop, the figure); the docs give the full run's numbers."""
+    out = _load("acrobot_mpml").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "acrobot_mpml.png").stat().st_size > 0
+    assert out["NMPC"]["failures"] == out["NMPC + MPML"]["failures"] == 0
+    assert np.isfinite(out["NMPC + MPML"]["cost"]) and -1.0 <= out["corr_u_rl_friction"] <= 1.0

@@ -155,7 +155,8 @@ def _thaw(items) -> dict[str, Any]:
 @lru_cache(maxsize=8)
 def _build(frozen, knob: str | None):
     from ocrl import models
-    from ocrl.ocp import OCP, QuadraticCost
+    from ocrl.ocp import QuadraticCost
+    from ocrl.ocp.problems import regulation_ocp
 
     spec = _thaw(frozen)
     if spec["factory"]:
@@ -174,18 +175,11 @@ def _build(frozen, knob: str | None):
             if knob is not None and Knob(knob).is_parameter and knob not in params:
                 params.append(knob)
             system = models.from_urdf(robot, actuated=spec["actuated"], u_max=spec["u_max"], params=params)
-        nx, nu = system.nx, system.nu
         x0 = np.asarray(spec["x0"], float)
-        goal = np.zeros(nx) if spec["goal"] is None else np.asarray(spec["goal"], float)
-        q = np.ones(nx) if spec["q_weights"] is None else np.asarray(spec["q_weights"], float)
-        r = np.full(nu, 0.01) if spec["r_weights"] is None else np.asarray(spec["r_weights"], float)
-        for what, v, n in (("x0", x0, nx), ("goal", goal, nx), ("q_weights", q, nx), ("r_weights", r, nu)):
-            if v.shape != (n,):
-                names = system.state_names if n == nx else system.control_names
-                raise ValueError(f"{what} needs {n} entries for {system.name} ({names}), got {v.size}")
-        substeps = max(1, math.ceil(spec["dt"] / system.substep - 1e-9))
-        ocp = OCP.from_system(system, horizon=spec["horizon"], dt=spec["dt"], x0=x0, gamma=spec["gamma"],
-                              cost=QuadraticCost(np.diag(q), np.diag(r), x_ref=goal), substeps=substeps)
+        if x0.shape != (system.nx,):
+            raise ValueError(f"x0 needs {system.nx} entries for {system.name} ({system.state_names}), got {x0.size}")
+        ocp = regulation_ocp(system, x0, spec["horizon"], spec["dt"], goal=spec["goal"], q_weights=spec["q_weights"],
+                             r_weights=spec["r_weights"], gamma=spec["gamma"])
     if knob is not None and Knob(knob).is_parameter and knob not in system.param_names:
         raise ValueError(f"knob {knob!r} is not a parameter of {system.name} (parameters: "
                          f"{list(system.param_names)}); use a plant option 'plant.<field>' or declare it")

@@ -46,6 +46,9 @@ from ocrl.ocp.qp import DenseProxQP, QPResult
 __all__ = ["MovingHorizonEstimator", "MHEResult", "MHETrajectory"]
 
 _BIG = 1e20  # ProxSuite's infinity
+#: Interval maps longer than this (in CasADi instructions) are differentiated one RK4 substep at a
+#: time (see :meth:`MovingHorizonEstimator._step_sensitivities`).
+CHAIN_INSTRUCTIONS = 10_000
 
 
 @dataclass
@@ -261,18 +264,16 @@ class MovingHorizonEstimator:
 
         self.codegen = codegen_enabled(codegen)
         self._F = system.rk4(self.dt, substeps)
-        # augmented map z = [x; p_est] -> (z+, dz+/dz) for the arrival-cost update
+        self._step = self._step_sensitivities()
         npe = len(self.idx)
-        z, u = ca.SX.sym("z", nx + npe), ca.SX.sym("u", system.nu)
-        pf = ca.SX.sym("pf", system.np)
-        fz = ca.vertcat(self._F(z[:nx], u, self._with_estimates(pf, z[nx:])), z[nx:])
         self._H = np.eye(nx + npe)[: self.ny]
         self._Qz = np.diag(np.concatenate([np.maximum(self.process_std, 1e-6), self.param_walk_std]) ** 2)
         self._R = np.diag(self.meas_std**2)
-        # the arrival cost's EKF update and its weight Lz (Lz' Lz = P^-1) as one function
+        # the arrival cost's EKF update and its weight Lz (Lz' Lz = P^-1) as one function: the
+        # update in SX on the augmented map's Jacobian dz+/dz (z = [x; p_est]), which the
+        # interval's sensitivities give
         nz = nx + npe
-        Ps = ca.SX.sym("P", nz, nz)
-        A = ca.jacobian(fz, z)
+        Ps, A = ca.SX.sym("P", nz, nz), ca.SX.sym("A", nz, nz)
         Pm = A @ Ps @ A.T + self._Qz
         S = self._H @ Pm @ self._H.T + self._R
         K = ca.solve(S, self._H @ Pm).T
@@ -281,13 +282,48 @@ class MovingHorizonEstimator:
         Pinv = ca.inv(Pn)
         Lz = ca.chol(0.5 * (Pinv + Pinv.T))  # upper triangular
         out = ca.vertcat(ca.vec(ca.densify(Pn)), ca.vec(ca.densify(Lz)))
-        self._arrival_fn = ca.Function("mhe_arrival", [z, u, pf, Ps], [out])
+        update = ca.Function("mhe_ekf_update", [A, Ps], [out])
+        z, u = ca.MX.sym("z", nz), ca.MX.sym("u", system.nu)
+        pf, Pm_ = ca.MX.sym("pf", system.np), ca.MX.sym("P", nz, nz)
+        _, Ax, Ap = self._step(z[:nx], u, z[nx:], pf)
+        Az = ca.vertcat(ca.horzcat(Ax, Ap), ca.horzcat(ca.DM.zeros(npe, nx), ca.DM.eye(npe)))
+        self._arrival_fn = ca.Function("mhe_arrival", [z, u, pf, Pm_], [update(Az, Pm_)])
         self._arrival = _Buffered(self._arrival_fn)
         self._Lz_of: np.ndarray | None = None  # the P_arrival whose weight _Lz is
         self._solvers: dict[int, ca.Function] = {}
         if mode == "rti":
             self._build_gn()
         self.reset()
+
+    def _step_sensitivities(self) -> ca.Function:
+        """``(x, u, p_est, p_fixed) -> (x+, dx+/dx, dx+/dp_est)`` of one sample.
+
+        A small interval map is one SX function with its Jacobians. A large one (more than
+        :data:`CHAIN_INSTRUCTIONS` instructions, a 6-DoF arm's RK4 with several substeps) is one
+        RK4 substep and its Jacobians in SX, chained in MX (``A = A_s ... A_1``, ``B = A_s (...
+        B_1) + B_s``): the generated code holds the substep once (a UR5's arrival-cost update was
+        94 MB of C with the whole RK4 step in SX).
+        """
+        sys_, nx, npe = self.system, self.system.nx, len(self.idx)
+        xs, us, pes, pfs = (ca.SX.sym("x", nx), ca.SX.sym("u", sys_.nu), ca.SX.sym("pe", npe),
+                            ca.SX.sym("pfix", sys_.np))
+        p = self._with_estimates(pfs, pes)
+        if self.substeps == 1 or self._F.n_instructions() <= CHAIN_INSTRUCTIONS:
+            fs = self._F(xs, us, p)
+            return ca.Function("mhe_step", [xs, us, pes, pfs],
+                               [fs, ca.densify(ca.jacobian(fs, xs)), ca.densify(ca.jacobian(fs, pes))])
+        from ocrl.models.system import rk4_steps
+
+        x1 = rk4_steps(sys_.ode, xs, us, p, self.dt / self.substeps, 1)
+        sub = ca.Function("mhe_substep", [xs, us, pes, pfs],
+                          [x1, ca.densify(ca.jacobian(x1, xs)), ca.densify(ca.jacobian(x1, pes))])
+        xm, um, pem, pfm = (ca.MX.sym("x", nx), ca.MX.sym("u", sys_.nu), ca.MX.sym("pe", npe),
+                            ca.MX.sym("pfix", sys_.np))
+        xk, A, B = sub(xm, um, pem, pfm)
+        for _ in range(self.substeps - 1):
+            xk, Aj, Bj = sub(xk, um, pem, pfm)
+            A, B = ca.mtimes(Aj, A), ca.mtimes(Aj, B) + Bj
+        return ca.Function("mhe_step", [xm, um, pem, pfm], [xk, A, B])
 
     def _with_estimates(self, pfix, pe):
         """The full parameter vector (symbolic): ``pfix`` with the estimated entries ``pe`` in place."""
@@ -456,11 +492,7 @@ class MovingHorizonEstimator:
         # one interval, its map and its sensitivities as a small SX function; the window in MX
         # calls it (a whole-window SX graph inlines the model N times: for a double pendulum
         # 9 MB of C and minutes of compilation)
-        xs, us_, pes = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pe", npe)
-        pfs = ca.SX.sym("pfix", sys_.np)
-        fs = self._F(xs, us_, self._with_estimates(pfs, pes))
-        step = ca.Function("mhe_step", [xs, us_, pes, pfs],
-                           [fs, ca.densify(ca.jacobian(fs, xs)), ca.densify(ca.jacobian(fs, pes))])
+        step = self._step
         X, pe = ca.MX.sym("X", nx, N + 1), ca.MX.sym("pe", npe)
         Y, U, Wy = ca.MX.sym("Y", ny, N + 1), ca.MX.sym("U", nu, N), ca.MX.sym("Wy", ny, N + 1)
         ws = ca.MX.sym("ws", len(soft))
@@ -492,8 +524,16 @@ class MovingHorizonEstimator:
         Hc, fc = ca.densify(ca.mtimes(JT.T, JT)), ca.densify(ca.mtimes(JT.T, r + ca.mtimes(J, t)))
         parts = [ca.vec(Y), ca.vec(U), ca.vec(Wy), ws, zbar, ca.vec(Lz), pfix]
         fn = ca.Function("mhe_gn", [w, ca.vertcat(*parts)], [ca.vertcat(ca.vec(Hc), fc, ca.vec(T), t)])
-        x, u, pf = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pf", sys_.np)
-        sim = ca.Function("mhe_sim", [x, u, pf], [self._F(x, u, pf)])
+        if self.substeps > 1 and self._F.n_instructions() > CHAIN_INSTRUCTIONS:
+            x, u, pf = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("pf", sys_.np)
+            one = sys_.rk4(self.dt / self.substeps, 1)  # one substep, called substeps times
+            xk = x
+            for _ in range(self.substeps):
+                xk = one(xk, u, pf)
+            sim = ca.Function("mhe_sim", [x, u, pf], [xk])
+        else:
+            x, u, pf = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pf", sys_.np)
+            sim = ca.Function("mhe_sim", [x, u, pf], [self._F(x, u, pf)])
         if self.codegen:
             from ocrl.models.codegen import compile_functions
 

@@ -277,7 +277,10 @@ class MovingHorizonEstimator:
         Pm = A @ Ps @ A.T + self._Qz
         S = self._H @ Pm @ self._H.T + self._R
         K = ca.solve(S, self._H @ Pm).T
-        Pn = (ca.DM.eye(nz) - K @ self._H) @ Pm
+        # Joseph's form: symmetric and positive by construction, and it does not lose the small
+        # updated covariance to the cancellation of (I - K H) Pm (measured: 5 % on the acrobot)
+        IKH = ca.DM.eye(nz) - K @ self._H
+        Pn = IKH @ Pm @ IKH.T + K @ self._R @ K.T
         Pn = 0.5 * (Pn + Pn.T) + 1e-15 * ca.DM.eye(nz)
         Pinv = ca.inv(Pn)
         Lz = ca.chol(0.5 * (Pinv + Pinv.T))  # upper triangular

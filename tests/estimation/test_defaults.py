@@ -59,3 +59,32 @@ def test_mhe_recovers_five_times_the_acrobots_joint_damping_from_two_seconds_of_
         u_prev = u
     assert r.success and mhe.failures == 0
     assert abs(r.p_hat[0] - true[0]) < 0.1 * true[0]
+
+
+def test_a_large_models_sensitivities_chained_per_substep_equal_the_whole_steps(monkeypatch):
+    """Above ``CHAIN_INSTRUCTIONS`` the MHE differentiates one RK4 substep at a time; forced here
+    on the acrobot, its map, Jacobians and arrival-cost update equal the inlined whole step's."""
+    import ocrl.estimation.mhe as mhe_module
+
+    s = models.from_urdf("double_pendulum", actuated=["joint2"], u_max=[2.0], params=["damping:joint2"])
+    kw = dict(horizon=5, estimate=("damping:joint2",), substeps=4, mode="rti", codegen=False)
+    whole = MovingHorizonEstimator(s, 0.02, **kw)
+    monkeypatch.setattr(mhe_module, "CHAIN_INSTRUCTIONS", 0)
+    chained = MovingHorizonEstimator(s, 0.02, **kw)
+    assert chained._step.name() == whole._step.name() == "mhe_step"
+    assert not chained._step.is_a("SXFunction") and whole._step.is_a("SXFunction")
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        x, u, pe, pf = rng.normal(size=4), rng.normal(size=1), [0.1], s.p0
+        for a, b in zip(chained._step(x, u, pe, pf), whole._step(x, u, pe, pf), strict=True):
+            np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-12)
+        P = np.diag(rng.uniform(0.1, 1.0, 5))
+        z = np.r_[x, pe]
+        # the updated covariance agrees; its inverse's Cholesky factor is checked by what it is,
+        # Lz' Lz = P^-1
+        out_c, out_w = (np.array(f(z, u, pf, P)).ravel() for f in (chained._arrival_fn, whole._arrival_fn))
+        Pc, Lc = out_c[:25].reshape(5, 5, order="F"), out_c[25:].reshape(5, 5, order="F")
+        Pw = out_w[:25].reshape(5, 5, order="F")
+        np.testing.assert_allclose(Pc, Pw, rtol=1e-6, atol=1e-6 * np.abs(Pw).max())
+        np.testing.assert_allclose(Lc.T @ Lc @ Pc, np.eye(5), atol=1e-6)
+        np.testing.assert_allclose(chained._sim(x, u, pf), whole._sim(x, u, pf), rtol=1e-12, atol=1e-12)

@@ -41,13 +41,15 @@ def test_acrobot_mhe(tmp_path):
 
 
 def test_ur5_payload(tmp_path):
-    """Told the payload the arm reaches the goal; the nominal model leaves the gravity offset."""
+    """Told the payload, or estimating it, the arm reaches the goal; the nominal model leaves the
+    gravity offset."""
     out = _load("ur5_payload").main(["--quick", "--out", str(tmp_path)])
     assert (tmp_path / "ur5_payload.png").stat().st_size > 0
-    nominal, told = out["nominal model (0 kg)"], out["model told 2 kg"]
-    assert nominal["failures"] == told["failures"] == 0
-    assert nominal["u_within_bounds"] and told["u_within_bounds"]
-    assert told["final_error"] < 0.01 < nominal["final_error"]
+    nominal, told, mhe = out["nominal model (0 kg)"], out["model told 2 kg"], out["MHE of the payload"]
+    assert nominal["failures"] == told["failures"] == mhe["failures"] == 0
+    assert nominal["u_within_bounds"] and told["u_within_bounds"] and mhe["u_within_bounds"]
+    assert max(told["final_error"], mhe["final_error"]) < 0.01 < nominal["final_error"]
+    assert abs(out["p_hat_0.5s"] - 2.0) < 0.1  # the payload estimated within 5 % after 0.5 s
 
 
 def test_acrobot_regret(tmp_path):

@@ -214,7 +214,7 @@ def test_rti_with_path_constraints_solves_a_linear_least_squares_ocp_exactly(qp)
     np.testing.assert_allclose(us[:-1], ref.u[1:], atol=2e-4)
     np.testing.assert_allclose(xs[:-1], ref.x[1:], atol=2e-4)
     assert u0[0] == pytest.approx(ref.u[0, 0], abs=2e-4)
-    with pytest.raises(ValueError, match="does not handle path constraints"):
+    with pytest.raises(ValueError, match="does not handle path or terminal constraints"):
         RealTimeIteration(ocp, qp="hpipm", codegen=False)
 
 

@@ -48,6 +48,8 @@ _EXPORTS = {
     "StartCurriculum": "callbacks",
     "SafetyMonitor": "callbacks",
     "TqdmCallback": "callbacks",
+    "ProgressFile": "callbacks",
+    "read_progress": "callbacks",
     "AR1ActionNoise": "exploration",
     "ActionGrid": "exploration",
     "make_strategy": "exploration",
@@ -91,6 +93,8 @@ __all__ = [
     "StartCurriculum",
     "SafetyMonitor",
     "TqdmCallback",
+    "ProgressFile",
+    "read_progress",
     "AR1ActionNoise",
     "ActionGrid",
     "make_strategy",
@@ -120,7 +124,15 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # for type checkers and IDEs
     from ocrl.learning.algorithms import CriticLearningRate, KeepNoiseState, PolicyWarmup, algorithm_class
     from ocrl.learning.buffers import MirroredReplayBuffer
-    from ocrl.learning.callbacks import KeepBestPolicy, PeriodicAssessment, SafetyMonitor, StartCurriculum, TqdmCallback
+    from ocrl.learning.callbacks import (
+        KeepBestPolicy,
+        PeriodicAssessment,
+        ProgressFile,
+        SafetyMonitor,
+        StartCurriculum,
+        TqdmCallback,
+        read_progress,
+    )
     from ocrl.learning.compensators import COMPENSATION_MODES, CompensatedController
     from ocrl.learning.damage import DamageCallback, DamageMonitor, GearboxFatigue, SNCurve
     from ocrl.learning.diffmodel import DifferenceModel, DiffModelConfig

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["TqdmCallback", "PeriodicAssessment", "StartCurriculum", "KeepBestPolicy"]
+__all__ = ["TqdmCallback", "ProgressFile", "read_progress", "PeriodicAssessment", "StartCurriculum", "KeepBestPolicy"]
 
 
 class TqdmCallback(BaseCallback):
@@ -34,6 +34,80 @@ class TqdmCallback(BaseCallback):
     def _on_training_end(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+class ProgressFile(BaseCallback):
+    """Write a training's progress to a small JSON file every ``every_s`` seconds (atomically).
+
+    For trainings in other processes (a process pool, a Dask cluster on a shared file system): the
+    process that waits for them reads the file (:func:`read_progress`) and shows steps, rate,
+    ETA and the best assessed score so far. The file holds ``steps`` and ``total`` (of this
+    ``learn`` call), ``steps_per_s`` (since its start), ``eta_s``, ``best`` (the best score of the
+    run's :class:`KeepBestPolicy`, when :meth:`watch` was given one, else ``None``), ``done``
+    and the wall time ``time``.
+    """
+
+    def __init__(self, path, every_s: float = 2.0) -> None:
+        super().__init__()
+        from pathlib import Path
+
+        if not every_s > 0:
+            raise ValueError(f"every_s must be > 0, got {every_s!r}")
+        self.path, self.every_s = Path(path), float(every_s)
+        self.keep_best: KeepBestPolicy | None = None
+        self._t0 = self._last = 0.0
+        self._start = self._total = 0
+
+    def watch(self, keep_best: KeepBestPolicy | None) -> None:
+        """Report ``keep_best.best`` (the best assessed score) as ``best``."""
+        self.keep_best = keep_best
+
+    def _write(self, done: bool = False) -> None:
+        import json
+        import time
+
+        from ocrl.io import write_atomic
+
+        steps = int(self.model.num_timesteps) - self._start
+        wall = time.perf_counter() - self._t0
+        rate = steps / wall if wall > 0 else 0.0
+        best = None if self.keep_best is None or not np.isfinite(self.keep_best.best) else float(self.keep_best.best)
+        data = {"steps": steps, "total": self._total, "steps_per_s": rate,
+                "eta_s": (self._total - steps) / rate if rate > 0 else None, "best": best, "done": done,
+                "time": time.time()}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.path, json.dumps(data).encode())
+
+    def _on_training_start(self) -> None:
+        import time
+
+        self._t0 = self._last = time.perf_counter()
+        self._start = int(self.model.num_timesteps)
+        self._total = int(self.locals.get("total_timesteps", 0)) - self._start
+        self._write()
+
+    def _on_step(self) -> bool:
+        import time
+
+        now = time.perf_counter()
+        if now - self._last >= self.every_s:
+            self._last = now
+            self._write()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._write(done=True)
+
+
+def read_progress(path) -> dict[str, Any] | None:
+    """The last progress a :class:`ProgressFile` wrote to ``path`` (``None`` if none yet)."""
+    import json
+    from pathlib import Path
+
+    try:
+        return json.loads(Path(path).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
 
 
 class PeriodicAssessment(BaseCallback):

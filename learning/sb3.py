@@ -403,6 +403,9 @@ def train(
     best = _keep_best(config)
     cb, bar = _progress(progress)
     own = list(callback) if isinstance(callback, (list, tuple)) else [callback]
+    for c in own:  # a progress file reports the best assessed policy so far
+        if hasattr(c, "watch"):
+            c.watch(best)
     callbacks = [c for c in (*own, cb, cur, best) if c is not None]
     t0 = time.perf_counter()
     model.learn(config.steps, callback=callbacks or None, progress_bar=bar)

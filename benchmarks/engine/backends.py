@@ -82,10 +82,11 @@ class LocalBackend:
     def submit(self, task):
         return self._pool.submit(self.fn, task)
 
-    def wait(self, pending):
+    def wait(self, pending, timeout: float | None = None):
+        """``(done, not_done)`` once one task finished (or ``timeout`` seconds passed: ``done`` empty)."""
         from concurrent.futures import FIRST_COMPLETED, wait
 
-        return wait(pending, return_when=FIRST_COMPLETED)
+        return wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
 
     def result(self, future) -> dict[str, Any]:
         return future.result()
@@ -125,10 +126,14 @@ class DaskBackend:
     def submit(self, task):
         return self.client.submit(self.fn, task, pure=False)
 
-    def wait(self, pending):
+    def wait(self, pending, timeout: float | None = None):
+        """``(done, not_done)`` once one task finished (or ``timeout`` seconds passed: ``done`` empty)."""
         from distributed import wait
 
-        return wait(list(pending), return_when="FIRST_COMPLETED")
+        try:
+            return wait(list(pending), timeout=timeout, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return set(), set(pending)
 
     def result(self, future) -> dict[str, Any]:
         return future.result()

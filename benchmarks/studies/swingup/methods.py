@@ -47,6 +47,7 @@ __all__ = [
     "policy_dir",
     "adapted_dir",
     "train_policy",
+    "progress_path",
     "run_method",
     "check_methods",
 ]
@@ -242,10 +243,18 @@ def train_policy(seed: int, ctx: CellContext) -> str:
     if ctx.rl_steps is None:
         raise ValueError("the profile sets no RL budget (rl_steps)")
     rl = _rl_module()
+    from ocrl.learning.callbacks import ProgressFile
+
     run_dir = rl.train_swingup(
-        policy_dir(ctx, seed), mu=0.0, steps=int(ctx.rl_steps), seed=int(seed), algo=ctx.rl_algo, progress=False
+        policy_dir(ctx, seed), mu=0.0, steps=int(ctx.rl_steps), seed=int(seed), algo=ctx.rl_algo, progress=False,
+        callback=ProgressFile(progress_path(ctx, seed)),
     )
     return str(run_dir)
+
+
+def progress_path(ctx: CellContext, seed: int) -> Path:
+    """Where the training of ``seed`` reports its progress (read by the study's main process)."""
+    return Path(ctx.out_dir) / "progress" / f"train_seed{seed}.json"
 
 
 def _rl_result(res: dict[str, Any]) -> dict[str, Any]:

@@ -3,6 +3,8 @@ adaptive (MHE, EKF, UKF), on a plant whose friction differs from the controller'
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ocrl import models
@@ -81,7 +83,11 @@ def run_nmpc_swingup(
             est = cls(system, task.dt, estimate=("mu",), substeps=2, meas_std=std, param_std=3e-3, p_init=[model_mu])
         else:
             raise ValueError(f"unknown estimator {estimator!r}; choose 'mhe', 'ekf' or 'ukf'")
-        ctrl = AdaptiveController(ctrl, est)
+        with warnings.catch_warnings():
+            # the study's estimators keep their 2 RK4 substeps on purpose (its recorded results were
+            # computed so); a user's own AdaptiveController is still warned about the mismatch
+            warnings.filterwarnings("ignore", message="the estimator integrates with RK4 steps")
+            ctrl = AdaptiveController(ctrl, est)
     res = simulate_closed_loop(
         system,
         ctrl,

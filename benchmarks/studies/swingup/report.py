@@ -9,6 +9,7 @@ from typing import Any
 
 from ocrl.benchmarks.studies.swingup.methods import R2_KEYS, STOCHASTIC
 from ocrl.benchmarks.studies.swingup.summary import THESIS
+from ocrl.io import write_atomic
 
 __all__ = ["write_report", "render_report"]
 
@@ -274,5 +275,5 @@ def render_report(summary: dict[str, Any]) -> str:
 def write_report(summary: dict[str, Any], path: str | Path) -> Path:
     """Write :func:`render_report` to ``path``."""
     path = Path(path)
-    path.write_text(render_report(summary))
+    write_atomic(path, render_report(summary).encode())
     return path

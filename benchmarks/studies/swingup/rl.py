@@ -123,12 +123,14 @@ def train_swingup(
     seed: int = 0,
     algo: str = "sac",
     progress: bool = False,
+    callback=None,
     **hyper,
 ) -> Path:
     """Train "RL" on the plant with friction ``mu`` and save it to ``out_dir`` (cached: a finished
-    run of the same configuration there is reused). Returns ``out_dir``."""
+    run of the same configuration there is reused). ``callback``: SB3 callback(s), e.g. a
+    :class:`~ocrl.learning.callbacks.ProgressFile`. Returns ``out_dir``."""
     out = Path(out_dir)
-    train(swingup_config(mu, steps, seed, algo, **hyper), out, progress=progress)
+    train(swingup_config(mu, steps, seed, algo, **hyper), out, progress=progress, callback=callback)
     return out
 
 

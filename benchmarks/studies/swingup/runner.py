@@ -144,6 +144,9 @@ def run_cells(
     max_cells: int | None = None,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    on_group: Callable[[str, RunReport], None] | None = None,
+    poll_s: float = 2.0,
+    log_every_s: float = 30.0,
 ) -> RunReport:
     """Run the cells that are not finished in ``store``; write each as soon as it is done.
 
@@ -160,9 +163,17 @@ def run_cells(
     max_cells : int, optional
         Stop after this many newly finished cells (the rest stays to do; for tests of resuming).
     progress : bool
-        Show a tqdm progress bar (cells done, failed, remaining).
+        Show a tqdm progress bar (cells done, failed, remaining, and each RL training's steps,
+        rate, ETA and best regret so far, relayed from the workers through
+        :class:`~ocrl.learning.callbacks.ProgressFile`); without it, one log line per event
+        (a cell finished, and every ``log_every_s`` seconds each training's progress).
     log : callable, optional
         Receives one-line messages (default: ``stderr``).
+    on_group : callable, optional
+        ``on_group(name, report)`` when a group of cells has finished (all cells of a method
+        that needs no RL policy; all RL cells of a seed), e.g. to rewrite the outputs.
+    poll_s : float
+        How often the training progress is read while cells run.
 
     Returns
     -------
@@ -183,15 +194,53 @@ def run_cells(
     independent: list[Cell] = []
     for c in todo:
         (by_seed.setdefault(c.seed, []) if c.method in RL_METHODS else independent).append(c)
+    # groups whose completion is worth a rewrite of the outputs
+    groups: dict[str, set] = {}
+    for c in independent:
+        groups.setdefault(c.method, set()).add(c.key)
+    for seed, cs in by_seed.items():
+        groups[f"RL seed {seed}"] = {c.key for c in cs}
+    oc0 = next((r.get("cost") for k, r in finished.items() if k[0] == "OC" and k[1] == 0.0), None)
+    training_now: set[int] = set()
 
     bar = tqdm(total=len(cells), initial=rep.skipped, desc="regret cells", unit="cell", disable=not progress,
                dynamic_ncols=True, file=sys.stderr)
 
+    def training_status() -> dict[int, str]:
+        """Per seed in training: ``steps/total, steps/s, ETA, best regret`` from its progress file."""
+        from ocrl.benchmarks.studies.swingup.methods import progress_path
+        from ocrl.learning.callbacks import read_progress
+
+        out = {}
+        for seed in sorted(training_now):
+            p = read_progress(progress_path(ctx, seed))
+            if p is None or p.get("done"):
+                continue
+            e = p.get("eta_s")
+            eta = "" if e is None else f", ETA {e / 60:.1f} min" if e >= 120 else f", ETA {e:.0f} s"
+            best = ""
+            if p.get("best") is not None:
+                cost = -float(p["best"])
+                best = f", best regret {cost - oc0:.2f}" if oc0 is not None else f", best cost {cost:.2f}"
+            out[seed] = f"{p['steps']}/{p['total']} steps, {p['steps_per_s']:.0f}/s{eta}{best}"
+        return out
+
     def postfix() -> None:
         training = len(by_seed) - len(rep.training)  # RL policies still being trained (or loaded from cache)
+        rl = "; ".join(f"seed {s}: {v}" for s, v in training_status().items()) if progress else ""
         bar.set_postfix(done=rep.skipped + rep.done, failed=rep.failed,
                         remaining=len(cells) - rep.skipped - rep.done - rep.failed,
-                        **({"training": training} if training else {}), refresh=False)
+                        **({"training": training} if training else {}), **({"rl": rl} if rl else {}), refresh=False)
+
+    def group_done(cell: Cell) -> None:
+        for name, keys in groups.items():
+            if cell.key in keys:
+                keys.discard(cell.key)
+                if not keys and on_group is not None:
+                    try:
+                        on_group(name, rep)
+                    except Exception as exc:  # noqa: BLE001 - a partial write must not stop the study
+                        log(f"regret: could not write the partial results after {name}: {exc}")
 
     postfix()
     info: dict[Any, tuple[str, Any]] = {}
@@ -206,10 +255,16 @@ def run_cells(
         row = _row(cell, res, hashes[cell.method])
         traj = {"x": res["x"], "u": res["u"], "dt": SAMPLE_TIME} if res["status"] == "ok" else None
         store.append(row, traj)
+        nonlocal oc0
         if res["status"] == "ok":
             rep.done += 1
+            if cell.method == "OC" and cell.mu == 0.0:
+                oc0 = float(res["cost"])
             postfix()
             bar.update(1)
+            if not progress:
+                log(f"regret: cell {cell.method} mu={cell.mu:g} seed={cell.seed} done, regret {res['regret']:.4g} "
+                    f"({res['wall_s']:.1f} s) [{rep.skipped + rep.done + rep.failed}/{len(cells)}]")
         else:
             rep.failed += 1
             rep.failures.append({"method": cell.method, "mu": cell.mu, "seed": cell.seed, "error": row["error"]})
@@ -217,19 +272,34 @@ def run_cells(
             log(f"regret: cell {cell.method} mu={cell.mu:g} seed={cell.seed} failed: {row['error']}")
         postfix()
         bar.refresh()
+        group_done(cell)
 
     try:
         if by_seed:
             log(f"regret: training RL at mu = 0 for seed(s) {sorted(by_seed)} ({ctx.rl_steps} steps each, cached "
                 "policies reused); their RL/RL-adapt cells start when a seed's policy is ready")
-        for seed in sorted(by_seed):
-            submit("train", seed)
-        # the slowest cells first (frozen NMPC at large mu), so that no long cell starts last
+        # the cells that need no RL policy first (the slowest of them, frozen NMPC at large mu,
+        # first of all), then the trainings: the NMPC curves are there within minutes, and the
+        # trainings take the workers as they come free
         for c in sorted(independent, key=lambda c: (-c.mu, METHODS.index(c.method))):
             submit("cell", c)
+        from ocrl.benchmarks.studies.swingup.methods import progress_path
+
+        for seed in sorted(by_seed):
+            progress_path(ctx, seed).unlink(missing_ok=True)  # not a killed run's last word
+            submit("train", seed)
+            training_now.add(seed)
+        last_log = time.perf_counter()
         while pending:
-            done, pending = backend.wait(pending)
+            done, pending = backend.wait(pending, timeout=poll_s)
             pending = set(pending)
+            if progress:
+                postfix()
+                bar.refresh()
+            elif training_now and time.perf_counter() - last_log >= log_every_s:
+                last_log = time.perf_counter()
+                for seed, text in training_status().items():
+                    log(f"regret: training seed {seed}: {text}")
             for f in done:
                 kind, what = info.pop(f)
                 try:
@@ -237,6 +307,7 @@ def run_cells(
                 except Exception as exc:  # noqa: BLE001 - a crashed worker process
                     res = {"status": "failed", "error": f"worker crashed: {type(exc).__name__}: {exc}", "wall_s": 0.0}
                 if kind == "train":
+                    training_now.discard(what)
                     rep.training.append({"seed": what, "status": res["status"], "wall_s": res["wall_s"],
                                          "error": res.get("error")})
                     postfix()

@@ -25,7 +25,7 @@ from ocrl.benchmarks.studies.swingup.runner import (
     run_cells,
 )
 from ocrl.benchmarks.studies.swingup.store import CellStore
-from ocrl.io import jsonable, provenance
+from ocrl.io import jsonable, provenance, write_atomic
 
 __all__ = ["Study", "prepare_study", "open_backend", "run_study", "write_outputs"]
 
@@ -73,9 +73,12 @@ def open_backend(workers: int | None = None, dask: str | None = None, timeout: f
     return LocalBackend(workers if workers is not None else (os.cpu_count() or 1), fn=execute)
 
 
-def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float) -> dict[str, Any]:
+def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float, final: bool = True) -> dict[str, Any]:
     """Compute the summary from the stored cells of the selection and write ``summary.json``,
-    ``regret.png``, ``trajectories.png`` and ``report.md``. Returns the summary."""
+    ``regret.png``, ``trajectories.png`` and ``report.md`` (each atomically). Returns the summary.
+
+    ``final=False`` writes the outputs of a run in progress (``summary["complete"]`` false, the
+    cells so far) without recording the run in ``cells.meta.json``."""
     from ocrl.benchmarks.studies.swingup.plots import plot_regret, plot_trajectories
     from ocrl.benchmarks.studies.swingup.report import write_report
     from ocrl.benchmarks.studies.swingup.summary import build_summary
@@ -97,11 +100,12 @@ def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float) ->
     summary.update(build_summary(rows, study.profile.methods, list(study.profile.mu), load))
     per_method = {m: sum(r["wall_s"] or 0.0 for r in rows if r["method"] == m) for m in study.profile.methods}
     run_wall = time.perf_counter() - t0
-    runs = store.record_run({
+    entry = {
         "time_utc": prov["time_utc"], "profile": study.profile.name, "wall_s": run_wall,
         "computed": rep.done, "failed": rep.failed, "skipped": rep.skipped,
         "training_s": sum(t["wall_s"] for t in rep.training), "backend": backend_desc,
-    })
+    }
+    runs = store.record_run(entry) if final else [*store.meta().get("runs", []), entry]
     summary.update(
         {
             "complete": len(rows) == len(study.cells),
@@ -127,8 +131,9 @@ def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float) ->
             "provenance": prov,
         }
     )
+    summary["in_progress"] = not final
     summary = jsonable(summary, nonfinite="null")
-    (study.out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    write_atomic(study.out_dir / "summary.json", (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
     plot_regret(summary, study.out_dir / "regret.png", prov)
     plot_trajectories(summary, rows, load, study.out_dir / "trajectories.png", prov)
     write_report(summary, study.out_dir / "report.md")
@@ -141,17 +146,30 @@ def run_study(
     *,
     max_cells: int | None = None,
     progress: bool = True,
+    partial_outputs: bool = True,
+    log=None,
 ) -> tuple[RunReport, dict[str, Any] | None]:
     """Run the missing cells of ``study`` on ``backend`` and write the outputs.
+
+    With ``partial_outputs`` the outputs are rewritten whenever a group of cells has finished (a
+    method's cells, a seed's RL cells), so the curves can be looked at while the rest runs.
 
     Returns the run report and the summary (``None`` after a Ctrl-C: the finished cells are kept,
     the summary is written on the next, completing run).
     """
+    import sys
+
+    log = log or (lambda msg: print(msg, file=sys.stderr))
     t0 = time.perf_counter()
     desc = backend.describe()
     study.store.open()
     study.store.record_configs(study.configs, study.hashes, provenance({**study.profile.to_dict(), "backend": desc}))
-    rep = run_cells(study.cells, study.store, study.ctx, backend, max_cells=max_cells, progress=progress)
+    def partial(group: str, rep: RunReport) -> None:
+        write_outputs(study, rep, desc, t0, final=False)
+        log(f"regret: {group} done; results so far in {study.out_dir}/regret.png, report.md, summary.json")
+
+    rep = run_cells(study.cells, study.store, study.ctx, backend, max_cells=max_cells, progress=progress,
+                    on_group=partial if partial_outputs else None, log=log)
     if rep.interrupted:
         study.store.record_run({"profile": study.profile.name, "wall_s": time.perf_counter() - t0, "computed": rep.done,
                                 "failed": rep.failed, "skipped": rep.skipped, "interrupted": True,

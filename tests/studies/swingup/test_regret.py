@@ -222,8 +222,8 @@ class InlineBackend:
         f.set_result(R.execute(task))
         return f
 
-    def wait(self, pending):
-        return wait(pending, return_when=FIRST_COMPLETED)
+    def wait(self, pending, timeout=None):
+        return wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
 
     def result(self, f):
         return f.result()
@@ -424,3 +424,73 @@ def test_swing_up_rate_counts_runs_ending_upright():
 
     assert swing_up_rate(rows, "RL", 0.0, load) == 0.5
     assert swing_up_rate(rows, "NMPC", 0.0, load) is None
+
+
+def test_cells_without_rl_run_before_the_trainings_and_each_group_rewrites_the_outputs(tmp_path, fakes, monkeypatch):
+    order = []
+    submit = InlineBackend.submit
+
+    def recording(self, task):
+        order.append(task[0] if task[0] == "train" else task[1].method)
+        return submit(self, task)
+
+    monkeypatch.setattr(InlineBackend, "submit", recording)
+    lines = []
+    study = prepare_study(FAKE, tmp_path)
+    rep, summary = run_study(study, InlineBackend(), progress=False, log=lines.append)
+    first_train = order.index("train")
+    assert set(order[:first_train]) == {"OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt"}
+    assert "RL" not in order[:first_train] and order[first_train:first_train + 1] == ["train"]
+    groups = [ln for ln in lines if "results so far" in ln]
+    assert len(groups) == 5 + 2  # one per method without RL, one per RL seed
+    assert groups[0].startswith("regret: ") and "regret.png" in groups[0]
+    assert any("cell NMPC mu=0.1 seed=0 done, regret 0.01" in ln for ln in lines)  # plain lines without a bar
+    assert summary["complete"] and not summary["in_progress"]
+    assert json.loads((tmp_path / "summary.json").read_text())["in_progress"] is False
+    runs = json.loads((tmp_path / "cells.meta.json").read_text())["runs"]
+    assert len(runs) == 1  # the partial writes record no run
+
+
+def test_training_progress_is_relayed_from_the_worker(tmp_path, fakes, monkeypatch):
+    """A training in another thread writes its progress file; the waiting runner logs it."""
+    import threading
+    import time as _time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ocrl.learning.callbacks import read_progress
+
+    release = threading.Event()
+
+    def slow_train(seed, ctx):
+        path = M.progress_path(ctx, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"steps": 50, "total": 100, "steps_per_s": 25.0, "eta_s": 2.0,
+                                    "best": -11.5, "done": False, "time": 0.0}))
+        release.wait(10)
+        return f"policy{seed}"
+
+    monkeypatch.setattr(R, "train_policy", slow_train)
+
+    class ThreadBackend(InlineBackend):
+        pool = ThreadPoolExecutor(2)
+
+        def submit(self, task):
+            return self.pool.submit(R.execute, task)
+
+    lines = []
+
+    def log(msg):
+        lines.append(msg)
+        if "training seed 0: 50/100 steps" in msg:
+            release.set()
+
+    prof = Profile(name="fake", mu=(0.0,), seeds=1, rl_steps=100, methods=("OC", "RL"))
+    study = prepare_study(prof, tmp_path)
+    t0 = _time.perf_counter()
+    R.run_cells(study.cells, study.store.open(), study.ctx, ThreadBackend(), progress=False, log=log,
+                poll_s=0.05, log_every_s=0.0)
+    assert _time.perf_counter() - t0 < 10
+    line = next(ln for ln in lines if "training seed 0" in ln)
+    # the OC cell at mu = 0 (fake cost 10.01) is done first: the best cost 11.5 is shown as its regret
+    assert line == "regret: training seed 0: 50/100 steps, 25/s, ETA 2 s, best regret 1.49"
+    assert read_progress(tmp_path / "nothing.json") is None

@@ -210,6 +210,28 @@ class OCP:
         ur = r[:N, nx:] if r.shape[1] == nx + nu else np.tile(self.cost.u_ref, (N, 1))
         return r[:, :nx], ur
 
+    def stage_function(self) -> Callable[[np.ndarray, np.ndarray, float], float]:
+        """A numeric stage cost ``(x, u, t) -> L(x, u)``, with the reference at time ``t`` when the
+        problem has one (for environments and plain Python loops; built once per problem)."""
+        fn = self.__dict__.get("_stage_fn")
+        if fn is None:
+            xs, us = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.nu)
+            if self.reference is None:
+                f = ca.Function("stage", [xs, us], [self.stage(xs, us)])
+
+                def fn(x, u, t=0.0):
+                    return float(f(x, u))
+            else:
+                xr, ur = ca.SX.sym("xr", self.nx), ca.SX.sym("ur", self.nu)
+                f = ca.Function("stage", [xs, us, xr, ur], [self.stage_tracking(xs, us, xr, ur)])
+
+                def fn(x, u, t=0.0):
+                    r = np.asarray(self.reference(np.array([float(t)])), float).reshape(1, -1)[0]
+                    return float(f(x, u, r[: self.nx], r[self.nx :] if r.size > self.nx else self.cost.u_ref))
+
+            self.__dict__["_stage_fn"] = fn
+        return fn
+
     def stage_tracking(self, x, u, xr, ur):
         """The ``QuadraticCost`` stage term with the references ``xr``, ``ur`` as arguments."""
         dx, du = x - xr, u - ur

@@ -365,9 +365,14 @@ class RealTimeIteration(ControllerBase):
         return ca.Function("rti_lin", [xm, um, pm], [xk, A, B])
 
     def _build_rollout(self, compiled: bool) -> ca.Function:
-        """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``."""
+        """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``.
+
+        Compiled when the interval map is small; a large model's (a 6-DoF arm's: 1.5 MB of C, 47 s
+        of gcc) runs in CasADi's virtual machine: it is evaluated only after a failed step."""
+        from ocrl.ocp.ipopt import CODEGEN_MAX_INSTRUCTIONS
+
         fn = self.ms.rollout_function()
-        if compiled and self.ocp.integrator == "rk4":
+        if compiled and self.ocp.integrator == "rk4" and self.ms.F.n_instructions() <= CODEGEN_MAX_INSTRUCTIONS:
             (fn,) = compile_functions([fn], tag="rti_rollout")
         return fn
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import casadi as ca
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -78,12 +77,7 @@ class CompensationEnv(gym.Env):
         self._law = CompensatedController(controller, lambda obs: np.zeros(problem.nu), mode=mode,
                                           u_max=problem.u_max, u_min=problem.u_min, u_rl_max=u_rl_max,
                                           nu=problem.nu, observation=observation)
-        xs, us = ca.SX.sym("x", problem.nx), ca.SX.sym("u", problem.nu)
-        if problem.reference is None:
-            self._stage = ca.Function("stage", [xs, us], [problem.stage(xs, us)])
-        else:
-            xr, ur = ca.SX.sym("xr", problem.nx), ca.SX.sym("ur", problem.nu)
-            self._stage = ca.Function("stage", [xs, us, xr, ur], [problem.stage_tracking(xs, us, xr, ur)])
+        self._stage = problem.stage_function()
         self.action_space = spaces.Box(-1.0, 1.0, shape=(problem.nu,), dtype=np.float32)
         n_obs = self.observe(problem.x0).size
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n_obs,), dtype=np.float32)
@@ -103,12 +97,6 @@ class CompensationEnv(gym.Env):
         law = self._law
         return CompensatedController(self.controller, policy, mode=self.mode, u_max=law.u_max, u_min=law.u_min,
                                      u_rl_max=law.u_rl_max, nu=law.nu, observation=law.observation)
-
-    def _stage_cost(self, x, u, k: int) -> float:
-        if self.problem.reference is None:
-            return float(self._stage(x, u))
-        xr, ur = self.problem.references(k * self.dt)
-        return float(self._stage(x, u, xr[0], ur[0]))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -130,7 +118,7 @@ class CompensationEnv(gym.Env):
         u_rl = law.u_rl_max * np.clip(a, -1.0, 1.0)
         u = np.minimum(np.maximum(u_hat + u_rl, law.u_min), law.u_max)
         xn = self.system.simulate(self.x, u, self.dt, p=self.p_plant, options=self.plant)
-        L = self._stage_cost(xn, u, self.k + 1) * self.dt
+        L = self._stage(xn, u, (self.k + 1) * self.dt) * self.dt
         mismatch = float("nan")
         if self.mode == "mpml":
             pred = self.system.simulate(self.x, u_hat, self.dt, p=self.problem.p)  # the model, nominal control

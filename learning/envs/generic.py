@@ -14,7 +14,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import casadi as ca
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -51,12 +50,7 @@ class OCPEnv(gym.Env):
         self.max_steps = int(round((problem.horizon if horizon is None else horizon) / self.dt))
         if self.max_steps < 1:
             raise ValueError(f"horizon {horizon} is shorter than one sample of {self.dt} s")
-        xs, us = ca.SX.sym("x", problem.nx), ca.SX.sym("u", problem.nu)
-        if problem.reference is None:
-            self._stage = ca.Function("stage", [xs, us], [problem.stage(xs, us)])
-        else:
-            xr, ur = ca.SX.sym("xr", problem.nx), ca.SX.sym("ur", problem.nu)
-            self._stage = ca.Function("stage", [xs, us, xr, ur], [problem.stage_tracking(xs, us, xr, ur)])
+        self._stage = problem.stage_function()
         self._mid = 0.5 * (problem.u_max + problem.u_min)
         self._half = 0.5 * (problem.u_max - problem.u_min)
         self._obs = observation or (lambda x: x)
@@ -101,10 +95,7 @@ class OCPEnv(gym.Env):
 
     def step(self, action):
         u = self.action_to_control(action)
-        if self.problem.reference is None:
-            cost = float(self._stage(self.x, u)) * self.dt
-        else:
-            cost = float(self._stage(self.x, u, *self.references(self.k))) * self.dt
+        cost = self._stage(self.x, u, self.k * self.dt) * self.dt
         xn = self.system.simulate(self.x, u, self.dt, p=self.p_plant, options=self.plant)
         self.k += 1
         out = (xn < self.problem.x_min) | (xn > self.problem.x_max)

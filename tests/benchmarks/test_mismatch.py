@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from ocrl.benchmarks.cli import main as ocrl_main
 from ocrl.benchmarks.mismatch import Knob, MismatchProblem, StudySettings, get_problem, parse_values, run_mismatch
 
 
@@ -82,24 +81,6 @@ def test_plant_option_knobs_and_bad_inputs_name_the_problem(tmp_path):
     with pytest.raises(ValueError, match="STEP > 0"):
         parse_values("0:1:0")
     assert parse_values("0:0.1:0.05") == (0.0, 0.05, 0.1)
-
-
-@pytest.mark.slow
-def test_the_acrobot_study_runs_from_one_command_and_writes_its_regret_plot(tmp_path, capsys):
-    """The example-robot-data double pendulum driven at joint2, the plant's joint-2 damping at the
-    model's value (0.05, from the URDF) and at twice it."""
-    out = tmp_path / "acrobot"
-    rc = ocrl_main(["mismatch", "--problem", "acrobot", "--knob", "damping:joint2", "--values", "0.05,0.1",
-                    "--methods", "OC", "NMPC", "NMPC-adapt", "--out", str(out)])
-    assert rc == 0
-    s = json.loads((out / "summary.json").read_text())
-    assert s["nominal"] == 0.05
-    # the model is right at 0.05: RTI follows OC; at 0.1 MHE finds the damping
-    assert s["rows"]["NMPC"]["regret"][0] < 1e-2 * s["oc_cost"][0]
-    assert s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] == pytest.approx(0.1, rel=0.1)
-    assert (out / "regret.png").stat().st_size > 10_000
-    assert "NMPC-adapt   regret:" in capsys.readouterr().out
-    assert np.isfinite(s["oc_cost"]).all()
 
 
 def test_rl_trains_once_per_seed_and_its_cells_replay_from_the_saved_policy(tmp_path):

@@ -52,12 +52,24 @@ def test_ur5_payload(tmp_path):
     assert abs(out["p_hat_0.5s"] - 2.0) < 0.1  # the payload estimated within 5 % after 0.5 s
 
 
-def test_acrobot_regret(tmp_path):
-    """At the model's damping RTI follows OC; at twice it MHE finds the plant's damping."""
+def test_acrobot_regret(tmp_path, capsys):
+    """At the model's damping RTI follows OC; at twice it MHE finds the plant's damping. The same
+    study from one command (``ocrl mismatch``) on the folder resumes every cell and writes the plot."""
+    import json
+
+    from ocrl.benchmarks.cli import main as ocrl_main
+
     s = _load("acrobot_regret").main(["--quick", "--out", str(tmp_path)])
     assert (tmp_path / "regret.png").stat().st_size > 0 and (tmp_path / "report.md").exists()
     assert s["rows"]["NMPC"]["regret"][0] < 1e-2 * s["oc_cost"][0]
     assert abs(s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] - 0.1) < 0.01
+    (tmp_path / "regret.png").unlink()
+    rc = ocrl_main(["mismatch", "--problem", "acrobot", "--knob", "damping:joint2", "--values", "0.05,0.1",
+                    "--methods", "OC", "NMPC", "NMPC-adapt", "--out", str(tmp_path)])
+    assert rc == 0 and (tmp_path / "regret.png").stat().st_size > 10_000
+    out = capsys.readouterr().out
+    assert "6 cells done, 0 to run" in out, out  # nothing recomputed
+    assert json.loads((tmp_path / "summary.json").read_text())["rows"] == s["rows"]
 
 
 def test_cart_tracking(tmp_path):

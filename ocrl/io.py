@@ -166,4 +166,5 @@ def emit_json(result: dict, out: str | os.PathLike | None = None) -> None:
     text = json.dumps(result, indent=2)
     print(text)
     if out:
-        Path(out).write_text(text + "\n")
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(out, (text + "\n").encode())

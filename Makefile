@@ -25,11 +25,11 @@ $(STAMP): pyproject.toml constraints.txt
 TEST_WORKERS ?= auto
 
 test: venv
-	$(PY) -m pytest -q -n $(TEST_WORKERS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 # The fast tier for the edit loop: everything not marked slow (CI runs `make test`, all of it).
 test-fast: venv
-	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not slow"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m "not slow"
 
 pkg:
 	rm -rf $(PKG) && mkdir -p $(PKG)/ocrl

@@ -13,13 +13,16 @@ from ocrl.benchmarks.mismatch import Knob, MismatchProblem, StudySettings, get_p
 
 @pytest.fixture(scope="module")
 def cart_study(tmp_path_factory):
+    # one worker: pytest-xdist already runs a test per CPU, and two cells compiling the same NLP at
+    # once would do the work twice
     out = tmp_path_factory.mktemp("cart")
     lines: list[str] = []
     summary = run_mismatch(get_problem("cart_pendulum"), "mu", [0.0, 0.1], out,
-                           methods=["OC", "iNMPC", "NMPC", "NMPC-adapt"], workers=2, log=lines.append)
+                           methods=["OC", "iNMPC", "NMPC", "NMPC-adapt"], workers=1, log=lines.append)
     return out, summary, lines
 
 
+@pytest.mark.xdist_group("cart_study")  # one worker builds the shared study
 def test_frozen_nmpc_cells_equal_the_swingup_studys_own_closed_loops(cart_study):
     """A second implementation: the thesis study's ``run_nmpc_swingup`` (its own OCP, plant call
     and regret) gives the same costs and OC baselines as the generic study."""
@@ -33,6 +36,7 @@ def test_frozen_nmpc_cells_equal_the_swingup_studys_own_closed_loops(cart_study)
         assert s["rows"][method]["regret"][1] == pytest.approx(ref["regret"], rel=1e-4, abs=1e-4)
 
 
+@pytest.mark.xdist_group("cart_study")  # one worker builds the shared study
 def test_regret_is_zero_with_the_true_model_and_the_estimate_finds_the_plant(cart_study):
     out, s, _ = cart_study
     # the ideal NMPC with the exact model re-solves OC every sample: no regret (up to the tail)
@@ -50,6 +54,7 @@ def test_regret_is_zero_with_the_true_model_and_the_estimate_finds_the_plant(car
     assert "| NMPC-adapt final estimate |" in (out / "report.md").read_text()
 
 
+@pytest.mark.xdist_group("cart_study")  # one worker builds the shared study
 def test_a_second_call_resumes_and_another_configuration_is_refused(cart_study):
     out, s, _ = cart_study
     lines: list[str] = []
@@ -95,7 +100,7 @@ def test_rl_trains_once_per_seed_and_its_cells_replay_from_the_saved_policy(tmp_
     problem = MismatchProblem(robot="inverted_pendulum", x0=(3.0, 0.0), horizon=1.0, dt=0.05)
     settings = StudySettings(rl_steps=200, rl_hyperparams={"learning_starts": 100, "batch_size": 32})
     s = run_mismatch(problem, "plant.coulomb", [0.0, 0.01], tmp_path, methods=["OC", "RL"], seeds=2,
-                     settings=settings, workers=2, log=lambda _: None)
+                     settings=settings, workers=1, log=lambda _: None)
     assert s["rows"]["RL"]["n"] == [2, 2] and s["rows"]["RL"]["ci_low"][0] is not None
     policies = sorted(tmp_path.glob("policies/rl-*/model.zip"))
     assert len(policies) == 2  # one per seed, shared by the two plants

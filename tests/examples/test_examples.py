@@ -59,7 +59,7 @@ def test_acrobot_regret(tmp_path, capsys):
 
     from ocrl.benchmarks.cli import main as ocrl_main
 
-    s = _load("acrobot_regret").main(["--quick", "--out", str(tmp_path)])
+    s = _load("acrobot_regret").main(["--quick", "--out", str(tmp_path), "--workers", "1"])
     assert (tmp_path / "regret.png").stat().st_size > 0 and (tmp_path / "report.md").exists()
     assert s["rows"]["NMPC"]["regret"][0] < 1e-2 * s["oc_cost"][0]
     assert abs(s["rows"]["NMPC-adapt"]["p_hat_final"][1][0] - 0.1) < 0.01

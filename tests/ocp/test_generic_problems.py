@@ -17,10 +17,12 @@ def cart():
 
 def test_point_to_point_arrives_exactly_or_within_its_terminal_box(cart):
     goal = np.array([1.0, 0.0, 0.0, 0.0])
-    exact = IpoptSolver(point_to_point_ocp(cart, [0.0, 0.0, 0.0, 0.0], goal, horizon=2.0, dt=0.05, substeps=2)).solve()
+    # codegen=False: what is tested is the problem, not its compiled build (CI time)
+    exact = IpoptSolver(point_to_point_ocp(cart, [0.0, 0.0, 0.0, 0.0], goal, horizon=2.0, dt=0.05, substeps=2),
+                        codegen=False).solve()
     assert exact.success and np.abs(exact.x[-1] - goal).max() < 1e-7
     box = IpoptSolver(point_to_point_ocp(cart, np.zeros(4), goal, 2.0, 0.05, terminal="set", tolerance=0.1,
-                                         substeps=2)).solve()
+                                         substeps=2), codegen=False).solve()
     assert box.success and np.abs(box.x[-1] - goal).max() <= 0.1 + 1e-7
     assert box.cost < exact.cost  # a looser arrival is cheaper
     with pytest.raises(ValueError, match="terminal must be 'equality' or 'set'"):
@@ -33,7 +35,7 @@ def test_regulation_holds_the_goal_and_tracking_follows_the_reference(cart):
     ocp = regulation_ocp(cart, np.zeros(4), 2.0, 0.05, goal=goal, q_weights=[10, 10, 1, 1], r_weights=[1e-3],
                          substeps=2)
     assert np.allclose(ocp.cost.x_ref, goal)
-    res = simulate_closed_loop(cart, RealTimeIteration(ocp), ocp.x0, 4.0, ocp.dt)
+    res = simulate_closed_loop(cart, RealTimeIteration(ocp, backend="python", codegen=False), ocp.x0, 4.0, ocp.dt)
     assert res.failures == 0 and np.abs(res.x[-1] - goal).max() < 1e-2
 
     def ref(t):
@@ -41,8 +43,8 @@ def test_regulation_holds_the_goal_and_tracking_follows_the_reference(cart):
 
     track = tracking_ocp(cart, ref, np.zeros(4), 2.0, 0.05, q_weights=[10, 10, 1, 1], r_weights=[1e-3], substeps=2)
     # a constant reference is the regulation problem: the same optimum
-    assert solve_multistart(IpoptSolver(track)).cost == pytest.approx(solve_multistart(IpoptSolver(ocp)).cost,
-                                                                      rel=1e-8)
+    assert solve_multistart(IpoptSolver(track, codegen=False)).cost == pytest.approx(
+        solve_multistart(IpoptSolver(ocp, codegen=False)).cost, rel=1e-8)
     with pytest.raises(ValueError, match=r"q_weights needs 4 entries"):
         regulation_ocp(cart, np.zeros(4), 2.0, 0.05, q_weights=[1, 1])
     with pytest.raises(ValueError, match="goal needs 4 finite entries"):

@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ocrl.learning.compensators import COMPENSATION_MODES, CompensatedController
+from ocrl.learning.envs.generic import start_state
 from ocrl.models import PlantOptions, System
 from ocrl.ocp import OCP, check_controller
 
@@ -100,10 +101,7 @@ class CompensationEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        x0 = self.problem.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"])
-        if self.init_noise > 0:
-            x0 = x0 + self.np_random.normal(0.0, self.init_noise, size=x0.size)
-        self.x, self.k = np.array(x0, float), 0
+        self.x, self.k = start_state(self, options), 0
         self._law.reset(self.x)
         return self.observe(self.x), {"x": self.x.copy()}
 

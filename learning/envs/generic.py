@@ -87,10 +87,7 @@ class OCPEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        x0 = self.problem.x0.copy() if not options or "x0" not in options else self.system.check_state(options["x0"])
-        if self.init_noise > 0:
-            x0 = x0 + self.np_random.normal(0.0, self.init_noise, size=x0.size)
-        self.x, self.k = np.array(x0, float), 0
+        self.x, self.k = start_state(self, options), 0
         return self.observe(self.x), {"x": self.x.copy()}
 
     def step(self, action):
@@ -105,6 +102,15 @@ class OCPEnv(gym.Env):
         truncated = (not violated) and self.k >= self.max_steps
         info = {"x": xn.copy(), "u": u.copy(), "cost": cost, "violated": violated}
         return self.observe(xn), float(reward), violated, truncated, info
+
+
+def start_state(env, options: dict[str, Any] | None) -> np.ndarray:
+    """An episode's start: ``options["x0"]`` or the problem's ``x0``, plus the environment's
+    Gaussian ``init_noise`` (drawn from its ``np_random``)."""
+    x0 = env.problem.x0.copy() if not options or "x0" not in options else env.system.check_state(options["x0"])
+    if env.init_noise > 0:
+        x0 = x0 + env.np_random.normal(0.0, env.init_noise, size=x0.size)
+    return np.array(x0, float)
 
 
 def make_env(system: System, problem: OCP, plant: PlantOptions | None = None, p_plant=None,

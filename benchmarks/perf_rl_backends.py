@@ -13,9 +13,8 @@ step per vector step: a quarter of the updates per environment step); ``sbx`` (S
 same hyper-parameters, when ``sbx`` is installed: ``pip install -e '.[sbx]'``; its JAX runs on one
 thread, as torch does here).
 
-What this does not measure is what each variant costs in learning: steps to regret < 2 over
-three seeds needs full trainings (``--regret-seeds``, hours on these machines; not run by
-default).
+What this does not measure (yet) is what each variant costs in learning: steps to regret < 2
+over three seeds needs full trainings (hours on these machines; ``perf_rl`` does it for SB3).
 
 Usage: ``python -m ocrl.benchmarks.perf_rl_backends [--steps 3000] [--reps 3] [--out FILE]``
 """

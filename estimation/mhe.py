@@ -315,18 +315,13 @@ class MovingHorizonEstimator:
             fs = self._F(xs, us, p)
             return ca.Function("mhe_step", [xs, us, pes, pfs],
                                [fs, ca.densify(ca.jacobian(fs, xs)), ca.densify(ca.jacobian(fs, pes))])
-        from ocrl.models.system import rk4_steps
+        from ocrl.models.system import chain_substeps, rk4_steps
 
         x1 = rk4_steps(sys_.ode, xs, us, p, self.dt / self.substeps, 1)
         sub = ca.Function("mhe_substep", [xs, us, pes, pfs],
-                          [x1, ca.densify(ca.jacobian(x1, xs)), ca.densify(ca.jacobian(x1, pes))])
-        xm, um, pem, pfm = (ca.MX.sym("x", nx), ca.MX.sym("u", sys_.nu), ca.MX.sym("pe", npe),
-                            ca.MX.sym("pfix", sys_.np))
-        xk, A, B = sub(xm, um, pem, pfm)
-        for _ in range(self.substeps - 1):
-            xk, Aj, Bj = sub(xk, um, pem, pfm)
-            A, B = ca.mtimes(Aj, A), ca.mtimes(Aj, B) + Bj
-        return ca.Function("mhe_step", [xm, um, pem, pfm], [xk, A, B])
+                          [x1, ca.densify(ca.jacobian(x1, xs)), ca.densify(ca.jacobian(x1, pes))],
+                          ["x", "u", "pe", "pfix"], ["x1", "A", "B"])
+        return chain_substeps(sub, self.substeps, "mhe_step")
 
     def _with_estimates(self, pfix, pe):
         """The full parameter vector (symbolic): ``pfix`` with the estimated entries ``pe`` in place."""

@@ -13,7 +13,7 @@ import pinocchio as pin
 from ocrl.models.plant import PlantOptions
 from ocrl.models.rbd import SymbolicRigidBody
 
-__all__ = ["System", "Actuation", "rk4_steps"]
+__all__ = ["System", "Actuation", "rk4_steps", "chain_substeps"]
 
 #: ``actuation(q, v, u, p, cat) -> tau``: generalized forces of the actuators and of the
 #: modelled (parametric) friction. Written with plain arithmetic so the same code serves
@@ -48,6 +48,22 @@ def rk4_steps(ode, x, u, p, h: float, steps: int):
         k4 = ode(x + h * k3, u, p)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
+
+
+def chain_substeps(step: ca.Function, substeps: int, name: str) -> ca.Function:
+    """One sample's map and sensitivities from ``substeps`` calls of one substep's.
+
+    ``step(x, *args) -> (x1, dx1/dx, dx1/dq)`` (an SX function of one RK4 substep, ``q`` any
+    inputs held over the sample) becomes ``name(x, *args) -> (x_N, A, B)`` in MX with
+    ``A = A_s ... A_1`` and ``B = A_s (... B_1) + B_s``: the generated code holds the substep
+    once, not ``substeps`` unrolled copies (for a 6-DoF arm megabytes of C fewer).
+    """
+    ins = [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    xk, A, B = step(*ins)
+    for _ in range(int(substeps) - 1):
+        xk, Aj, Bj = step(xk, *ins[1:])
+        A, B = ca.mtimes(Aj, A), ca.mtimes(Aj, B) + Bj
+    return ca.Function(name, ins, [xk, A, B])
 
 
 def _check_vector(name: str, value, n: int) -> np.ndarray:

@@ -23,6 +23,7 @@ from ocrl.models.plant import PlantOptions
 from ocrl.models.system import System
 from ocrl.ocp.controller import REQUIRED_STATS, check_controller
 from ocrl.ocp.cost import QuadraticCost, trajectory_cost
+from ocrl.ocp.problem import reference_values
 
 __all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared"]
 
@@ -285,12 +286,8 @@ def simulate_closed_loop(
 
     refs = {}
     if cost is not None and reference is not None:
-        r = np.asarray(reference(t), float).reshape(len(t), -1)
-        if r.shape[1] not in (cost.nx, cost.nx + cost.nu):
-            raise ValueError(f"reference(t) must return {cost.nx} or {cost.nx + cost.nu} columns, got {r.shape[1]}")
-        refs = {"x_ref": r[:, : cost.nx]}
-        if r.shape[1] > cost.nx:
-            refs["u_ref"] = r[:-1, cost.nx :]
+        xr, ur = reference_values(reference, t, cost.nx, cost.nu, cost.u_ref)
+        refs = {"x_ref": xr, "u_ref": ur[:-1]}
     value = None if cost is None else trajectory_cost(x, u, cost, gamma, dt, **refs)
     return ClosedLoopResult(
         t=t,

@@ -58,13 +58,24 @@ def plot_trajectory(
     return save_figure(fig, path)
 
 
-def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
-    """Lay out ``fig``, write it to ``path`` (parent folders created) and close it."""
+def save_figure(fig, path: str | Path, dpi: int = 110, metadata: dict | None = None) -> Path:
+    """Lay out ``fig``, write it to ``path`` (parent folders created; atomically, so a reader or a
+    rewrite during a run never sees half a file) with the PNG ``metadata`` text chunks, and close it."""
+    import os
+    import tempfile
+
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, metadata=metadata)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
     plt.close(fig)
     return path

@@ -10,7 +10,7 @@ import numpy as np
 
 from ocrl.ocp.cost import QuadraticCost
 
-__all__ = ["OCP", "as_vector"]
+__all__ = ["OCP", "as_vector", "reference_values"]
 
 
 def as_vector(value, what: str):
@@ -27,6 +27,28 @@ def as_vector(value, what: str):
             return value.T
         raise ValueError(f"{what} must return a vector, got shape {value.shape}")
     return value
+
+def reference_values(reference: Callable, t, nx: int, nu: int, u_ref) -> tuple[np.ndarray, np.ndarray]:
+    """A time-varying reference at the times ``t``: state references ``(K, nx)`` and control
+    references ``(K, nu)`` (``u_ref`` repeated when the reference gives states only).
+
+    Raises
+    ------
+    ValueError
+        If ``reference(t)`` is not of shape ``(K, nx)`` or ``(K, nx + nu)``, or not finite.
+    """
+    t = np.atleast_1d(np.asarray(t, float))
+    r = np.asarray(reference(t), float)
+    if r.ndim == 1 and nx == 1:
+        r = r.reshape(-1, 1)
+    K = t.size
+    if r.shape not in ((K, nx), (K, nx + nu)):
+        raise ValueError(f"reference(t) for {K} times must return shape ({K}, {nx}) or ({K}, {nx + nu}), got {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"reference(t) returned NaN or inf at t = {t[0]}..{t[-1]}")
+    ur = r[:, nx:] if r.shape[1] == nx + nu else np.tile(np.asarray(u_ref, float), (K, 1))
+    return r[:, :nx], ur
+
 
 _INTEGRATORS = ("rk4", "cvodes")
 
@@ -198,17 +220,8 @@ class OCP:
         nx, nu, N = self.nx, self.nu, self.N
         if self.reference is None:
             return np.tile(self.cost.x_ref, (N + 1, 1)), np.tile(self.cost.u_ref, (N, 1))
-        t = float(t0) + self.dt * np.arange(N + 1)
-        r = np.asarray(self.reference(t), float)
-        if r.ndim == 1 and nx == 1:
-            r = r.reshape(-1, 1)
-        if r.shape not in ((N + 1, nx), (N + 1, nx + nu)):
-            raise ValueError(f"reference(t) for {N + 1} times must return shape ({N + 1}, {nx}) or "
-                             f"({N + 1}, {nx + nu}), got {r.shape}")
-        if not np.all(np.isfinite(r)):
-            raise ValueError(f"reference(t) returned NaN or inf at t0 = {t0}")
-        ur = r[:N, nx:] if r.shape[1] == nx + nu else np.tile(self.cost.u_ref, (N, 1))
-        return r[:, :nx], ur
+        xr, ur = reference_values(self.reference, float(t0) + self.dt * np.arange(N + 1), nx, nu, self.cost.u_ref)
+        return xr, ur[:N]
 
     def stage_function(self) -> Callable[[np.ndarray, np.ndarray, float], float]:
         """A numeric stage cost ``(x, u, t) -> L(x, u)``, with the reference at time ``t`` when the
@@ -226,8 +239,8 @@ class OCP:
                 f = ca.Function("stage", [xs, us, xr, ur], [self.stage_tracking(xs, us, xr, ur)])
 
                 def fn(x, u, t=0.0):
-                    r = np.asarray(self.reference(np.array([float(t)])), float).reshape(1, -1)[0]
-                    return float(f(x, u, r[: self.nx], r[self.nx :] if r.size > self.nx else self.cost.u_ref))
+                    xr, ur = reference_values(self.reference, t, self.nx, self.nu, self.cost.u_ref)
+                    return float(f(x, u, xr[0], ur[0]))
 
             self.__dict__["_stage_fn"] = fn
         return fn

@@ -352,17 +352,12 @@ class RealTimeIteration(ControllerBase):
         if ocp.integrator != "rk4" or ocp.substeps == 1:
             xn = ms.F(x, u, p)
             return ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
-        from ocrl.models.system import rk4_steps
+        from ocrl.models.system import chain_substeps, rk4_steps
 
-        h = ocp.dt / ocp.substeps
-        x1 = rk4_steps(ocp.ode, x, u, p, h, 1)
-        step = ca.Function("rti_substep", [x, u, p], [x1, ca.jacobian(x1, x), ca.jacobian(x1, u)])
-        xm, um, pm = ca.MX.sym("x", ocp.nx), ca.MX.sym("u", ocp.nu), ca.MX.sym("p", ocp.np)
-        xk, A, B = step(xm, um, pm)
-        for _ in range(ocp.substeps - 1):
-            xk, Aj, Bj = step(xk, um, pm)
-            A, B = ca.mtimes(Aj, A), ca.mtimes(Aj, B) + Bj
-        return ca.Function("rti_lin", [xm, um, pm], [xk, A, B])
+        x1 = rk4_steps(ocp.ode, x, u, p, ocp.dt / ocp.substeps, 1)
+        step = ca.Function("rti_substep", [x, u, p], [x1, ca.jacobian(x1, x), ca.jacobian(x1, u)], ["x", "u", "p"],
+                           ["x1", "A", "B"])
+        return chain_substeps(step, ocp.substeps, "rti_lin")
 
     def _build_rollout(self, compiled: bool) -> ca.Function:
         """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``.
@@ -413,8 +408,7 @@ class RealTimeIteration(ControllerBase):
         self.gauss_newton = res is not None
         if ms.n_ref:  # the references are inputs: (x, u, x_ref, u_ref) and (x_N, x_ref_N)
             cost = ca.Function("rti_cost", [x, u, xr, ur], [ca.densify(Hl), ca.densify(gl)])
-            Vf = ocp.dt * ms.Lr(x, ca.DM.zeros(nu), xr, ca.DM.zeros(nu)) if ocp.terminal_cost == "stage" else ms.Vf(x)
-            Hv, gv = ca.hessian(Vf, x)
+            Hv, gv = ca.hessian(ms.Vfr(x, xr), x)
             term = ca.Function("rti_term", [x, xr], [ca.densify(Hv), ca.densify(gv)])
         else:
             cost = ca.Function("rti_cost", [x, u], [ca.densify(Hl), ca.densify(gl)])
@@ -452,13 +446,11 @@ class RealTimeIteration(ControllerBase):
         # MX keeps the maps as loops (small generated code that compiles in seconds)
         n_ref = self.ms.n_ref
         W, Pall, S = ca.MX.sym("w", N * nz + nx), ca.MX.sym("p", npar + n_ref), ca.MX.sym("shift")
-        P = Pall[:npar]
+        P, XR, UR = self.ms.split_parameters(Pall)
         XU = ca.reshape(W[: N * nz], nz, N)
         X, U, xN_in = XU[:nx, :], XU[nx:, :], W[N * nz :]
         Fk, Ak, Bk = lin.map(N)(X, U, ca.repmat(P, 1, N))
         if n_ref:
-            XR = ca.reshape(Pall[npar : npar + nx * (N + 1)], nx, N + 1)
-            UR = ca.reshape(Pall[npar + nx * (N + 1) :], nu, N)
             Hk, gk = cost.map(N)(X, U, XR[:, :N], UR)
         else:
             Hk, gk = cost.map(N)(X, U)
@@ -501,12 +493,10 @@ class RealTimeIteration(ControllerBase):
         # unroll all N intervals into one huge function.
         n_ref = self.ms.n_ref
         X, U, Pall = ca.MX.sym("X", nx, N), ca.MX.sym("U", nu, N), ca.MX.sym("P", ocp.np + n_ref)
-        P = Pall[: ocp.np]
+        P, XR, UR = self.ms.split_parameters(Pall)
         xN = ca.MX.sym("xN", nx)
         Fk, Ak, Bk = lin_m(X, U, ca.repmat(P, 1, N))
         if n_ref:
-            XR = ca.reshape(Pall[ocp.np : ocp.np + nx * (N + 1)], nx, N + 1)
-            UR = ca.reshape(Pall[ocp.np + nx * (N + 1) :], nu, N)
             Hk, gk = cost_m(X, U, XR[:, :N], UR)
             HN, gN = term(xN, XR[:, N])
         else:

@@ -92,11 +92,12 @@ class MultipleShooting:
         if tracking:
             xr, ur = ca.SX.sym("xr", nx), ca.SX.sym("ur", nu)
             self.Lr = ca.Function("Lr", [xs, us, xr, ur], [ocp.stage_tracking(xs, us, xr, ur)])
-            XR = ca.reshape(p_all[ocp.np : ocp.np + nx * (N + 1)], nx, N + 1)
-            UR = ca.reshape(p_all[ocp.np + nx * (N + 1) :], nu, N)
-            VfN = ocp.dt * self.Lr(xN, ca.DM(np.zeros(nu)), XR[:, N], ca.DM(np.zeros(nu))) \
-                if ocp.terminal_cost == "stage" else self.Vf(xN)
-            J = ca.sum2(disc * self.Lr.map(N)(X, U, XR[:, :N], UR)) + ocp.gamma**N * VfN
+            # the terminal cost with the last node's reference ("stage": dt L(x_N, u_ref) as without one)
+            vf = ocp.dt * self.Lr(xs, ca.DM.zeros(nu), xr, ca.DM.zeros(nu)) if ocp.terminal_cost == "stage" \
+                else self.Vf(xs)
+            self.Vfr = ca.Function("Vfr", [xs, xr], [vf])
+            _, XR, UR = self.split_parameters(p_all)
+            J = ca.sum2(disc * self.Lr.map(N)(X, U, XR[:, :N], UR)) + ocp.gamma**N * self.Vfr(xN, XR[:, N])
         else:
             J = ca.sum2(disc * self.L.map(N)(X, U)) + ocp.gamma**N * self.Vf(xN)
         self.nlp = {"x": w, "p": p_all, "f": J, "g": g}
@@ -153,6 +154,15 @@ class MultipleShooting:
         if not np.all(np.isfinite(p)):
             raise ValueError(f"p contains NaN or inf: {p}")
         return p
+
+    def split_parameters(self, P):
+        """``(p, X_ref, U_ref)`` of a symbolic NLP parameter vector (``nx x (N + 1)`` and ``nu x N``;
+        ``None`` without a reference): the layout :meth:`nlp_parameters` fills."""
+        npar, nx, N = self.ocp.np, self.nx, self.N
+        if not self.n_ref:
+            return P[:npar], None, None
+        XR = ca.reshape(P[npar : npar + nx * (N + 1)], nx, N + 1)
+        return P[:npar], XR, ca.reshape(P[npar + nx * (N + 1) :], self.nu, N)
 
     def nlp_parameters(self, p=None, t0: float = 0.0) -> np.ndarray:
         """The NLP's parameter vector: the model's ``p`` and, with a time-varying reference, the

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 from typing import Any
 
@@ -100,7 +100,6 @@ class MismatchProblem:
     rti_horizon: float | None = None
     factory: str | None = None
     label: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("x0", "goal", "q_weights", "r_weights", "actuated", "u_max", "params"):
@@ -148,8 +147,7 @@ def _freeze(d):
 
 
 def _thaw(items) -> dict[str, Any]:
-    return {k: (list(v) if isinstance(v, tuple) and k != "extra" else (dict(v) if k == "extra" else v))
-            for k, v in items}
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in items}
 
 
 @lru_cache(maxsize=8)

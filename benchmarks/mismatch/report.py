@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ocrl.io import write_atomic
+from ocrl.ocp.plotting import save_figure
 
 __all__ = ["plot_regret", "write_report", "REGRET_FLOOR"]
 
@@ -63,16 +62,10 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
     ax.set_title(f"{summary['problem']}: regret against {summary['knob']}")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     meta = {"Software": "ocrl mismatch"}
     if provenance is not None:
         meta["Description"] = json.dumps(provenance, default=str)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110, metadata=meta)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return save_figure(fig, path, metadata=meta)
 
 
 def _spacing(v: np.ndarray) -> float:

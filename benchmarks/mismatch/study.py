@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ocrl.benchmarks.engine.cells import run_json_cells
-from ocrl.benchmarks.mismatch.methods import METHODS, STOCHASTIC, CellTask, StudySettings, cell_name
+from ocrl.benchmarks.mismatch.methods import METHODS, STOCHASTIC, CellTask, StudySettings, cell_name, run_cell
 from ocrl.benchmarks.mismatch.problem import Knob, MismatchProblem
 from ocrl.io import provenance, write_json
 
@@ -125,7 +125,7 @@ def run_mismatch(
     for stage in stages:
         if not stage:
             continue
-        d, f = run_json_cells(stage, _run, out / "cells", config, workers=workers, dask=dask, log=log,
+        d, f = run_json_cells(stage, run_cell, out / "cells", config, workers=workers, dask=dask, log=log,
                               describe=_describe)
         done.update(d)
         failures.extend(f)
@@ -134,12 +134,6 @@ def run_mismatch(
         write_outputs(summary, out, config)
     log(f"summary, regret.png and report.md in {out}")
     return summary
-
-
-def _run(task: CellTask) -> dict[str, Any]:
-    from ocrl.benchmarks.mismatch.methods import run_cell
-
-    return run_cell(task)
 
 
 def _describe(name: str, res: dict[str, Any]) -> str:

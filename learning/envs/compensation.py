@@ -29,7 +29,7 @@ from gymnasium import spaces
 from ocrl.learning.compensators import COMPENSATION_MODES, CompensatedController
 from ocrl.learning.envs.generic import start_state
 from ocrl.models import PlantOptions, System
-from ocrl.ocp import OCP, check_controller
+from ocrl.ocp import OCP
 
 __all__ = ["CompensationEnv", "make_compensation_env"]
 
@@ -55,8 +55,6 @@ class CompensationEnv(gym.Env):
             raise ValueError(f"mode must be one of {COMPENSATION_MODES}, got {mode!r}")
         if (controller is None) != (mode == "rl"):
             raise ValueError('mode="rl" has no nominal controller (controller=None); "cal" and "mpml" need one')
-        if controller is not None:
-            check_controller(controller)
         if not (np.isfinite(bound_penalty) and bound_penalty >= 0 and np.isfinite(init_noise) and init_noise >= 0):
             raise ValueError(f"bound_penalty and init_noise must be finite and >= 0, got {bound_penalty}, {init_noise}")
         self.system, self.problem, self.controller, self.mode = system, problem, controller, mode
@@ -74,7 +72,8 @@ class CompensationEnv(gym.Env):
         self.mismatch_states = np.arange(nq) if mismatch_states is None else np.asarray(mismatch_states, int)
         if self.mismatch_states.size == 0 or self.mismatch_states.min() < 0 or self.mismatch_states.max() >= system.nx:
             raise ValueError(f"mismatch_states must be state indices in 0..{system.nx - 1}, got {mismatch_states!r}")
-        # the compensated control law, the same object the closed loop runs with the trained policy
+        # the compensated control law (it checks the controller's protocol), the same object the
+        # closed loop runs with the trained policy
         self._law = CompensatedController(controller, lambda obs: np.zeros(problem.nu), mode=mode,
                                           u_max=problem.u_max, u_min=problem.u_min, u_rl_max=u_rl_max,
                                           nu=problem.nu, observation=observation)

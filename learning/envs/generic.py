@@ -20,6 +20,7 @@ from gymnasium import spaces
 
 from ocrl.models import PlantOptions, System
 from ocrl.ocp import OCP
+from ocrl.ocp.problem import reference_values
 
 __all__ = ["OCPEnv", "make_env"]
 
@@ -82,8 +83,8 @@ class OCPEnv(gym.Env):
         p = self.problem
         if p.reference is None:
             return p.cost.x_ref, p.cost.u_ref
-        r = np.asarray(p.reference(np.array([k * self.dt])), float).reshape(1, -1)[0]
-        return r[: p.nx], (r[p.nx :] if r.size > p.nx else p.cost.u_ref)
+        xr, ur = reference_values(p.reference, k * self.dt, p.nx, p.nu, p.cost.u_ref)
+        return xr[0], ur[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

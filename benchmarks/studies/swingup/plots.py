@@ -39,18 +39,12 @@ def _plt():
 
 
 def _save(fig, path: Path, provenance: dict | None) -> None:
-    fig.tight_layout()
+    from ocrl.ocp.plotting import save_figure
+
     meta = {"Software": "ocrl regret"}
     if provenance is not None:
         meta["Description"] = json.dumps(provenance, default=str)
-    # atomically: a reader (or a partial rewrite during the run) never sees half a file
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=Path(path).parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110, metadata=meta)
-    os.replace(tmp, path)
+    save_figure(fig, path, metadata=meta)
 
 
 def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path:

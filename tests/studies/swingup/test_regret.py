@@ -472,7 +472,9 @@ def test_training_progress_is_relayed_from_the_worker(tmp_path, fakes, monkeypat
     monkeypatch.setattr(R, "train_policy", slow_train)
 
     class ThreadBackend(InlineBackend):
-        pool = ThreadPoolExecutor(2)
+        # one thread: the OC cell (submitted first) is done before the training reports, so the
+        # best score is shown as a regret (with two, the order of the log and the OC cell races)
+        pool = ThreadPoolExecutor(1)
 
         def submit(self, task):
             return self.pool.submit(R.execute, task)

@@ -159,6 +159,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         self.init_noise = float(init_noise)
         self.cost = task.cost
         self.plant_options = plant_options
+        self._plant_step = None
         self.crash_reward = float(crash_reward)
         self.max_steps = task.n_intervals
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -222,7 +223,10 @@ class CartPendulumSwingUpEnv(gym.Env):
     def step(self, action):
         u = self.action_to_force(action)
         x = self.x
-        xn = self.system.simulate(x, u, self.task.dt, p=self.p, options=self.plant_options)
+        if self._plant_step is None or self._plant_step[0] is not self.plant_options:
+            # System.simulate, compiled when the plant is nominal (RL steps it 10^5 times)
+            self._plant_step = (self.plant_options, self.system.plant_step(self.task.dt, self.plant_options))
+        xn = self._plant_step[1](x, u, self.p)
         xn[1] = wrap_angle(xn[1])
         self.k += 1
         violated = bool(abs(xn[0]) > self.task.s_max)

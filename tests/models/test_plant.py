@@ -112,3 +112,29 @@ def test_unknown_system_and_parameter():
         models.get_system("cart_pendlum")
     with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['friction'\]"):
         models.get_system("cart_pendulum", friction=0.1)
+
+
+def test_plant_step_equals_simulate_compiled_when_nominal(cart, rng):
+    """The fast step of a nominal plant is the compiled CasADi RK4 of the model (Pinocchio's ABA
+    in CasADi) and equals simulate's numeric RK4 (Pinocchio's ABA in C++); a plant with a
+    structural difference falls back to simulate itself."""
+    from ocrl.models.codegen import compiler_available
+
+    step = cart.plant_step(0.05)
+    for _ in range(50):
+        x = rng.normal(size=4) * [0.5, 3.0, 1.0, 5.0]
+        u, p = rng.uniform(-150, 150, 1), rng.uniform(0.0, 0.2, 1)
+        np.testing.assert_allclose(step(x, u, p), cart.simulate(x, u, 0.05, p=p), rtol=1e-12, atol=1e-12)
+    if compiler_available():
+        assert any(isinstance(k, tuple) and k[0] == "plant_step" for k in cart.extras)
+    for options in (PlantOptions(coulomb={"pendulum": 0.3}), PlantOptions(method="RK45")):
+        slow = cart.plant_step(0.05, options)
+        x, u = np.array([0.1, 2.5, 0.3, -1.0]), np.array([10.0])
+        np.testing.assert_array_equal(slow(x, u, cart.p0), cart.simulate(x, u, 0.05, p=cart.p0, options=options))
+    with pytest.raises(ValueError, match="delayed plant needs the previous control"):
+        cart.plant_step(0.05, PlantOptions(delay=0.01))
+    # a step that goes non-finite is reported as simulate reports it
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        step(np.array([0.0, 0.0, np.inf, 0.0]), np.zeros(1), np.zeros(1))
+    with pytest.raises(ValueError, match="dt must be a positive number"):
+        cart.plant_step(0.0)

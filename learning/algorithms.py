@@ -81,15 +81,25 @@ class KeepNoiseState:
         return out
 
 
-def base_class(algo: str) -> type:
-    """The SB3 algorithm class of a name in :data:`ALGORITHM_NAMES`."""
-    from stable_baselines3 import DDPG, PPO, SAC, TD3
-
-    classes = {"sac": SAC, "td3": TD3, "ddpg": DDPG, "ppo": PPO}
+def base_class(algo: str, backend: str = "sb3") -> type:
+    """The algorithm class of a name in :data:`ALGORITHM_NAMES`: Stable-Baselines3's
+    (``backend="sb3"``) or SBX's, its JAX implementation (``"sbx"``, an optional dependency:
+    ``pip install 'ocrl[sbx]'``)."""
     algo = str(algo).lower()
-    if algo not in classes:
+    if algo not in ALGORITHM_NAMES:
         raise ValueError(f"unknown algorithm {algo!r}; choose one of {list(ALGORITHM_NAMES)}")
-    return classes[algo]
+    if backend == "sb3":
+        import stable_baselines3 as lib
+    elif backend == "sbx":
+        try:
+            import sbx as lib
+        except ImportError as exc:
+            raise ImportError(
+                "backend='sbx' needs SBX (Stable-Baselines3 on JAX): pip install 'ocrl[sbx]'"
+            ) from exc
+    else:
+        raise ValueError(f"unknown backend {backend!r}; choose 'sb3' or 'sbx'")
+    return getattr(lib, algo.upper())
 
 
 def algorithm_class(
@@ -99,6 +109,7 @@ def algorithm_class(
     critic_weight_decay: float | None = None,
     warmup: str = "uniform",
     keep_noise_state: bool = False,
+    backend: str = "sb3",
 ) -> type:
     """An SB3 algorithm class with the requested changes (the plain SB3 class if none).
 
@@ -113,6 +124,9 @@ def algorithm_class(
     keep_noise_state : bool
         Add :class:`KeepNoiseState` (its attribute starts ``False``; set it on the model to keep
         the noise over the next ``learn`` calls).
+    backend : {"sb3", "sbx"}
+        The implementation (:func:`base_class`). :class:`CriticLearningRate` changes torch
+        optimisers: with ``"sbx"`` pass SBX's own ``qf_learning_rate`` instead.
 
     Returns
     -------
@@ -124,7 +138,7 @@ def algorithm_class(
     ValueError
         For an unknown algorithm, a change the algorithm does not have, or a bad value.
     """
-    base = base_class(algo)
+    base = base_class(algo, backend)
     algo = str(algo).lower()
     mixins: list[type] = []
     attrs: dict[str, Any] = {}
@@ -132,6 +146,11 @@ def algorithm_class(
     if critic_learning_rate is not None or critic_weight_decay is not None:
         if algo not in ("td3", "ddpg"):
             raise ValueError(f"critic_learning_rate concerns td3/ddpg, not {algo}")
+        if backend != "sb3":
+            raise ValueError(
+                "critic_learning_rate / critic_weight_decay change SB3's torch optimisers; "
+                "with backend='sbx' pass SBX's qf_learning_rate (no weight decay)"
+            )
         if critic_learning_rate is not None and not float(critic_learning_rate) > 0:
             raise ValueError(f"critic_learning_rate must be > 0, got {critic_learning_rate!r}")
         if critic_weight_decay is not None and not float(critic_weight_decay) >= 0:

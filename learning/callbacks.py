@@ -9,7 +9,16 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["TqdmCallback", "ProgressFile", "read_progress", "PeriodicAssessment", "StartCurriculum", "KeepBestPolicy"]
+__all__ = [
+    "TqdmCallback",
+    "ProgressFile",
+    "read_progress",
+    "PeriodicAssessment",
+    "StartCurriculum",
+    "KeepBestPolicy",
+    "policy_state",
+    "set_policy_state",
+]
 
 
 class TqdmCallback(BaseCallback):
@@ -184,6 +193,34 @@ class StartCurriculum(BaseCallback):
         return True
 
 
+#: The network states of an SBX policy (flax ``TrainState``\ s, by attribute).
+_SBX_STATES = ("actor_state", "qf_state", "vf_state")
+
+
+def policy_state(model) -> Any:
+    """A snapshot of ``model``'s policy networks, for :func:`set_policy_state`: a copy of the
+    torch ``state_dict`` (SB3), or SBX's flax train states themselves (immutable: an update
+    makes new ones, so holding them is a snapshot)."""
+    import copy
+
+    policy = model.policy
+    # SBX's policies are torch modules too (SB3's BasePolicy), with no torch parameters
+    states = {k: getattr(policy, k) for k in _SBX_STATES if getattr(policy, k, None) is not None}
+    if states:
+        return states
+    return copy.deepcopy(policy.state_dict())
+
+
+def set_policy_state(model, state: Any) -> None:
+    """Load a :func:`policy_state` snapshot back into ``model``'s policy."""
+    policy = model.policy
+    if set(state) <= set(_SBX_STATES):
+        for k, v in state.items():
+            setattr(policy, k, v)
+    else:
+        policy.load_state_dict(state)
+
+
 class KeepBestPolicy(BaseCallback):
     """Assess the deterministic policy every ``every`` steps on its own task and keep the best.
 
@@ -274,14 +311,12 @@ class KeepBestPolicy(BaseCallback):
         return total / self.episodes
 
     def _check(self) -> None:
-        import copy
-
         score = self.assess()
         t = int(self.model.num_timesteps)
         self.history.append((t, score))
         if score > self.best:
             self.best, self.best_steps = score, t
-            self._best_state = copy.deepcopy(self.model.policy.state_dict())
+            self._best_state = policy_state(self.model)
 
     def _on_training_start(self) -> None:
         self._next = int(self.model.num_timesteps) + self.every
@@ -298,7 +333,7 @@ class KeepBestPolicy(BaseCallback):
         if not self.history or self.history[-1][0] != self.model.num_timesteps:
             self._check()
         if self._best_state is not None:
-            self.model.policy.load_state_dict(self._best_state)
+            set_policy_state(self.model, self._best_state)
 
     def summary(self) -> dict:
         """What the selection did (for the run's record)."""

@@ -35,9 +35,11 @@ from ocrl.learning.torch_cpu import configure_torch_cpu
 
 __all__ = [
     "ALGORITHMS",
+    "BACKENDS",
     "DEFAULT_HYPERPARAMS",
     "RLConfig",
     "make_env",
+    "make_training_env",
     "make_algorithm",
     "train",
     "load",
@@ -50,6 +52,11 @@ __all__ = [
 
 #: Algorithms the layer knows, by name.
 ALGORITHMS = ("sac", "td3", "ddpg", "ppo")
+
+#: Implementations of the algorithms: ``"sb3"`` (Stable-Baselines3, torch) and ``"sbx"`` (SBX, the
+#: Stable-Baselines3 API on JAX; ``pip install 'ocrl[sbx]'``). Same hyper-parameters, same run
+#: directories; SBX compiles the whole update (``benchmarks/perf_rl_backends.py`` measures both).
+BACKENDS = ("sb3", "sbx")
 
 #: Per-algorithm defaults (merged under ``RLConfig.hyperparams``). Measured on these 2-core CPUs
 #: (``benchmarks/perf_rl.py``, SB3 2.9, torch 2.13 on one thread): a SAC gradient step costs
@@ -124,7 +131,8 @@ class RLConfig:
         ``learning_rate`` may be a schedule such as ``{"linear": [3e-4, 3e-5]}``, see
         :func:`learning_rate_schedule`).
     torch_threads : int
-        Threads torch may use (1: several runs share the machine's cores).
+        Threads torch (or, with ``backend="sbx"``, XLA) may use (1: several runs share the
+        machine's cores).
     reward_scale : float
         Factor on the rewards the *learner* sees (the environment and its ``Monitor`` keep the
         true rewards). Returns of order one suit SB3's defaults (network initialisation,
@@ -143,6 +151,12 @@ class RLConfig:
         (:class:`ocrl.learning.callbacks.KeepBestPolicy`); a
         continued run assesses the policy it starts from and three times within its steps (at
         most every ``N``), on its new environment.
+    backend : {"sb3", "sbx"}
+        Which implementation trains (:data:`BACKENDS`).
+    n_envs : int
+        Environments stepped together (SB3's ``DummyVecEnv``; seeds ``seed, seed + 1, ...``).
+        Off-policy algorithms then take ``gradient_steps`` updates per *vector* step, i.e.
+        ``gradient_steps / n_envs`` per environment step.
     """
 
     env: str = "cart_pendulum"
@@ -155,6 +169,8 @@ class RLConfig:
     reward_scale: float = 1.0
     start_curriculum: dict[str, Any] | None = None
     keep_best: dict[str, Any] | None = None
+    backend: str = "sb3"
+    n_envs: int = 1
 
     def __post_init__(self) -> None:
         from ocrl.learning.envs import ENV_IDS
@@ -171,6 +187,12 @@ class RLConfig:
             raise ValueError(f"steps must be >= 1, got {self.steps!r}")
         self.steps = int(self.steps)
         self.seed = int(self.seed)
+        self.backend = str(self.backend).lower()
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; choose one of {list(BACKENDS)}")
+        if int(self.n_envs) != self.n_envs or int(self.n_envs) < 1:
+            raise ValueError(f"n_envs must be an integer >= 1, got {self.n_envs!r}")
+        self.n_envs = int(self.n_envs)
         self.env_kwargs = dict(self.env_kwargs)
         self.hyperparams = dict(self.hyperparams)
         self.reward_scale = float(self.reward_scale)
@@ -207,7 +229,13 @@ class RLConfig:
         return copy.deepcopy(kw)  # SB3 mutates policy_kwargs in place; keep the config's own dicts intact
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (with the merged :meth:`algo_kwargs`); ``backend`` and ``n_envs`` only
+        when not their defaults, so configurations (and their hashes) of earlier runs stay equal."""
         d = asdict(self)
+        if d["backend"] == "sb3":
+            del d["backend"]
+        if d["n_envs"] == 1:
+            del d["n_envs"]
         d["algo_kwargs"] = self.algo_kwargs()
         return d
 
@@ -224,6 +252,8 @@ class RLConfig:
             "reward_scale",
             "start_curriculum",
             "keep_best",
+            "backend",
+            "n_envs",
         )
         return cls(**{k: d[k] for k in keys if k in d})
 
@@ -239,6 +269,22 @@ def make_env(config: RLConfig, **overrides) -> gym.Env:
     if config.reward_scale != 1.0:
         scale = config.reward_scale
         env = gym.wrappers.TransformReward(env, lambda r: scale * r)
+    return env
+
+
+def make_training_env(config: RLConfig):
+    """The environment the learner trains on: :func:`make_env`, or with ``config.n_envs > 1`` a
+    ``DummyVecEnv`` of that many, seeded ``seed, seed + 1, ...``; action spaces seeded too."""
+    if config.n_envs == 1:
+        env = make_env(config)
+        env.reset(seed=config.seed)
+        env.action_space.seed(config.seed)
+        return env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    env = DummyVecEnv([lambda: make_env(config) for _ in range(config.n_envs)])
+    env.seed(config.seed)
+    env.action_space.seed(config.seed)
     return env
 
 
@@ -275,10 +321,22 @@ def _curriculum(config: RLConfig, model):
     return cur
 
 
-def _algo_class(name: str):
+def _algo_class(config: RLConfig):
     from ocrl.learning.algorithms import base_class
 
-    return base_class(name)
+    return base_class(config.algo, backend=config.backend)
+
+
+def _use_threads(config: RLConfig) -> None:
+    """Let torch (and, before JAX is first imported, XLA) use ``config.torch_threads`` threads."""
+    threads = max(1, int(config.torch_threads))
+    configure_torch_cpu(threads)
+    if config.backend == "sbx":
+        import os
+        import sys
+
+        if "jax" not in sys.modules and threads == 1 and "XLA_FLAGS" not in os.environ:
+            os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
 def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
@@ -303,9 +361,14 @@ def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
 
 
 def make_algorithm(config: RLConfig, env: gym.Env | None = None):
-    """A fresh SB3 model for ``config`` (on ``env``, default :func:`make_env`)."""
-    configure_torch_cpu(max(1, int(config.torch_threads)))
-    env = env if env is not None else make_env(config)
+    """A fresh model for ``config`` (on ``env``, default :func:`make_training_env`), of SB3 or SBX
+    as ``config.backend`` says."""
+    _use_threads(config)
+    if env is None:
+        env = make_training_env(config)
+    else:
+        env.reset(seed=config.seed)
+        env.action_space.seed(config.seed)
     kw = config.algo_kwargs()
     noise_std = kw.pop("action_noise_std", None)
     ar1 = kw.pop("ar1_noise", None)
@@ -328,11 +391,14 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
         kw.update(_mirror_buffer_kwargs(config, env))
     from ocrl.learning.algorithms import algorithm_class
 
+    critic_rate = kw.pop("critic_learning_rate", None)
+    if config.backend == "sbx" and critic_rate is not None:
+        if config.algo not in ("td3", "ddpg"):
+            raise ValueError(f"critic_learning_rate concerns td3/ddpg, not {config.algo}")
+        kw["qf_learning_rate"], critic_rate = float(critic_rate), None  # SBX's own critic rate
     cls = algorithm_class(
-        config.algo, critic_learning_rate=kw.pop("critic_learning_rate", None), warmup=kw.pop("warmup", "uniform")
+        config.algo, critic_learning_rate=critic_rate, warmup=kw.pop("warmup", "uniform"), backend=config.backend
     )
-    env.reset(seed=config.seed)
-    env.action_space.seed(config.seed)
     model = cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
     if "tensorboard_log" not in kw:
         # SB3 otherwise makes an empty /tmp/SB3-<date> folder at every learn() call
@@ -349,7 +415,9 @@ def _mirror_buffer_kwargs(config: RLConfig, env: gym.Env) -> dict[str, Any]:
 
     if config.algo == "ppo":
         raise ValueError("mirror_buffer needs an off-policy algorithm with a replay buffer (sac, td3, ddpg), not ppo")
-    signs = getattr(env.unwrapped, "mirror_signs", None)
+    from stable_baselines3.common.vec_env import VecEnv
+
+    signs = env.get_attr("mirror_signs")[0] if isinstance(env, VecEnv) else getattr(env.unwrapped, "mirror_signs", None)
     if signs is None:
         raise ValueError(f"mirror_buffer: environment {config.env!r} declares no mirror_signs (obs, action)")
     obs_sign, action_sign = signs
@@ -451,8 +519,8 @@ def load(run_dir: str | Path, env: gym.Env | None = None, with_buffer: bool = Fa
     config = load_config(run_dir)
     if not (run_dir / "model.zip").exists():
         raise FileNotFoundError(f"{run_dir} has no model.zip")
-    configure_torch_cpu(max(1, int(config.torch_threads)))
-    model = _algo_class(config.algo).load(run_dir / "model.zip", env=env, device="cpu")
+    _use_threads(config)
+    model = _algo_class(config).load(run_dir / "model.zip", env=env, device="cpu")
     if with_buffer and config.algo in _OFF_POLICY and (run_dir / "replay_buffer.pkl").exists():
         model.load_replay_buffer(run_dir / "replay_buffer.pkl")
     return model
@@ -499,8 +567,7 @@ def continue_training(
         if saved.get("adapt") == tag and saved.get("finished"):
             return out
         raise FileExistsError(f"{out} holds a different adaptation ({saved.get('adapt')}); choose another directory")
-    env = make_env(cfg)
-    env.reset(seed=cfg.seed)
+    env = make_training_env(cfg)
     model = load(run_dir, env=env, with_buffer=True)
     model.set_random_seed(cfg.seed)
     if learning_rate is not None:

@@ -1,0 +1,148 @@
+"""The RL layer's implementations (SB3 on torch, SBX on JAX) and vectorised environments."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from ocrl.learning.envs import CartPendulumSwingUpEnv, swingup_observation
+from ocrl.learning.sb3 import RLConfig, continue_training, load, make_algorithm, train
+
+TINY = {"learning_starts": 100, "batch_size": 32, "buffer_size": 5000, "policy_kwargs": {"net_arch": [16, 16]}}
+
+
+def _tiny(steps=300, **kw):
+    return RLConfig(env="cart_pendulum", algo="sac", steps=steps, seed=1, hyperparams=dict(TINY), **kw)
+
+
+def test_backend_and_n_envs_are_checked_and_left_out_of_default_configs():
+    # default configurations keep their dict (and so the hashes of earlier runs and study cells)
+    assert "backend" not in RLConfig().to_dict() and "n_envs" not in RLConfig().to_dict()
+    d = RLConfig(backend="SBX", n_envs=4).to_dict()
+    assert d["backend"] == "sbx" and d["n_envs"] == 4
+    back = RLConfig.from_dict(d)
+    assert (back.backend, back.n_envs) == ("sbx", 4)
+    with pytest.raises(ValueError, match=r"unknown backend 'jax'; choose one of \['sb3', 'sbx'\]"):
+        RLConfig(backend="jax")
+    with pytest.raises(ValueError, match="n_envs must be an integer >= 1"):
+        RLConfig(n_envs=0)
+    with pytest.raises(ValueError, match="n_envs must be an integer >= 1"):
+        RLConfig(n_envs=2.5)
+
+
+def test_sbx_backend_without_sbx_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "sbx", None)  # an import of sbx now fails as if not installed
+    with pytest.raises(ImportError, match=r"pip install 'ocrl\[sbx\]'"):
+        make_algorithm(_tiny(backend="sbx"))
+
+
+def test_vectorised_environments_are_seeded_apart_and_mirrored_each():
+    """Four environments step together: each its own seed (different exploring starts), each
+    transition stored with its mirror image, the curriculum's start box set in every one."""
+    cfg = _tiny(steps=600, n_envs=4)
+    cfg.hyperparams["mirror_buffer"] = True
+    cfg.env_kwargs = {"random_start_prob": 1.0, "random_start_box": [1.0, 3.0, 1.0, 4.0]}
+    cfg.start_curriculum = {"steps": 1000, "from": [0.1, 0.1, 0.1, 0.1]}
+    model = make_algorithm(cfg)
+    env = model.get_env()
+    assert env.num_envs == 4
+    first = env.reset()
+    assert len({tuple(np.round(o, 6)) for o in first}) == 4  # four different starts
+    model = train(cfg)
+    assert model.num_timesteps == 600
+    buf = model.replay_buffer
+    assert buf.pos == 2 * 600 // 4  # 150 vector steps, each stored with its mirror image
+    obs_sign, act_sign = CartPendulumSwingUpEnv.mirror_signs
+    o, a = buf.observations[: buf.pos], buf.actions[: buf.pos]
+    np.testing.assert_array_equal(o[1::2], o[0::2] * obs_sign)  # every environment's column
+    np.testing.assert_array_equal(a[1::2], a[0::2] * act_sign)
+    # the curriculum's box as of its last update (every 500 steps: at 500 of 1000), in every
+    # environment: half-way from `from` to the box
+    boxes = np.array(model.get_env().get_attr("random_start_box"))
+    expected = 0.1 + 0.5 * (np.array([1.0, 3.0, 1.0, 4.0]) - 0.1)
+    np.testing.assert_allclose(boxes, np.tile(expected, (4, 1)), rtol=1e-12)
+
+
+def test_policy_snapshot_restores_a_torch_policy_exactly():
+    from ocrl.learning.callbacks import policy_state, set_policy_state
+
+    model = make_algorithm(_tiny())
+    obs = swingup_observation(np.array([0.1, 2.0, 0.0, 0.5]))
+    before = model.predict(obs, deterministic=True)[0]
+    snap = policy_state(model)
+    model.learn(300)
+    assert not np.allclose(model.predict(obs, deterministic=True)[0], before)
+    set_policy_state(model, snap)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], before)
+
+
+class TestSBX:
+    """SBX's SAC through the same layer: training, selection, save / load, RL-adapt."""
+
+    @pytest.fixture(autouse=True)
+    def _needs_sbx(self):
+        pytest.importorskip("sbx")
+
+    def test_policy_snapshot_restores_an_sbx_policy_exactly(self):
+        from ocrl.learning.callbacks import policy_state, set_policy_state
+
+        model = make_algorithm(_tiny(backend="sbx"))
+        assert type(model).__module__.startswith("sbx")
+        obs = swingup_observation(np.array([0.1, 2.0, 0.0, 0.5]))
+        before = model.predict(obs, deterministic=True)[0]
+        snap = policy_state(model)
+        model.learn(300)
+        assert not np.allclose(model.predict(obs, deterministic=True)[0], before)
+        set_policy_state(model, snap)
+        np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], before)
+
+    def test_sbx_run_keeps_its_best_policy_saves_loads_and_adapts(self, tmp_path):
+        cfg = _tiny(steps=600, backend="sbx", n_envs=2)
+        cfg.hyperparams["learning_rate"] = {"linear": [1e-3, 1e-4]}
+        cfg.hyperparams["mirror_buffer"] = True
+        cfg.keep_best = {"every": 150, "env_kwargs": {}}
+        model = train(cfg, tmp_path / "run")
+        sel = model.selection
+        steps, returns = zip(*sel["history"], strict=True)
+        assert sel["best_return"] == max(returns) and sel["best_steps"] == steps[int(np.argmax(returns))]
+        # the kept policy is the one in the model: assessed again it scores its recorded return
+        import gymnasium as gym
+
+        from ocrl.learning.callbacks import KeepBestPolicy
+
+        kb = KeepBestPolicy(gym.make("ocrl/CartPendulumSwingUp-v0"), every=1, gamma=0.99)
+        kb.model = model
+        assert kb.assess() == pytest.approx(sel["best_return"], rel=1e-6)
+        loaded = load(tmp_path / "run")
+        assert type(loaded).__module__.startswith("sbx")
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            obs = swingup_observation(rng.normal(size=4))
+            np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0],
+                                       model.predict(obs, deterministic=True)[0], rtol=1e-6)
+        out = continue_training(tmp_path / "run", tmp_path / "adapt", env_kwargs={"mu": 0.1}, fraction=0.5)
+        adapted = load(out, with_buffer=True)
+        assert 900 <= adapted.num_timesteps < 900 + 2
+        assert type(adapted.replay_buffer).__name__ == "MirroredReplayBuffer"
+        assert adapted.replay_buffer.pos == 2 * adapted.num_timesteps // 2  # parent's and new, mirrored, 2 envs
+        assert json.loads((out / "run.json").read_text())["config"]["config"]["backend"] == "sbx"
+
+    def test_learning_rate_schedule_reaches_sbx_optimisers(self):
+        cfg = _tiny(steps=200, backend="sbx")
+        cfg.hyperparams["learning_rate"] = {"linear": [1e-3, 1e-4]}
+        model = make_algorithm(cfg)
+        model.learn(200)
+        for state in (model.policy.actor_state, model.policy.qf_state):
+            lr = float(state.opt_state.hyperparams["learning_rate"])
+            assert 1e-4 * (1 - 1e-6) <= lr < 1.1e-4  # set from the remaining progress before each update (float32)
+
+    def test_critic_learning_rate_maps_to_sbx_qf_learning_rate(self):
+        cfg = RLConfig(env="cart_pendulum", algo="td3", steps=200, backend="sbx",
+                       hyperparams={**TINY, "critic_learning_rate": 2e-3, "learning_rate": 1e-4})
+        model = make_algorithm(cfg)
+        assert model.qf_learning_rate == pytest.approx(2e-3)
+        with pytest.raises(ValueError, match="critic_learning_rate concerns td3/ddpg, not sac"):
+            make_algorithm(
+                RLConfig(env="cart_pendulum", backend="sbx", hyperparams={**TINY, "critic_learning_rate": 1e-3})
+            )

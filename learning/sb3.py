@@ -337,6 +337,21 @@ def _use_threads(config: RLConfig) -> None:
 
         if "jax" not in sys.modules and threads == 1 and "XLA_FLAGS" not in os.environ:
             os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        _jax_compilation_cache()
+
+
+def _jax_compilation_cache() -> None:
+    """Keep XLA's compiled updates on disk (beside ocrl's compiled C, unless the user chose a
+    folder): a loaded SBX model is traced and compiled again in every process (seconds per
+    model, most of a short RL-adapt run), the persistent cache makes that a read."""
+    import jax
+
+    if jax.config.jax_compilation_cache_dir:
+        return
+    from ocrl.models.codegen import cache_dir
+
+    jax.config.update("jax_compilation_cache_dir", str(cache_dir().parent / "jax"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:

@@ -92,6 +92,8 @@ class CellContext:
         Environment steps of the RL training at ``mu = 0``.
     rl_algo : str
         The RL algorithm handed to :func:`ocrl.benchmarks.studies.swingup.rl.train_swingup`.
+    rl_variant : str
+        How it is trained (:data:`ocrl.benchmarks.studies.swingup.rl.TRAINING_VARIANTS`).
     adapt_fraction : float
         ``RL-adapt`` continues training for ``adapt_fraction * rl_steps`` steps on the plant.
     eval_seed : int
@@ -102,6 +104,7 @@ class CellContext:
     duration: float = 5.0
     rl_steps: int | None = None
     rl_algo: str = "sac"
+    rl_variant: str = "sb3"
     adapt_fraction: float = 0.05
     eval_seed: int = 0
 
@@ -126,7 +129,8 @@ def rl_config(ctx: CellContext) -> dict[str, Any]:
     """
     cfg: dict[str, Any] = {"rl_algo": ctx.rl_algo, "rl_steps": ctx.rl_steps, "eval_seed": int(ctx.eval_seed)}
     if ctx.rl_steps is not None:
-        learner = _rl_module().swingup_config(0.0, int(ctx.rl_steps), 0, ctx.rl_algo).to_dict()
+        # the variant shows in the learner's configuration (backend, n_envs, hyper-parameters)
+        learner = _rl_module().swingup_config(0.0, int(ctx.rl_steps), 0, ctx.rl_algo, ctx.rl_variant).to_dict()
         for own_key in ("seed", "steps"):  # keys of their own (the cell's seed, rl_steps)
             learner.pop(own_key)
         cfg["learner"] = learner
@@ -246,7 +250,8 @@ def train_policy(seed: int, ctx: CellContext) -> str:
     from ocrl.learning.callbacks import ProgressFile
 
     run_dir = rl.train_swingup(
-        policy_dir(ctx, seed), mu=0.0, steps=int(ctx.rl_steps), seed=int(seed), algo=ctx.rl_algo, progress=False,
+        policy_dir(ctx, seed), mu=0.0, steps=int(ctx.rl_steps), seed=int(seed), algo=ctx.rl_algo,
+        variant=ctx.rl_variant, progress=False,
         callback=ProgressFile(progress_path(ctx, seed)),
     )
     return str(run_dir)

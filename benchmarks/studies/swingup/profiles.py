@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from ocrl.benchmarks.studies.swingup.methods import METHODS, check_methods
+from ocrl.benchmarks.studies.swingup.variants import check_variant
 
 __all__ = ["Profile", "PROFILES", "get_profile", "parse_mu_range", "mu_grid"]
 
@@ -53,6 +54,9 @@ class Profile:
         RL training budget at mu = 0 in environment steps (``RL-adapt`` adds ``adapt_fraction`` of it).
     rl_algo : str
         RL algorithm of :func:`ocrl.benchmarks.studies.swingup.rl.train_swingup`.
+    rl_variant : str
+        How it is trained: a name of :data:`ocrl.benchmarks.studies.swingup.rl.TRAINING_VARIANTS`
+        (implementation, environments stepped together, updates per step).
     adapt_fraction : float
         Extra experience of ``RL-adapt`` relative to ``rl_steps`` (thesis: 5 %).
     duration : float
@@ -65,6 +69,7 @@ class Profile:
     seeds: int = 1
     rl_steps: int | None = None
     rl_algo: str = "sac"
+    rl_variant: str = "sb3"
     adapt_fraction: float = 0.05
     duration: float = 5.0
 
@@ -82,6 +87,7 @@ class Profile:
         if any(m in ("RL", "RL-adapt") for m in self.methods):
             if self.rl_steps is None or self.rl_steps < 1:
                 raise ValueError(f"profile {self.name!r} sets no RL budget (rl_steps); pass --rl-steps N")
+        check_variant(self.rl_variant)
         if not (0 < self.adapt_fraction <= 1):
             raise ValueError(f"adapt_fraction must be in (0, 1], got {self.adapt_fraction}")
         if not (math.isfinite(self.duration) and self.duration > 0):

@@ -8,6 +8,7 @@ import sys
 from ocrl.benchmarks.cli_args import positive_int
 from ocrl.benchmarks.studies.swingup.methods import METHODS
 from ocrl.benchmarks.studies.swingup.profiles import PROFILES
+from ocrl.benchmarks.studies.swingup.variants import TRAINING_VARIANTS
 
 __all__ = ["add_parser", "cmd_regret", "profile_from_args"]
 
@@ -34,6 +35,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "or a comma list; default: the profile's")
     p.add_argument("--seeds", type=int, default=None, help="seeds of RL and RL-adapt (default: the profile's)")
     p.add_argument("--rl-steps", type=int, default=None, help="RL training budget in steps (default: the profile's)")
+    p.add_argument("--rl-variant", default=None, metavar="NAME",
+                   help=f"{', '.join(TRAINING_VARIANTS)}: how RL trains (implementation, sb3 = torch, sbx = JAX; "
+                        "environments stepped together; updates per step); default: the profile's. "
+                        "benchmarks/perf_rl_backends.py compares them")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default {DEFAULT_OUT}/)")
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: CPU count; not used with --dask)")
@@ -66,7 +71,8 @@ def profile_from_args(args: argparse.Namespace):
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if not args.dask_timeout > 0:
         raise ValueError(f"--dask-timeout must be > 0, got {args.dask_timeout}")
-    over = {"methods": methods, "mu": mu, "seeds": args.seeds, "rl_steps": args.rl_steps}
+    over = {"methods": methods, "mu": mu, "seeds": args.seeds, "rl_steps": args.rl_steps,
+            "rl_variant": getattr(args, "rl_variant", None)}
     new = prof.with_overrides(**over)
     return new.validate()
 
@@ -79,7 +85,9 @@ def cmd_regret(args: argparse.Namespace) -> int:
     study = prepare_study(profile, args.out)
     # connects to Dask here: an unreachable address fails before any work
     backend = open_backend(args.workers, args.dask, timeout=args.dask_timeout)
-    rl = f"; {profile.seeds} RL seed(s), {profile.rl_steps} steps" if {"RL", "RL-adapt"} & set(profile.methods) else ""
+    rl = ""
+    if {"RL", "RL-adapt"} & set(profile.methods):
+        rl = f"; {profile.seeds} RL seed(s), {profile.rl_steps} steps ({profile.rl_variant})"
     print(
         f"regret: profile {profile.name}, {len(study.cells)} cells ({', '.join(profile.methods)}; "
         f"{len(profile.mu)} mu values{rl}) on {backend.describe()}; output {study.out_dir}",

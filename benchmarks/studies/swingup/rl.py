@@ -22,12 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from ocrl.benchmarks.studies.swingup.variants import DEFAULT_VARIANT, TRAINING_VARIANTS, check_variant
 from ocrl.learning.sb3 import PolicyController, RLConfig, continue_training, load, load_config, train
 
 __all__ = [
     "SWINGUP_ENV",
     "DEFAULT_STEPS",
     "ADAPT_LEARNING_RATE",
+    "TRAINING_VARIANTS",
+    "DEFAULT_VARIANT",
     "swingup_config",
     "train_swingup",
     "adapt_swingup",
@@ -89,13 +92,22 @@ SELECT_EVERY = 1_000
 ADAPT_LEARNING_RATE: dict = {"linear": [3e-4, 3e-5]}
 
 
-def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, algo: str = "sac", **hyper) -> RLConfig:
+def swingup_config(
+    mu: float = 0.0,
+    steps: int = DEFAULT_STEPS,
+    seed: int = 0,
+    algo: str = "sac",
+    variant: str = DEFAULT_VARIANT,
+    **hyper,
+) -> RLConfig:
     """The :class:`~ocrl.learning.sb3.RLConfig` of the swing-up baseline: exploring starts with a
     start-state curriculum (:data:`CURRICULUM_STEPS`), rewards scaled by :data:`REWARD_SCALE`
     for the learner, the best of its periodically assessed policies kept (:data:`SELECT_EVERY`),
-    ``hyper`` overriding the algorithm's defaults."""
+    run as the :data:`TRAINING_VARIANTS` ``variant`` says, ``hyper`` overriding the algorithm's
+    defaults (and the variant's)."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
+    change = TRAINING_VARIANTS[check_variant(variant)]
     env_kwargs = {
         "mu": float(mu),
         "random_start_prob": TRAIN_RANDOM_START_PROB,
@@ -108,10 +120,12 @@ def swingup_config(mu: float = 0.0, steps: int = DEFAULT_STEPS, seed: int = 0, a
         algo=algo,
         steps=steps,
         seed=seed,
-        hyperparams={**SWINGUP_HYPERPARAMS.get(str(algo).lower(), {}), **hyper},
+        hyperparams={**SWINGUP_HYPERPARAMS.get(str(algo).lower(), {}), **change.get("hyperparams", {}), **hyper},
         reward_scale=REWARD_SCALE,
         start_curriculum=curriculum,
         keep_best={"every": SELECT_EVERY, "env_kwargs": {"random_start_prob": 0.0}, "objective": "cost"},
+        backend=change.get("backend", "sb3"),
+        n_envs=change.get("n_envs", 1),
     )
 
 
@@ -122,6 +136,7 @@ def train_swingup(
     steps: int = DEFAULT_STEPS,
     seed: int = 0,
     algo: str = "sac",
+    variant: str = DEFAULT_VARIANT,
     progress: bool = False,
     callback=None,
     **hyper,
@@ -130,7 +145,7 @@ def train_swingup(
     run of the same configuration there is reused). ``callback``: SB3 callback(s), e.g. a
     :class:`~ocrl.learning.callbacks.ProgressFile`. Returns ``out_dir``."""
     out = Path(out_dir)
-    train(swingup_config(mu, steps, seed, algo, **hyper), out, progress=progress, callback=callback)
+    train(swingup_config(mu, steps, seed, algo, variant, **hyper), out, progress=progress, callback=callback)
     return out
 
 

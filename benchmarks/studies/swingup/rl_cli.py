@@ -43,6 +43,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
             seed=args.seed,
             hyperparams=hyper,
         )
+    if args.backend is not None:
+        cfg.backend = args.backend
+    if args.n_envs is not None:
+        cfg.n_envs = args.n_envs
     train(cfg, args.out, progress=not args.no_progress, overwrite=args.overwrite)
     print(json.dumps({"out": str(args.out), "config": cfg.to_dict()}, indent=2))
     return 0
@@ -114,7 +118,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     """Register ``ocrl rl`` on the ``ocrl`` command's sub-parsers."""
-    from ocrl.learning.sb3 import ALGORITHMS
+    from ocrl.learning.sb3 import ALGORITHMS, BACKENDS
 
     p_rl = sub.add_parser("rl", help="train, adapt and assess the RL baselines (Stable-Baselines3)")
     rsub = p_rl.add_subparsers(dest="rl_command", required=True)
@@ -133,6 +137,10 @@ def add_parser(sub) -> None:
     p_t.add_argument(
         "--hyper", default=None, help="JSON of SB3 hyper-parameter overrides, e.g. '{\"batch_size\": 128}'"
     )
+    p_t.add_argument("--backend", choices=BACKENDS, default=None,
+                     help="sb3 (torch, default) or sbx (JAX; pip install 'ocrl[sbx]')")
+    p_t.add_argument("--n-envs", type=positive_int, default=None,
+                     help="environments stepped together (gradient_steps then count per vector step)")
     p_t.add_argument("--out", type=Path, required=True, help="run directory (model, replay buffer, run.json)")
     p_t.add_argument("--overwrite", action="store_true", help="replace a different run in --out")
     p_t.add_argument("--no-progress", action="store_true")

@@ -70,6 +70,25 @@ def test_profile_validation_messages():
         Profile(name="x", mu=(0.0,), seeds=0, rl_steps=10).validate()
     with pytest.raises(ValueError, match="no RL budget"):
         Profile(name="x", mu=(0.0,), methods=("RL",)).validate()
+    with pytest.raises(ValueError, match=r"unknown RL training variant 'gpu'; choose one of \['sb3', "):
+        Profile(name="x", mu=(0.0,), rl_steps=10, rl_variant="gpu").validate()
+
+
+def test_training_variant_reaches_the_learner_and_the_cell_keys():
+    """A variant changes the learner's configuration (so cached policies and cells of another
+    variant are not reused); the default variant leaves the keys of earlier runs as they were."""
+    from ocrl.benchmarks.studies.swingup.rl import swingup_config
+
+    base = M.CellContext(out_dir="/tmp/x", rl_steps=1000)
+    sbx = M.CellContext(out_dir="/tmp/x", rl_steps=1000, rl_variant="sbx-4-envs")
+    learner = M.rl_config(sbx)["learner"]
+    assert learner["backend"] == "sbx" and learner["n_envs"] == 4 and learner["algo_kwargs"]["gradient_steps"] == 2
+    assert "backend" not in M.rl_config(base)["learner"] and "n_envs" not in M.rl_config(base)["learner"]
+    assert M.method_config("RL-adapt", base) != M.method_config("RL-adapt", sbx)
+    assert M.method_config("iNMPC", base) == M.method_config("iNMPC", sbx)  # the NMPC cells are shared
+    # the swing-up's own hyper-parameters stay under the variant's
+    cfg = swingup_config(variant="sbx-4-envs")
+    assert cfg.hyperparams["mirror_buffer"] and cfg.hyperparams["target_entropy"] == -4.0
 
 
 @pytest.mark.parametrize(
@@ -78,6 +97,7 @@ def test_profile_validation_messages():
         (["--methods", "OC", "DDPG"], "unknown method(s) 'DDPG'; valid methods: OC, iNMPC, NMPC"),
         (["--mu", "0.2:0.1:0.01"], "empty mu range"),
         (["--seeds", "0"], "--seeds must be >= 1"),
+        (["--rl-variant", "gpu"], "unknown RL training variant 'gpu'"),
         (["--methods", "OC", "--dask", "tcp://127.0.0.1:9", "--dask-timeout", "1"],
          "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"),
     ],

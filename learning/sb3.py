@@ -340,6 +340,30 @@ def _use_threads(config: RLConfig) -> None:
         _jax_compilation_cache()
 
 
+#: Per process: the flax train states of the first SBX model of each network structure (below).
+_SBX_STATIC: dict[str, dict[str, Any]] = {}
+
+
+def _share_compiled(model, config: RLConfig):
+    """Give an SBX model the static parts (``apply_fn``, ``tx``) of the train states of the first
+    model of the same structure in this process, so that JAX's compiled updates and predictions
+    are reused: a model built or loaded anew has new flax modules and optimiser closures, which
+    JAX's cache keys on, so every RL-adapt run traced and lowered its update again (~3 s)."""
+    if config.backend != "sbx":
+        return model
+    kw = {k: v for k, v in config.algo_kwargs().items() if k != "learning_rate"}  # the rate lives in opt_state
+    spaces_ = [str(model.observation_space), str(model.action_space)]
+    key = json.dumps([config.algo, kw, *spaces_], sort_keys=True, default=str)
+    owners = {"actor_state": model.policy, "qf_state": model.policy, "vf_state": model.policy, "ent_coef_state": model}
+    states = {k: getattr(o, k) for k, o in owners.items() if getattr(o, k, None) is not None}
+    first = _SBX_STATIC.setdefault(key, states)
+    if first is not states:
+        for k, state in states.items():
+            if k in first:
+                setattr(owners[k], k, state.replace(apply_fn=first[k].apply_fn, tx=first[k].tx))
+    return model
+
+
 def _jax_compilation_cache() -> None:
     """Keep XLA's compiled updates on disk (beside ocrl's compiled C, unless the user chose a
     folder): a loaded SBX model is traced and compiled again in every process (seconds per
@@ -414,7 +438,7 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     cls = algorithm_class(
         config.algo, critic_learning_rate=critic_rate, warmup=kw.pop("warmup", "uniform"), backend=config.backend
     )
-    model = cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw)
+    model = _share_compiled(cls("MlpPolicy", env, seed=config.seed, verbose=0, device="cpu", **kw), config)
     if "tensorboard_log" not in kw:
         # SB3 otherwise makes an empty /tmp/SB3-<date> folder at every learn() call
         from stable_baselines3.common.logger import Logger
@@ -538,7 +562,7 @@ def load(run_dir: str | Path, env: gym.Env | None = None, with_buffer: bool = Fa
     model = _algo_class(config).load(run_dir / "model.zip", env=env, device="cpu")
     if with_buffer and config.algo in _OFF_POLICY and (run_dir / "replay_buffer.pkl").exists():
         model.load_replay_buffer(run_dir / "replay_buffer.pkl")
-    return model
+    return _share_compiled(model, config)
 
 
 def continue_training(

@@ -128,6 +128,28 @@ class TestSBX:
         assert adapted.replay_buffer.pos == 2 * adapted.num_timesteps // 2  # parent's and new, mirrored, 2 envs
         assert json.loads((out / "run.json").read_text())["config"]["config"]["backend"] == "sbx"
 
+    def test_models_of_one_structure_share_compiled_code_and_learn_the_same(self, tmp_path, monkeypatch):
+        """A model loaded after another of the same structure takes its train states' static parts
+        (so JAX reuses the compiled update); its training is the same as without them."""
+        import jax
+
+        from ocrl.learning import sb3
+
+        cfg = _tiny(steps=300, backend="sbx")
+        train(cfg, tmp_path / "run")
+        runs = {}
+        for name in ("alone", "shared"):
+            if name == "alone":
+                monkeypatch.setattr(sb3, "_SBX_STATIC", {})
+            continue_training(tmp_path / "run", tmp_path / name, env_kwargs={"mu": 0.1}, fraction=0.5)
+            runs[name] = load(tmp_path / name)
+        assert runs["shared"].policy.actor_state.apply_fn is not None
+        first = sb3._SBX_STATIC  # the "shared" run took the static parts of the first model loaded
+        assert any(s["actor_state"].apply_fn is runs["shared"].policy.actor_state.apply_fn for s in first.values())
+        for a, b in zip(jax.tree_util.tree_leaves(runs["alone"].policy.actor_state.params),
+                        jax.tree_util.tree_leaves(runs["shared"].policy.actor_state.params), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
     def test_learning_rate_schedule_reaches_sbx_optimisers(self):
         cfg = _tiny(steps=200, backend="sbx")
         cfg.hyperparams["learning_rate"] = {"linear": [1e-3, 1e-4]}

@@ -21,14 +21,22 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev,dask,docs]'
 	touch $(STAMP)
 
+# The tests also exercise the RL layer's SBX backend (JAX, ~600 MB): an extra of its own, so that
+# `make run` (which trains with SB3) does not download it.
+SBX_STAMP := $(VENV)/.sbx-stamp
+
+$(SBX_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[sbx]'
+	touch $(SBX_STAMP)
+
 # One pytest worker per CPU (pytest-xdist); TEST_WORKERS=0 runs the suite in this process.
 TEST_WORKERS ?= auto
 
-test: venv
+test: venv $(SBX_STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 # The fast tier for the edit loop: everything not marked slow (CI runs `make test`, all of it).
-test-fast: venv
+test-fast: venv $(SBX_STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup -m "not slow"
 
 pkg:
@@ -45,7 +53,7 @@ lint: venv pkg
 docs: venv pkg
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
 
-# The main job: the quick profile of the break-even regret study (Ch. 3; ~13 min on 2 cores, RL training most of it).
+# The main job: the quick profile of the break-even regret study (Ch. 3; 13-25 min on 2 cores, RL training most of it).
 # Writes results/regret/{cells.csv,summary.json,regret.png,trajectories.png,report.md}; running it
 # again resumes (finished cells are kept).
 run: venv

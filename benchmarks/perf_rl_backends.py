@@ -214,6 +214,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--steps", type=int, default=3000, help="environment steps measured per variant and repetition")
     ap.add_argument("--reps", type=int, default=3, help="interleaved repetitions of the speed measurement")
     ap.add_argument("--speed-only", action="store_true", help="no learning runs")
+    ap.add_argument("--learn-variants", nargs="+", default=None, choices=list(variants_known),
+                    help="the variants of the learning runs, in this order (default: --variants)")
     ap.add_argument("--seeds", type=int, default=3, help="learning runs per variant")
     ap.add_argument("--budget", type=int, default=DEFAULT_STEPS, help="training budget of a learning run")
     ap.add_argument("--target", type=float, default=2.0, help="regret the learning runs must get below")
@@ -227,7 +229,9 @@ def main(argv=None) -> dict:
               "updates_per_env_step": {v: updates_per_env_step(v) for v in variants},
               "speed": speed(variants, args.steps, args.reps)}
     if not args.speed_only:
-        result["learning"] = learning(variants, args.seeds, args.budget, args.target, args.workers, Path(args.cells))
+        learn = [v for v in (args.learn_variants or variants)
+                 if variants_known[v].get("backend") != "sbx" or _sbx_available()]
+        result["learning"] = learning(learn, args.seeds, args.budget, args.target, args.workers, Path(args.cells))
     from importlib import metadata
 
     extra = {}

@@ -123,6 +123,12 @@ class CartPendulumSwingUpEnv(gym.Env):
         Further structural plant differences (added masses, Coulomb friction...).
     crash_reward : float
         Reward of leaving the cart limits (thesis: -1000).
+    compiled_plant : bool
+        Step the plant with :meth:`ocrl.models.System.plant_step` (the nominal plant compiled:
+        ~5x faster per step, equal to :meth:`~ocrl.models.System.simulate` to ~1e-15) instead of
+        ``simulate``. Off by default: the RL runs recorded so far were trained on ``simulate``,
+        and which seeds of a training reach a given regret changes with such rounding
+        differences (see the swing-up study's "Faster training?").
     """
 
     metadata = {"render_modes": []}
@@ -142,6 +148,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         task: SwingUpTask = SWINGUP,
         plant_options: PlantOptions | None = None,
         crash_reward: float = -1000.0,
+        compiled_plant: bool = False,
     ) -> None:
         super().__init__()
         for name, v in (("mu", mu), ("shaping_weight", shaping_weight), ("init_noise", init_noise)):
@@ -160,6 +167,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         self.cost = task.cost
         self.plant_options = plant_options
         self._plant_step = None
+        self.compiled_plant = bool(compiled_plant)
         self.crash_reward = float(crash_reward)
         self.max_steps = task.n_intervals
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -223,10 +231,13 @@ class CartPendulumSwingUpEnv(gym.Env):
     def step(self, action):
         u = self.action_to_force(action)
         x = self.x
-        if self._plant_step is None or self._plant_step[0] is not self.plant_options:
-            # System.simulate, compiled when the plant is nominal (RL steps it 10^5 times)
-            self._plant_step = (self.plant_options, self.system.plant_step(self.task.dt, self.plant_options))
-        xn = self._plant_step[1](x, u, self.p)
+        if not self.compiled_plant:
+            xn = self.system.simulate(x, u, self.task.dt, p=self.p, options=self.plant_options)
+        else:
+            if self._plant_step is None or self._plant_step[0] is not self.plant_options:
+                # System.simulate, compiled when the plant is nominal (RL steps it 10^5 times)
+                self._plant_step = (self.plant_options, self.system.plant_step(self.task.dt, self.plant_options))
+            xn = self._plant_step[1](x, u, self.p)
         xn[1] = wrap_angle(xn[1])
         self.k += 1
         violated = bool(abs(xn[0]) > self.task.s_max)

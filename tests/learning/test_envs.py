@@ -41,6 +41,20 @@ def test_cart_step_is_the_plant_and_the_reward_is_spec():
     np.testing.assert_allclose(obs, swingup_observation(info["x"]), atol=1e-7)
 
 
+def test_compiled_plant_steps_as_simulate_does():
+    """With ``compiled_plant`` the episode is System.simulate's to rounding (the same actions)."""
+    a, b = CartPendulumSwingUpEnv(mu=0.1), CartPendulumSwingUpEnv(mu=0.1, compiled_plant=True)
+    oa, _ = a.reset(seed=3)
+    ob, _ = b.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        act = rng.uniform(-1, 1, 1)
+        oa, ra, ta, _, ia = a.step(act)
+        ob, rb, tb, _, ib = b.step(act)
+        np.testing.assert_allclose(ib["x"], ia["x"], rtol=1e-9, atol=1e-9)
+        assert rb == pytest.approx(ra, rel=1e-9, abs=1e-9) and ta == tb
+
+
 def test_shaping_telescopes_over_an_episode():
     """Potential-based shaping adds exactly gamma^K P(x_K) - P(x_0) to the discounted return."""
     env = CartPendulumSwingUpEnv(mu=0.05)

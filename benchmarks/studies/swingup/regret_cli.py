@@ -28,7 +28,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("--profile", default="quick", choices=list(PROFILES),
-                   help="smoke (CI, < 3 min), quick (the main job, ~13 min on 2 cores), paper (21 mu, 50 seeds)")
+                   help="smoke (CI, < 3 min), quick (the main job, 13-25 min on 2 cores), paper (21 mu, 50 seeds)")
     p.add_argument("--methods", nargs="+", metavar="METHOD",
                    help=f"subset of the methods (default: all): {' '.join(METHODS)}")
     p.add_argument("--mu", metavar="START:STOP:STEP", help="friction values (STOP included), e.g. 0:0.2:0.01, "

@@ -64,10 +64,16 @@ def test_vectorised_environments_are_seeded_apart_and_mirrored_each():
     np.testing.assert_allclose(boxes, np.tile(expected, (4, 1)), rtol=1e-12)
 
 
-def test_policy_snapshot_restores_a_torch_policy_exactly():
+@pytest.mark.parametrize("backend", ["sb3", "sbx"])
+def test_policy_snapshot_restores_the_policy_exactly(backend):
+    """A snapshot taken before training, loaded back, gives the untrained policy's actions again
+    (torch state_dict for SB3; flax train states for SBX, whose policies have no torch parameters)."""
+    if backend == "sbx":
+        pytest.importorskip("sbx")
     from ocrl.learning.callbacks import policy_state, set_policy_state
 
-    model = make_algorithm(_tiny())
+    model = make_algorithm(_tiny(backend=backend))
+    assert type(model).__module__.startswith(backend if backend == "sbx" else "stable_baselines3")
     obs = swingup_observation(np.array([0.1, 2.0, 0.0, 0.5]))
     before = model.predict(obs, deterministic=True)[0]
     snap = policy_state(model)
@@ -83,19 +89,6 @@ class TestSBX:
     @pytest.fixture(autouse=True)
     def _needs_sbx(self):
         pytest.importorskip("sbx")
-
-    def test_policy_snapshot_restores_an_sbx_policy_exactly(self):
-        from ocrl.learning.callbacks import policy_state, set_policy_state
-
-        model = make_algorithm(_tiny(backend="sbx"))
-        assert type(model).__module__.startswith("sbx")
-        obs = swingup_observation(np.array([0.1, 2.0, 0.0, 0.5]))
-        before = model.predict(obs, deterministic=True)[0]
-        snap = policy_state(model)
-        model.learn(300)
-        assert not np.allclose(model.predict(obs, deterministic=True)[0], before)
-        set_policy_state(model, snap)
-        np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], before)
 
     def test_sbx_run_keeps_its_best_policy_saves_loads_and_adapts(self, tmp_path):
         cfg = _tiny(steps=600, backend="sbx", n_envs=2)

@@ -126,7 +126,6 @@ def learn_cell(variant: str, seed: int, budget: int, target: float) -> dict:
     from ocrl.learning.sb3 import train
 
     cfg = variant_config(variant, budget, seed)
-    oc_cost = None
     w0, c0 = time.perf_counter(), time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         model = train(cfg, f"{tmp}/run")

@@ -276,15 +276,19 @@ def make_training_env(config: RLConfig):
     """The environment the learner trains on: :func:`make_env`, or with ``config.n_envs > 1`` a
     ``DummyVecEnv`` of that many, seeded ``seed, seed + 1, ...``; action spaces seeded too."""
     if config.n_envs == 1:
-        env = make_env(config)
-        env.reset(seed=config.seed)
-        env.action_space.seed(config.seed)
-        return env
+        return _seeded(make_env(config), config.seed)
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     env = DummyVecEnv([lambda: make_env(config) for _ in range(config.n_envs)])
     env.seed(config.seed)
     env.action_space.seed(config.seed)
+    return env
+
+
+def _seeded(env: gym.Env, seed: int) -> gym.Env:
+    """``env`` reset with ``seed`` and its action space seeded (the uniform warm-up actions)."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
     return env
 
 
@@ -403,11 +407,7 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
     """A fresh model for ``config`` (on ``env``, default :func:`make_training_env`), of SB3 or SBX
     as ``config.backend`` says."""
     _use_threads(config)
-    if env is None:
-        env = make_training_env(config)
-    else:
-        env.reset(seed=config.seed)
-        env.action_space.seed(config.seed)
+    env = make_training_env(config) if env is None else _seeded(env, config.seed)
     kw = config.algo_kwargs()
     noise_std = kw.pop("action_noise_std", None)
     ar1 = kw.pop("ar1_noise", None)

@@ -395,8 +395,8 @@ class System:
         When the plant has no structural difference from the model (``options`` nominal but
         for the RK4 ``substeps``), the plant *is* the model: the step is :meth:`rk4` of
         :attr:`ode` (Pinocchio's ABA in CasADi, the same algorithm as :meth:`simulate`'s
-        numeric one), compiled to C and cached (:mod:`ocrl.models.codegen`), 5-10x faster than
-        :meth:`simulate`'s Python RK4. Otherwise (friction, springs, masses, delay, other
+        numeric one), compiled to C and cached (:mod:`ocrl.models.codegen`) and called through CasADi's
+        buffer interface, without :meth:`simulate`'s Python RK4 loop. Otherwise (friction, springs, masses, delay, other
         integrators, no C compiler) it calls :meth:`simulate`; a delayed plant (which needs the
         previous control) is refused with ``ValueError``. Inputs are not checked: the
         caller passes arrays of the right sizes. A non-finite result raises

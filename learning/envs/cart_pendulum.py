@@ -125,7 +125,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         Reward of leaving the cart limits (thesis: -1000).
     compiled_plant : bool
         Step the plant with :meth:`ocrl.models.System.plant_step` (the nominal plant compiled:
-        ~5x faster per step, equal to :meth:`~ocrl.models.System.simulate` to ~1e-15) instead of
+        no Python RK4 loop, equal to :meth:`~ocrl.models.System.simulate` to ~1e-15) instead of
         ``simulate``. Off by default: the RL runs recorded so far were trained on ``simulate``,
         and which seeds of a training reach a given regret changes with such rounding
         differences (see the swing-up study's "Faster training?").

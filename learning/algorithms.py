@@ -84,7 +84,8 @@ class KeepNoiseState:
 def base_class(algo: str, backend: str = "sb3") -> type:
     """The algorithm class of a name in :data:`ALGORITHM_NAMES`: Stable-Baselines3's
     (``backend="sb3"``) or SBX's, its JAX implementation (``"sbx"``, an optional dependency:
-    ``pip install 'ocrl[sbx]'``)."""
+    ``pip install 'ocrl[sbx]'``; its SAC is :class:`ocrl.learning.sbx_policies.FusedSAC`, which
+    explores as SBX's with one compiled call per step)."""
     algo = str(algo).lower()
     if algo not in ALGORITHM_NAMES:
         raise ValueError(f"unknown algorithm {algo!r}; choose one of {list(ALGORITHM_NAMES)}")
@@ -99,6 +100,10 @@ def base_class(algo: str, backend: str = "sb3") -> type:
             ) from exc
     else:
         raise ValueError(f"unknown backend {backend!r}; choose 'sb3' or 'sbx'")
+    if backend == "sbx" and algo == "sac":
+        from ocrl.learning.sbx_policies import FusedSAC  # SBX's SAC, its exploration step one compiled call
+
+        return FusedSAC
     return getattr(lib, algo.upper())
 
 

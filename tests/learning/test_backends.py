@@ -73,7 +73,7 @@ def test_policy_snapshot_restores_the_policy_exactly(backend):
     from ocrl.learning.callbacks import policy_state, set_policy_state
 
     model = make_algorithm(_tiny(backend=backend))
-    assert type(model).__module__.startswith(backend if backend == "sbx" else "stable_baselines3")
+    assert type(model).__module__.startswith("ocrl.learning.sbx" if backend == "sbx" else "stable_baselines3")
     obs = swingup_observation(np.array([0.1, 2.0, 0.0, 0.5]))
     before = model.predict(obs, deterministic=True)[0]
     snap = policy_state(model)
@@ -108,7 +108,9 @@ class TestSBX:
         kb.model = model
         assert kb.assess() == pytest.approx(sel["best_return"], rel=1e-6)
         loaded = load(tmp_path / "run")
-        assert type(loaded).__module__.startswith("sbx")
+        import sbx
+
+        assert isinstance(loaded, sbx.SAC)
         rng = np.random.default_rng(0)
         for _ in range(5):
             obs = swingup_observation(rng.normal(size=4))
@@ -161,3 +163,23 @@ class TestSBX:
             make_algorithm(
                 RLConfig(env="cart_pendulum", backend="sbx", hyperparams={**TINY, "critic_learning_rate": 1e-3})
             )
+
+    def test_fused_exploration_draws_sbx_own_actions(self):
+        """The layer's SAC policy draws its exploring actions in one compiled call; from the same
+        key they are SBX's own policy's (key split, then sampled with the new noise key), step by step."""
+        from sbx.sac.policies import SACPolicy
+
+        model = make_algorithm(_tiny(backend="sbx"))
+        policy = model.policy
+        assert type(policy).__name__ == "FusedSACPolicy" and isinstance(policy, SACPolicy)
+        obs = np.stack([swingup_observation(x) for x in np.random.default_rng(3).normal(size=(4, 4))])
+        obs = obs.astype(np.float32)
+        key0 = policy.key
+        fused = [np.asarray(policy._predict(obs)) for _ in range(6)]
+        policy.key = key0
+        sbx_own = [np.asarray(SACPolicy._predict(policy, obs)) for _ in range(6)]
+        np.testing.assert_array_equal(np.array(fused), np.array(sbx_own))
+        assert len({a.tobytes() for a in fused}) == 6  # a new draw every step
+        # deterministic actions are SBX's own
+        np.testing.assert_array_equal(np.asarray(policy._predict(obs, deterministic=True)),
+                                      np.asarray(SACPolicy._predict(policy, obs, deterministic=True)))

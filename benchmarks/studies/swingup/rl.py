@@ -112,6 +112,7 @@ def swingup_config(
         "mu": float(mu),
         "random_start_prob": TRAIN_RANDOM_START_PROB,
         "random_start_box": list(TRAIN_START_BOX),
+        **change.get("env_kwargs", {}),
     }
     curriculum = {"steps": min(CURRICULUM_STEPS, max(1, int(steps) // 2)), "from": list(CURRICULUM_START_BOX)}
     return RLConfig(

@@ -13,8 +13,8 @@ from typing import Any
 
 __all__ = ["TRAINING_VARIANTS", "DEFAULT_VARIANT", "check_variant"]
 
-#: Variants by name: ``backend``, ``n_envs`` (:class:`ocrl.learning.sb3.RLConfig`) and
-#: ``hyperparams`` over the study's.
+#: Variants by name: ``backend``, ``n_envs`` (:class:`ocrl.learning.sb3.RLConfig`), ``hyperparams``
+#: over the study's and ``env_kwargs`` of the training environments (how they step, not what).
 TRAINING_VARIANTS: dict[str, dict[str, Any]] = {
     # SB3 on torch, one environment, one gradient step per environment step
     "sb3": {},
@@ -22,9 +22,13 @@ TRAINING_VARIANTS: dict[str, dict[str, Any]] = {
     "sb3-4-envs": {"n_envs": 4},
     # SBX (JAX): the whole update compiled by XLA
     "sbx": {"backend": "sbx"},
+    # SBX, the environment's plant step compiled (System.plant_step; equal to simulate to ~1e-15)
+    "sbx-compiled-plant": {"backend": "sbx", "env_kwargs": {"compiled_plant": True}},
     # SBX, four environments, two gradient steps per vector step (half an update per environment step)
     "sbx-4-envs": {"backend": "sbx", "n_envs": 4, "hyperparams": {"gradient_steps": 2}},
     "sbx-4-envs-utd1": {"backend": "sbx", "n_envs": 4, "hyperparams": {"gradient_steps": 4}},
+    "sbx-4-envs-utd1-compiled-plant": {"backend": "sbx", "n_envs": 4, "hyperparams": {"gradient_steps": 4},
+                                       "env_kwargs": {"compiled_plant": True}},
 }
 #: The variant :func:`swingup_config` uses unless told otherwise.
 DEFAULT_VARIANT = "sb3"

@@ -89,6 +89,11 @@ def test_training_variant_reaches_the_learner_and_the_cell_keys():
     # the swing-up's own hyper-parameters stay under the variant's
     cfg = swingup_config(variant="sbx-4-envs")
     assert cfg.hyperparams["mirror_buffer"] and cfg.hyperparams["target_entropy"] == -4.0
+    # a variant's environment options join the study's (a compiled plant step: same starts, same task)
+    compiled = swingup_config(mu=0.1, variant="sbx-compiled-plant")
+    plain = swingup_config(mu=0.1, variant="sbx")
+    assert compiled.env_kwargs == {**plain.env_kwargs, "compiled_plant": True}
+    assert "compiled_plant" not in plain.env_kwargs
 
 
 @pytest.mark.parametrize(

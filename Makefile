@@ -21,8 +21,8 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev,dask,docs]'
 	touch $(STAMP)
 
-# The tests also exercise the RL layer's SBX backend (JAX, ~600 MB): an extra of its own, so that
-# `make run` (which trains with SB3) does not download it.
+# The RL layer's SBX backend (JAX, ~600 MB) is an extra of its own: the quick regret study trains
+# with it (`make run`) and the tests exercise it; a plain install (`make venv`) leaves it out.
 SBX_STAMP := $(VENV)/.sbx-stamp
 
 $(SBX_STAMP): $(STAMP)
@@ -53,10 +53,10 @@ lint: venv pkg
 docs: venv pkg
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
 
-# The main job: the quick profile of the break-even regret study (Ch. 3; 13-25 min on 2 cores, RL training most of it).
+# The main job: the quick profile of the break-even regret study (Ch. 3; ~7 min on 2 cores, RL training most of it).
 # Writes results/regret/{cells.csv,summary.json,regret.png,trajectories.png,report.md}; running it
 # again resumes (finished cells are kept).
-run: venv
+run: venv $(SBX_STAMP)
 	$(VENV)/bin/ocrl regret --profile quick --out results/regret
 
 # The single pieces: the models' twin check, the swing-up OC, RTI NMPC closed loops (results/*.png).

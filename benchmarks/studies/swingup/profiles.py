@@ -116,6 +116,10 @@ class Profile:
 SMOKE_RL_STEPS = 2_000
 QUICK_RL_STEPS = 100_000
 PAPER_RL_STEPS = 300_000
+# How quick trains RL: SBX (SB3's SAC on JAX) on the compiled plant step, its updates four at a time
+# (as many as SB3's), the fastest variant that learns as SB3 does (benchmarks/perf_rl_backends.py;
+# the study page's "Faster training?").
+QUICK_RL_VARIANT = "sbx-compiled-plant-train-freq-4-utd1"
 
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
@@ -123,7 +127,8 @@ PROFILES: dict[str, Profile] = {
     # The README's main job, <= 15 min on 2 cores: 6 friction values 0..0.2 (step 0.04, the thesis's
     # break-even 0.04 on the grid), 2 RL seeds. With step 0.02 it took 16.9 min: RL-adapt cells
     # (5 000 SAC steps, ~30 s each) are per mu and seed.
-    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS),
+    "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS,
+                     rl_variant=QUICK_RL_VARIANT),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
     "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
 }

@@ -10,7 +10,7 @@ from ocrl.benchmarks.studies.swingup.methods import METHODS
 from ocrl.benchmarks.studies.swingup.profiles import PROFILES
 from ocrl.benchmarks.studies.swingup.variants import TRAINING_VARIANTS
 
-__all__ = ["add_parser", "cmd_regret", "profile_from_args"]
+__all__ = ["add_parser", "cmd_regret", "profile_from_args", "check_rl_backend"]
 
 DEFAULT_OUT = "results/regret"
 
@@ -28,7 +28,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("--profile", default="quick", choices=list(PROFILES),
-                   help="smoke (CI, < 3 min), quick (the main job, 13-25 min on 2 cores), paper (21 mu, 50 seeds)")
+                   help="smoke (CI, < 3 min), quick (the main job, ~7 min on 2 cores, RL with SBX), "
+                        "paper (21 mu, 50 seeds)")
     p.add_argument("--methods", nargs="+", metavar="METHOD",
                    help=f"subset of the methods (default: all): {' '.join(METHODS)}")
     p.add_argument("--mu", metavar="START:STOP:STEP", help="friction values (STOP included), e.g. 0:0.2:0.01, "
@@ -77,11 +78,26 @@ def profile_from_args(args: argparse.Namespace):
     return new.validate()
 
 
+def check_rl_backend(profile) -> None:
+    """``ValueError`` saying what to install (or which variant to choose) when ``profile`` trains RL
+    with SBX and SBX is not installed: found before any cell runs, not in the first RL cell."""
+    import importlib.util
+
+    if not {"RL", "RL-adapt"} & set(profile.methods):
+        return
+    if TRAINING_VARIANTS[profile.rl_variant].get("backend") == "sbx" and importlib.util.find_spec("sbx") is None:
+        raise ValueError(
+            f"profile {profile.name!r} trains RL with SBX (--rl-variant {profile.rl_variant}), which is not "
+            "installed: pip install -e '.[sbx]' (make run does), or pass --rl-variant sb3 (torch, slower)"
+        )
+
+
 def cmd_regret(args: argparse.Namespace) -> int:
     """Run the study; exit code 0 when every cell finished, 1 with failed or missing cells, 130 on Ctrl-C."""
     from ocrl.benchmarks.studies.swingup.study import open_backend, prepare_study, run_study
 
     profile = profile_from_args(args)
+    check_rl_backend(profile)
     study = prepare_study(profile, args.out)
     # connects to Dask here: an unreachable address fails before any work
     backend = open_backend(args.workers, args.dask, timeout=args.dask_timeout)

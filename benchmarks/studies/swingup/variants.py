@@ -24,6 +24,9 @@ TRAINING_VARIANTS: dict[str, dict[str, Any]] = {
     "sbx": {"backend": "sbx"},
     # SBX, the environment's plant step compiled (System.plant_step; equal to simulate to ~1e-15)
     "sbx-compiled-plant": {"backend": "sbx", "env_kwargs": {"compiled_plant": True}},
+    # ... and its updates four at a time (one compiled call every 4 steps; still one per step)
+    "sbx-compiled-plant-train-freq-4-utd1": {"backend": "sbx", "hyperparams": {"train_freq": 4, "gradient_steps": 4},
+                                             "env_kwargs": {"compiled_plant": True}},
     # SBX, four environments, two gradient steps per vector step (half an update per environment step)
     "sbx-4-envs": {"backend": "sbx", "n_envs": 4, "hyperparams": {"gradient_steps": 2}},
     "sbx-4-envs-utd1": {"backend": "sbx", "n_envs": 4, "hyperparams": {"gradient_steps": 4}},

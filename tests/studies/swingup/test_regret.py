@@ -20,7 +20,7 @@ import pytest
 from ocrl.benchmarks.cli import main
 from ocrl.benchmarks.studies.swingup import methods as M
 from ocrl.benchmarks.studies.swingup import runner as R
-from ocrl.benchmarks.studies.swingup.profiles import PROFILES, Profile, parse_mu_range
+from ocrl.benchmarks.studies.swingup.profiles import PROFILES, Profile, get_profile, parse_mu_range
 from ocrl.benchmarks.studies.swingup.store import CellStore, ConfigMismatch
 from ocrl.benchmarks.studies.swingup.study import prepare_study, run_study
 from ocrl.benchmarks.studies.swingup.summary import (
@@ -116,6 +116,26 @@ def test_bad_input_fails_before_any_work(tmp_path, capsys, argv, message):
     assert message in capsys.readouterr().err
     assert not out.exists()  # nothing was written
     assert time.perf_counter() - t0 < 10
+
+
+def test_sbx_variant_without_sbx_says_what_to_do_before_any_work(tmp_path, capsys, monkeypatch):
+    """The quick profile trains with SBX: without it installed the command stops at once, naming
+    the extra and the torch alternative (not in the first RL cell after the NMPC ones)."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "sbx" else real(name, *a))
+    out = tmp_path / "out"
+    assert get_profile("quick").rl_variant.startswith("sbx")
+    assert main(["regret", "--profile", "quick", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install -e '.[sbx]'" in err and "--rl-variant sb3" in err
+    assert not out.exists()
+    # without RL methods, or with the torch variant, nothing is needed
+    from ocrl.benchmarks.studies.swingup.regret_cli import check_rl_backend
+
+    check_rl_backend(get_profile("quick").with_overrides(methods=("OC", "iNMPC")))
+    check_rl_backend(get_profile("quick").with_overrides(rl_variant="sb3"))
 
 
 # --- statistics --------------------------------------------------------------------------------
@@ -497,8 +517,8 @@ def test_training_progress_is_relayed_from_the_worker(tmp_path, fakes, monkeypat
     monkeypatch.setattr(R, "train_policy", slow_train)
 
     class ThreadBackend(InlineBackend):
-        # one thread: the OC cell (submitted first) is done before the training reports, so the
-        # best score is shown as a regret (with two, the order of the log and the OC cell races)
+        # one thread: the OC cell (submitted first) is done before the training reports; until the
+        # runner has collected it, the best score is shown as a cost, then as a regret
         pool = ThreadPoolExecutor(1)
 
         def submit(self, task):
@@ -508,7 +528,7 @@ def test_training_progress_is_relayed_from_the_worker(tmp_path, fakes, monkeypat
 
     def log(msg):
         lines.append(msg)
-        if "training seed 0: 50/100 steps" in msg:
+        if "training seed 0: 50/100 steps" in msg and "best regret" in msg:
             release.set()
 
     prof = Profile(name="fake", mu=(0.0,), seeds=1, rl_steps=100, methods=("OC", "RL"))
@@ -517,7 +537,10 @@ def test_training_progress_is_relayed_from_the_worker(tmp_path, fakes, monkeypat
     R.run_cells(study.cells, study.store.open(), study.ctx, ThreadBackend(), progress=False, log=log,
                 poll_s=0.05, log_every_s=0.0)
     assert _time.perf_counter() - t0 < 10
-    line = next(ln for ln in lines if "training seed 0" in ln)
-    # the OC cell at mu = 0 (fake cost 10.01) is done first: the best cost 11.5 is shown as its regret
-    assert line == "regret: training seed 0: 50/100 steps, 25/s, ETA 2 s, best regret 1.49"
+    relayed = [ln for ln in lines if "training seed 0" in ln]
+    # before the OC cell at mu = 0 (fake cost 10.01) is collected, the best cost 11.5 itself ...
+    early = "regret: training seed 0: 50/100 steps, 25/s, ETA 2 s, best cost 11.50"
+    # ... and once it is, as the regret against it
+    assert relayed[-1] == "regret: training seed 0: 50/100 steps, 25/s, ETA 2 s, best regret 1.49"
+    assert all(ln in (early, relayed[-1]) for ln in relayed)
     assert read_progress(tmp_path / "nothing.json") is None

@@ -5,14 +5,17 @@ Each variant is the regret study's SAC configuration
 scaled by 0.01, mirrored replay buffer, start-state curriculum, best assessed policy kept) run as
 one of its :data:`~ocrl.benchmarks.studies.swingup.rl.TRAINING_VARIANTS`:
 
-* ``sb3`` - the study's default: SB3 on torch (one thread), one gradient step per environment step;
+* ``sb3`` - SB3 on torch (one thread), one gradient step per environment step (the ratios' baseline);
 * ``sb3-train-freq-2`` - one gradient step every two environment steps;
 * ``sb3-4-envs`` - four environments stepped together, one gradient step per vector step (a
   quarter of the updates per environment step);
 * ``sbx`` - ``backend="sbx"``: SBX's SAC on JAX (XLA on one thread), same hyper-parameters;
+* ``sbx-compiled-plant`` - SBX, the environment's plant step compiled (``System.plant_step``),
+  the quick profile's; ``sbx-compiled-plant-train-freq-4-utd1`` - the same, its updates four at a
+  time every four steps (one compiled call instead of four, as many updates);
 * ``sbx-4-envs`` - SBX, four environments, two gradient steps per vector step (half the updates);
 * ``sbx-4-envs-utd1`` - SBX, four environments, four gradient steps per vector step (as many
-  updates as ``sb3``).
+  updates as ``sb3``); ``sbx-4-envs-utd1-compiled-plant`` with the compiled plant step.
 
 Two measurements, both in one run:
 

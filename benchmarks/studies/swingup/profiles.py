@@ -124,7 +124,7 @@ QUICK_RL_VARIANT = "sbx-compiled-plant-train-freq-4-utd1"
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
     "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
-    # The README's main job, <= 15 min on 2 cores: 6 friction values 0..0.2 (step 0.04, the thesis's
+    # The README's main job, ~7 min on 2 cores: 6 friction values 0..0.2 (step 0.04, the thesis's
     # break-even 0.04 on the grid), 2 RL seeds. With step 0.02 it took 16.9 min: RL-adapt cells
     # (5 000 SAC steps, ~30 s each) are per mu and seed.
     "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS,

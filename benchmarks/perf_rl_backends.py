@@ -225,14 +225,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--cells", default="results/perf_rl_backends", help="folder of the finished learning runs")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args(argv)
-    variants = [v for v in args.variants if variants_known[v].get("backend") != "sbx" or _sbx_available()]
+
+    def runnable(names: list[str]) -> list[str]:  # SBX variants only with SBX installed
+        return [v for v in names if variants_known[v].get("backend") != "sbx" or _sbx_available()]
+
+    variants = runnable(args.variants)
     skipped = [v for v in args.variants if v not in variants]
     result = {"benchmark": "perf_rl_backends", "skipped": skipped,
               "updates_per_env_step": {v: updates_per_env_step(v) for v in variants},
               "speed": speed(variants, args.steps, args.reps)}
     if not args.speed_only:
-        learn = [v for v in (args.learn_variants or variants)
-                 if variants_known[v].get("backend") != "sbx" or _sbx_available()]
+        learn = runnable(args.learn_variants or variants)
         result["learning"] = learning(learn, args.seeds, args.budget, args.target, args.workers, Path(args.cells))
     from importlib import metadata
 

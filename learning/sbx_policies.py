@@ -1,9 +1,8 @@
 """SBX policies with a cheaper exploration step (imported only with ``backend="sbx"``).
 
 SBX's SAC policy draws a stochastic action in two dispatches per environment step: an un-jitted
-``jax.random.split`` of its key and the jitted sampling (on a CPU with small networks the
-dispatch, not the arithmetic, is most of an action's cost). :class:`FusedSACPolicy` does both
-in one compiled call. The key stream is SBX's own (``key, noise_key = split(key)``, the action
+``jax.random.split`` of its key and the jitted sampling. :class:`FusedSACPolicy` does both in
+one compiled call. The key stream is SBX's own (``key, noise_key = split(key)``, the action
 drawn with ``noise_key``), so a seed explores exactly as with SBX's policy;
 ``tests/learning/test_backends.py`` checks that.
 """

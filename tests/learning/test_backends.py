@@ -164,7 +164,7 @@ class TestSBX:
                 RLConfig(env="cart_pendulum", backend="sbx", hyperparams={**TINY, "critic_learning_rate": 1e-3})
             )
 
-    def test_fused_exploration_draws_sbx_own_actions(self):
+    def test_fused_exploration_draws_sbx_own_actions(self, monkeypatch):
         """The layer's SAC policy draws its exploring actions in one compiled call; from the same
         key they are SBX's own policy's (key split, then sampled with the new noise key), step by step."""
         from sbx.sac.policies import SACPolicy
@@ -175,7 +175,9 @@ class TestSBX:
         obs = np.stack([swingup_observation(x) for x in np.random.default_rng(3).normal(size=(4, 4))])
         obs = obs.astype(np.float32)
         key0 = policy.key
-        fused = [np.asarray(policy._predict(obs)) for _ in range(6)]
+        with monkeypatch.context() as m:  # the fused path never takes SBX's separate key split
+            m.setattr(policy, "reset_noise", lambda *a, **k: pytest.fail("SBX's reset_noise was called"))
+            fused = [np.asarray(policy._predict(obs)) for _ in range(6)]
         policy.key = key0
         sbx_own = [np.asarray(SACPolicy._predict(policy, obs)) for _ in range(6)]
         np.testing.assert_array_equal(np.array(fused), np.array(sbx_own))

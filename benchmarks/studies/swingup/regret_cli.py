@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from ocrl.benchmarks.cli_args import positive_int
-from ocrl.benchmarks.studies.swingup.methods import METHODS
+from ocrl.benchmarks.studies.swingup.methods import METHODS, RL_METHODS
 from ocrl.benchmarks.studies.swingup.profiles import PROFILES
 from ocrl.benchmarks.studies.swingup.variants import TRAINING_VARIANTS
 
@@ -83,7 +83,7 @@ def check_rl_backend(profile) -> None:
     with SBX and SBX is not installed: found before any cell runs, not in the first RL cell."""
     import importlib.util
 
-    if not {"RL", "RL-adapt"} & set(profile.methods):
+    if not set(RL_METHODS) & set(profile.methods):
         return
     if TRAINING_VARIANTS[profile.rl_variant].get("backend") == "sbx" and importlib.util.find_spec("sbx") is None:
         raise ValueError(
@@ -102,7 +102,7 @@ def cmd_regret(args: argparse.Namespace) -> int:
     # connects to Dask here: an unreachable address fails before any work
     backend = open_backend(args.workers, args.dask, timeout=args.dask_timeout)
     rl = ""
-    if {"RL", "RL-adapt"} & set(profile.methods):
+    if set(RL_METHODS) & set(profile.methods):
         rl = f"; {profile.seeds} RL seed(s), {profile.rl_steps} steps ({profile.rl_variant})"
     print(
         f"regret: profile {profile.name}, {len(study.cells)} cells ({', '.join(profile.methods)}; "

@@ -382,19 +382,48 @@ def _jax_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
-def learning_rate_schedule(spec: dict[str, Any]) -> Callable[[float], float]:
+def learning_rate_schedule(spec: dict[str, Any], total_steps: int | None = None) -> Callable[[float], float]:
     """SB3 learning-rate schedule from its JSON description.
 
     ``{"linear": [start, end]}`` goes linearly from ``start`` to ``end`` over one ``learn`` call
     (SB3 passes the remaining progress, 1 -> 0); ``{"linear": [start, end], "until": f}``
-    reaches ``end`` after the fraction ``f`` of the call and stays there.
+    reaches ``end`` after the fraction ``f`` of the call and stays there;
+    ``{"linear": [start, end], "steps": S}`` reaches ``end`` after ``S`` environment steps of a
+    call of ``total_steps`` steps, whatever its length: a call shorter than ``S`` stops where a
+    call of ``S`` steps stood, at exactly the same rates.
+
+    Raises
+    ------
+    ValueError
+        For another description, non-positive rates, ``f`` outside (0, 1], ``S < 1``, or
+        ``"steps"`` without ``total_steps``.
     """
-    if set(spec) - {"linear", "until"} or "linear" not in spec or len(spec["linear"]) != 2:
-        raise ValueError(f"learning_rate schedule must be {{'linear': [start, end], 'until': f}}, got {spec!r}")
+    if set(spec) - {"linear", "until", "steps"} or "linear" not in spec or len(spec["linear"]) != 2:
+        raise ValueError(
+            f"learning_rate schedule must be {{'linear': [start, end]}} with 'until': f or 'steps': S, got {spec!r}"
+        )
+    if "until" in spec and "steps" in spec:
+        raise ValueError(f"learning_rate schedule takes 'until' or 'steps', not both: {spec!r}")
     start, end = (float(v) for v in spec["linear"])
     until = float(spec.get("until", 1.0))
     if not (start > 0 and end > 0 and 0 < until <= 1):
         raise ValueError(f"learning_rate schedule needs start, end > 0 and 0 < until <= 1, got {spec!r}")
+    if "steps" in spec:
+        over = spec["steps"]
+        if isinstance(over, bool) or not isinstance(over, int) or over < 1:
+            raise ValueError(f"learning_rate schedule needs an integer 'steps' >= 1, got {over!r}")
+        if total_steps is None or int(total_steps) < 1:
+            raise ValueError(f"learning_rate schedule {spec!r} needs the call's total_steps, got {total_steps!r}")
+        total = int(total_steps)
+
+        def rate_over_steps(progress_remaining: float) -> float:
+            # the step count SB3's progress stands for, and the progress of a call of `over` steps
+            # (computed as SB3 computes it, so `over == total` gives the rates of the plain schedule)
+            n = round((1.0 - progress_remaining) * total)
+            done = min(1.0, 1.0 - (1.0 - float(n) / float(over)))
+            return start + done * (end - start)
+
+        return rate_over_steps
 
     def rate(progress_remaining: float) -> float:
         done = min(1.0, (1.0 - progress_remaining) / until)
@@ -425,7 +454,7 @@ def make_algorithm(config: RLConfig, env: gym.Env | None = None):
         n = env.action_space.shape[0]
         kw["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
     if isinstance(kw.get("learning_rate"), dict):
-        kw["learning_rate"] = learning_rate_schedule(kw["learning_rate"])
+        kw["learning_rate"] = learning_rate_schedule(kw["learning_rate"], config.steps)
     if kw.pop("mirror_buffer", False):
         kw.update(_mirror_buffer_kwargs(config, env))
     from ocrl.learning.algorithms import algorithm_class
@@ -597,7 +626,7 @@ def continue_training(
     out = Path(out)
     tag = {"parent": str(Path(run_dir).resolve()), "adapt_steps": n, "env_kwargs": cfg.env_kwargs, "seed": cfg.seed}
     if learning_rate is not None:
-        rate = learning_rate_schedule(learning_rate) if isinstance(learning_rate, dict) else None
+        rate = learning_rate_schedule(learning_rate, n) if isinstance(learning_rate, dict) else None
         if rate is None and not (np.isfinite(learning_rate) and learning_rate > 0):
             raise ValueError(f"learning_rate must be a positive number or a schedule, got {learning_rate!r}")
         tag["learning_rate"] = learning_rate

@@ -232,6 +232,27 @@ def test_learning_rate_schedule_goes_linearly_and_reaches_the_model():
         learning_rate_schedule({"cosine": [1e-3, 1e-4]})
 
 
+def test_learning_rate_schedule_over_steps_is_the_longer_calls_schedule():
+    """``"steps": S`` in a call of T steps gives, at every step, the rate of the plain schedule in
+    a call of S steps (SB3's progress ``1 - n / T``), bit for bit; past S it stays at the end."""
+    from ocrl.learning.sb3 import learning_rate_schedule
+
+    spec = {"linear": [3e-4, 3e-5]}
+    plain = learning_rate_schedule(spec)
+    short = learning_rate_schedule({**spec, "steps": 1000}, total_steps=700)
+    longer = learning_rate_schedule({**spec, "steps": 1000}, total_steps=1500)
+    for n in range(701):
+        assert short(1.0 - n / 700) == plain(1.0 - n / 1000)
+    assert longer(1.0 - 1200 / 1500) == longer(0.0) == plain(0.0) == pytest.approx(3e-5)
+    assert longer(1.0 - 500 / 1500) == plain(0.5)
+    for bad, match in [({**spec, "steps": 0}, "integer 'steps' >= 1"), ({**spec, "steps": 2.5}, "integer 'steps'"),
+                       ({**spec, "steps": 10, "until": 0.5}, "not both")]:
+        with pytest.raises(ValueError, match=match):
+            learning_rate_schedule(bad, total_steps=10)
+    with pytest.raises(ValueError, match="needs the call's total_steps"):
+        learning_rate_schedule({**spec, "steps": 10})
+
+
 def test_continued_training_follows_its_own_learning_rate_when_given(tmp_path):
     """RL-adapt goes on along the run's decayed rate by default; with ``learning_rate`` it follows
     that over its own steps (the rate of the last update is the schedule's end)."""

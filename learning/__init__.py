@@ -61,6 +61,7 @@ _EXPORTS = {
     "SarsaLambda": "sarsa",
     "TileCoder": "sarsa",
     "configure_torch_cpu": "torch_cpu",
+    "configure_jax_cpu": "jax_cpu",
 }
 
 __all__ = [
@@ -106,6 +107,7 @@ __all__ = [
     "SarsaLambda",
     "TileCoder",
     "configure_torch_cpu",
+    "configure_jax_cpu",
 ]
 
 
@@ -138,6 +140,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs
     from ocrl.learning.diffmodel import DifferenceModel, DiffModelConfig
     from ocrl.learning.envs.compensation import CompensationEnv, make_compensation_env
     from ocrl.learning.exploration import STRATEGIES, ActionGrid, AR1ActionNoise, make_strategy
+    from ocrl.learning.jax_cpu import configure_jax_cpu
     from ocrl.learning.sarsa import SarsaLambda, TileCoder
     from ocrl.learning.sb3 import (
         ALGORITHMS,

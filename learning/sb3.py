@@ -332,15 +332,13 @@ def _algo_class(config: RLConfig):
 
 
 def _use_threads(config: RLConfig) -> None:
-    """Let torch (and, before JAX is first imported, XLA) use ``config.torch_threads`` threads."""
+    """Let torch (and, before its CPU backend starts, JAX) use ``config.torch_threads`` threads."""
     threads = max(1, int(config.torch_threads))
     configure_torch_cpu(threads)
     if config.backend == "sbx":
-        import os
-        import sys
+        from ocrl.learning.jax_cpu import configure_jax_cpu
 
-        if "jax" not in sys.modules and threads == 1 and "XLA_FLAGS" not in os.environ:
-            os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        configure_jax_cpu(threads)
         _jax_compilation_cache()
 
 

@@ -185,3 +185,67 @@ class TestSBX:
         # deterministic actions are SBX's own
         np.testing.assert_array_equal(np.asarray(policy._predict(obs, deterministic=True)),
                                       np.asarray(SACPolicy._predict(policy, obs, deterministic=True)))
+
+
+_POOL_PROBE = r"""
+import json, os, sys
+mode = sys.argv[1]
+if mode == "one-thread":
+    from ocrl.learning.jax_cpu import configure_jax_cpu
+    started = configure_jax_cpu(1)
+    again = configure_jax_cpu(1)
+else:
+    started = again = None
+import jax, jax.numpy as jnp
+
+def cpu():
+    out = {}
+    for t in os.listdir("/proc/self/task"):
+        try:
+            f = open(f"/proc/self/task/{t}/stat").read().rsplit(")", 1)[1].split()
+            out[t] = int(f[11]) + int(f[12])
+        except OSError:
+            pass
+    return out
+
+f = jax.jit(lambda x: jnp.sum(jnp.sin(x) * jnp.cos(x)))
+x = jnp.linspace(0.0, 1.0, 8_000_000)
+f(x).block_until_ready()
+before = cpu()
+for _ in range(20):
+    value = float(f(x))
+after = cpu()
+used = {t: after[t] - before.get(t, 0) for t in after}
+total = sum(used.values())
+mask = os.sched_getaffinity(0)
+print(json.dumps({
+    "started": started, "again": again,
+    "busy_threads": sum(1 for v in used.values() if v > 0.2 * total),
+    "affinity_all": all(os.sched_getaffinity(int(t)) == mask for t in os.listdir("/proc/self/task")),
+    "mask": sorted(mask), "value_ok": abs(value - float(jnp.sum(jnp.sin(x) * jnp.cos(x)))) < 1e-3 * abs(value),
+}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="CPU affinity is Linux's")
+def test_jax_starts_with_one_compute_thread_and_every_cpu_allowed():
+    """configure_jax_cpu(1): a large computation runs on one thread (JAX's own pool spreads it over
+    the cores), and every thread of the process, JAX's included, may still run on every CPU."""
+    pytest.importorskip("jax")
+    import subprocess
+
+    from ocrl.learning.jax_cpu import configure_jax_cpu
+
+    def probe(mode):
+        env = {k: v for k, v in __import__("os").environ.items() if k != "XLA_FLAGS"}
+        out = subprocess.run([sys.executable, "-c", _POOL_PROBE, mode], capture_output=True, text=True, env=env,
+                             check=True, timeout=300)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    ours = probe("one-thread")
+    assert ours["started"] is True and ours["again"] is False  # once per process
+    assert ours["busy_threads"] == 1 and ours["affinity_all"] and ours["value_ok"]
+    if len(ours["mask"]) >= 2:  # JAX's own pool uses more than one thread for the same work
+        assert probe("default")["busy_threads"] >= 2
+    with pytest.raises(ValueError, match="threads must be >= 1"):
+        configure_jax_cpu(0)

@@ -90,6 +90,9 @@ class CellContext:
         Length of every closed loop and assessment episode in s (5 s, as the OC horizon).
     rl_steps : int or None
         Environment steps of the RL training at ``mu = 0``.
+    rl_schedule_steps : int or None
+        The run its learning-rate decay and curriculum are laid out for (default ``rl_steps``;
+        :func:`ocrl.benchmarks.studies.swingup.rl.swingup_config`).
     rl_algo : str
         The RL algorithm handed to :func:`ocrl.benchmarks.studies.swingup.rl.train_swingup`.
     rl_variant : str
@@ -107,6 +110,7 @@ class CellContext:
     rl_variant: str = "sb3"
     adapt_fraction: float = 0.05
     eval_seed: int = 0
+    rl_schedule_steps: int | None = None
 
 
 def method_config(method: str, ctx: CellContext) -> dict[str, Any]:
@@ -130,7 +134,9 @@ def rl_config(ctx: CellContext) -> dict[str, Any]:
     cfg: dict[str, Any] = {"rl_algo": ctx.rl_algo, "rl_steps": ctx.rl_steps, "eval_seed": int(ctx.eval_seed)}
     if ctx.rl_steps is not None:
         # the variant shows in the learner's configuration (backend, n_envs, hyper-parameters)
-        learner = _rl_module().swingup_config(0.0, int(ctx.rl_steps), 0, ctx.rl_algo, ctx.rl_variant).to_dict()
+        learner = _rl_module().swingup_config(
+            0.0, int(ctx.rl_steps), 0, ctx.rl_algo, ctx.rl_variant, schedule_steps=ctx.rl_schedule_steps
+        ).to_dict()
         for own_key in ("seed", "steps"):  # keys of their own (the cell's seed, rl_steps)
             learner.pop(own_key)
         cfg["learner"] = learner
@@ -251,7 +257,7 @@ def train_policy(seed: int, ctx: CellContext) -> str:
 
     run_dir = rl.train_swingup(
         policy_dir(ctx, seed), mu=0.0, steps=int(ctx.rl_steps), seed=int(seed), algo=ctx.rl_algo,
-        variant=ctx.rl_variant, progress=False,
+        variant=ctx.rl_variant, schedule_steps=ctx.rl_schedule_steps, progress=False,
         callback=ProgressFile(progress_path(ctx, seed)),
     )
     return str(run_dir)

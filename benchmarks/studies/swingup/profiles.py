@@ -1,21 +1,9 @@
 """Profiles of the regret study: which methods, friction values, seeds and RL budget.
 
 The NMPC methods and OC are deterministic and always run with seed 0 alone; ``seeds`` is the
-number of training seeds of the stochastic methods ``RL`` and ``RL-adapt``.
-
-Measured cell times, one process alone on the 2-core machine (C code already compiled and cached
-under ``~/.cache/ocrl``): OC 0.3 s; NMPC (RTI) 0.8-1.3 s, 7 s at mu >= 0.18 where the frozen RTI
-reports failed steps; NMPC-adapt 1.9-2.2 s; iNMPC 2.1-2.8 s, 5 s at mu = 0.18 and 34 s at
-mu = 0.2 (IPOPT struggles); iNMPC-adapt 2.7-3.9 s. SAC (ocrl.benchmarks.studies.swingup.rl defaults) trains
-2 000 steps in 10 s; an RL assessment cell takes ~1.3 s, an RL-adapt cell ~1 s plus 5 % of the
-budget. Every worker process adds a few seconds of imports (CasADi, Pinocchio, torch). On the
-shared machine (load 4-5 on 2 cores) everything took 2-5x longer: smoke 65-70 s wall with 2
-workers, quick without RL 354 s (iNMPC at mu = 0.2 alone 179 s), SAC 20 000 steps 190 s.
-Quick profile (2 seeds x 100 000 steps, idle machine): with mu step 0.02 it took 16.9 min wall
-(empty code cache), of which RL training 2 x 590 s and the 22 RL-adapt cells ~30 s each
-(5 000 steps), OC and NMPC 160 s; with step 0.04 (6 mu values, 12 RL-adapt cells) 12.7 min
-(empty code cache) and 13.0 min (warm): training 2 x 530 s, RL-adapt cells 28 s each; with the
-mirrored replay buffer 12.9 min (warm).
+number of training seeds of the stochastic methods ``RL`` and ``RL-adapt``. What each profile
+costs, measured, is on the study page (``benchmarks/studies/swingup/README.md``, "Quick profile
+measured").
 """
 
 from __future__ import annotations
@@ -52,6 +40,10 @@ class Profile:
         Seeds of the stochastic methods (``RL``, ``RL-adapt``); the others use seed 0 only.
     rl_steps : int or None
         RL training budget at mu = 0 in environment steps (``RL-adapt`` adds ``adapt_fraction`` of it).
+    rl_schedule_steps : int or None
+        The run the learner's learning-rate decay and start curriculum are laid out for (default:
+        ``rl_steps``). With ``rl_steps`` below it, training is the first ``rl_steps`` steps of that
+        run, step for step.
     rl_algo : str
         RL algorithm of :func:`ocrl.benchmarks.studies.swingup.rl.train_swingup`.
     rl_variant : str
@@ -68,6 +60,7 @@ class Profile:
     methods: tuple[str, ...] = METHODS
     seeds: int = 1
     rl_steps: int | None = None
+    rl_schedule_steps: int | None = None
     rl_algo: str = "sac"
     rl_variant: str = "sb3"
     adapt_fraction: float = 0.05
@@ -87,6 +80,11 @@ class Profile:
         if any(m in ("RL", "RL-adapt") for m in self.methods):
             if self.rl_steps is None or self.rl_steps < 1:
                 raise ValueError(f"profile {self.name!r} sets no RL budget (rl_steps); pass --rl-steps N")
+        if self.rl_schedule_steps is not None and (
+            isinstance(self.rl_schedule_steps, bool) or not isinstance(self.rl_schedule_steps, int)
+            or self.rl_schedule_steps < 1
+        ):
+            raise ValueError(f"rl_schedule_steps must be an integer >= 1, got {self.rl_schedule_steps!r}")
         check_variant(self.rl_variant)
         if not (0 < self.adapt_fraction <= 1):
             raise ValueError(f"adapt_fraction must be in (0, 1], got {self.adapt_fraction}")
@@ -108,14 +106,15 @@ class Profile:
 
 
 # --- the three profiles ------------------------------------------------------------------------
-# RL budgets (environment steps at mu = 0). SB3's SAC trains ~190 steps per second per core on
-# these 2-core machines (benchmarks/perf_rl.py). The quick profile uses the default budget of
-# ocrl.benchmarks.studies.swingup.rl (100 000 steps, in which the curriculum-trained SAC learns the swing-up) for
-# two seeds: 2 x 100 000 training steps plus 2 x 6 x 5 000 RL-adapt steps, which is most of its
-# time. paper uses the issue's target budget of 300 000 steps.
+# RL budgets (environment steps at mu = 0). paper uses the issue's target budget of 300 000 steps.
 SMOKE_RL_STEPS = 2_000
-QUICK_RL_STEPS = 100_000
 PAPER_RL_STEPS = 300_000
+# quick trains the default learner of ocrl.benchmarks.studies.swingup.rl (its learning rate decaying
+# over 100 000 steps, the curriculum over 50 000) and stops it at 70 000 steps: the first 70 000
+# steps of the 100 000-step run, step for step. In the 100 000-step runs of
+# benchmarks/perf_rl_backends.py (3 seeds) the policy kept came at 51k, 65k and 54k steps, none later.
+QUICK_RL_STEPS = 70_000
+QUICK_RL_SCHEDULE_STEPS = 100_000
 # How quick trains RL: SBX (SB3's SAC on JAX) on the compiled plant step, its updates four at a time
 # (as many as SB3's), the fastest variant that learns as SB3 does (benchmarks/perf_rl_backends.py;
 # the study page's "Faster training?").
@@ -124,11 +123,10 @@ QUICK_RL_VARIANT = "sbx-compiled-plant-train-freq-4-utd1"
 PROFILES: dict[str, Profile] = {
     # CI, <= 3 min: every method at two friction values, two RL seeds, tiny RL budget.
     "smoke": Profile(name="smoke", mu=(0.0, 0.1), seeds=2, rl_steps=SMOKE_RL_STEPS),
-    # The README's main job, ~7 min on 2 cores: 6 friction values 0..0.2 (step 0.04, the thesis's
-    # break-even 0.04 on the grid), 2 RL seeds. With step 0.02 it took 16.9 min: RL-adapt cells
-    # (5 000 SAC steps, ~30 s each) are per mu and seed.
+    # The README's main job: 6 friction values 0..0.2 (step 0.04, the thesis's break-even 0.04 on
+    # the grid; RL-adapt cells are per mu and seed), 2 RL seeds.
     "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS,
-                     rl_variant=QUICK_RL_VARIANT),
+                     rl_schedule_steps=QUICK_RL_SCHEDULE_STEPS, rl_variant=QUICK_RL_VARIANT),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
     "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
 }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 
 from ocrl.benchmarks.cli_args import positive_int
 from ocrl.benchmarks.studies.swingup.methods import METHODS, RL_METHODS
@@ -28,14 +29,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("--profile", default="quick", choices=list(PROFILES),
-                   help="smoke (CI, < 3 min), quick (the main job, ~7 min on 2 cores, RL with SBX), "
+                   help="smoke (CI, < 3 min), quick (the main job, ~5 min on 2 cores, RL with SBX), "
                         "paper (21 mu, 50 seeds)")
     p.add_argument("--methods", nargs="+", metavar="METHOD",
                    help=f"subset of the methods (default: all): {' '.join(METHODS)}")
     p.add_argument("--mu", metavar="START:STOP:STEP", help="friction values (STOP included), e.g. 0:0.2:0.01, "
                    "or a comma list; default: the profile's")
     p.add_argument("--seeds", type=int, default=None, help="seeds of RL and RL-adapt (default: the profile's)")
-    p.add_argument("--rl-steps", type=int, default=None, help="RL training budget in steps (default: the profile's)")
+    p.add_argument("--rl-steps", type=int, default=None,
+                   help="RL training budget in steps (default: the profile's); the learner's schedules then "
+                        "follow it unless --rl-schedule-steps is given")
+    p.add_argument("--rl-schedule-steps", type=int, default=None, metavar="N",
+                   help="lay the learner's learning-rate decay and curriculum out for a run of N steps and stop "
+                        "it after --rl-steps (default: the profile's; quick: 100000, stopped at 70000)")
     p.add_argument("--rl-variant", default=None, metavar="NAME",
                    help=f"{', '.join(TRAINING_VARIANTS)}: how RL trains (implementation, sb3 = torch, sbx = JAX; "
                         "environments stepped together; updates per step); default: the profile's. "
@@ -68,6 +74,9 @@ def profile_from_args(args: argparse.Namespace):
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     if args.rl_steps is not None and args.rl_steps < 1:
         raise ValueError(f"--rl-steps must be >= 1, got {args.rl_steps}")
+    schedule = getattr(args, "rl_schedule_steps", None)
+    if schedule is not None and schedule < 1:
+        raise ValueError(f"--rl-schedule-steps must be >= 1, got {schedule}")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if not args.dask_timeout > 0:
@@ -75,6 +84,9 @@ def profile_from_args(args: argparse.Namespace):
     over = {"methods": methods, "mu": mu, "seeds": args.seeds, "rl_steps": args.rl_steps,
             "rl_variant": getattr(args, "rl_variant", None)}
     new = prof.with_overrides(**over)
+    if args.rl_steps is not None or schedule is not None:
+        # a budget of one's own: the schedules follow it unless laid out explicitly
+        new = replace(new, rl_schedule_steps=schedule)
     return new.validate()
 
 
@@ -103,7 +115,8 @@ def cmd_regret(args: argparse.Namespace) -> int:
     backend = open_backend(args.workers, args.dask, timeout=args.dask_timeout)
     rl = ""
     if set(RL_METHODS) & set(profile.methods):
-        rl = f"; {profile.seeds} RL seed(s), {profile.rl_steps} steps ({profile.rl_variant})"
+        plan = f" of a {profile.rl_schedule_steps}-step schedule" if profile.rl_schedule_steps else ""
+        rl = f"; {profile.seeds} RL seed(s), {profile.rl_steps} steps{plan} ({profile.rl_variant})"
     print(
         f"regret: profile {profile.name}, {len(study.cells)} cells ({', '.join(profile.methods)}; "
         f"{len(profile.mu)} mu values{rl}) on {backend.describe()}; output {study.out_dir}",

@@ -157,7 +157,8 @@ def _why(summary: dict[str, Any]) -> list[str]:
         "",
         f"- **RL algorithm and budget.** The thesis learned 2·10⁵ episodes (2·10⁷ steps) with a tile-coding "
         f"actor-critic and adapted for 5 % more; we train `{cfg.get('rl_algo')}` for {cfg.get('rl_steps')} steps "
-        f"per seed with {cfg.get('seeds')} seed(s) and adapt for {cfg.get('adapt_fraction')} of that; our learner "
+        f"{_schedule_note(cfg)}per seed with {cfg.get('seeds')} seed(s) and adapt for {cfg.get('adapt_fraction')} "
+        "of that; our learner "
         "trains from exploring starts grown from upright to the whole circle (a start-state curriculum) with a "
         "decaying learning rate and a replay buffer that also holds every transition's mirror image, and keeps "
         "the best of its policies assessed by their own task cost from the hanging start; RL-adapt restarts the "
@@ -277,3 +278,9 @@ def write_report(summary: dict[str, Any], path: str | Path) -> Path:
     path = Path(path)
     write_atomic(path, render_report(summary).encode())
     return path
+
+
+def _schedule_note(cfg: dict) -> str:
+    """``"(a M-step schedule stopped there) "`` when the profile stops its learner early."""
+    plan = cfg.get("rl_schedule_steps")
+    return f"(a {plan}-step schedule stopped there) " if plan else ""

@@ -17,6 +17,7 @@ counts upright on either side (:func:`ocrl.learning.envs.swingup_trajectory_cost
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -53,11 +54,12 @@ TRAIN_RANDOM_START_PROB = 0.7
 TRAIN_START_BOX = (1.0, float(np.pi), 1.0, 4.0)
 #: The start-state curriculum: random starts grow from this box around the upright goal ...
 CURRICULUM_START_BOX = (0.2, 0.3, 0.2, 0.3)
-#: ... to :data:`TRAIN_START_BOX` over this many steps (at most half of the budget). Without it
-#: SAC never found the swing-up (all variants up to 180 000 steps hung still): a crash costs
-#: -1000, about what hanging forever costs (10 per step over 1 / (1 - gamma) steps), so the
-#: learner has no reason to keep a swinging pendulum on the track until it knows how to catch it
-#: at the top; started near the top it learns that first, then ever lower starts.
+#: ... to :data:`TRAIN_START_BOX` over this many steps (at most half of the run, or of the run
+#: ``schedule_steps`` lays it out for). Without it SAC never found the swing-up (all variants up
+#: to 180 000 steps hung still): a crash costs -1000, about what hanging forever costs (10 per
+#: step over 1 / (1 - gamma) steps), so the learner has no reason to keep a swinging pendulum on
+#: the track until it knows how to catch it at the top; started near the top it learns that
+#: first, then ever lower starts.
 CURRICULUM_STEPS = 60_000
 #: Reward scale of the learner (:attr:`ocrl.learning.sb3.RLConfig.reward_scale`).
 REWARD_SCALE = 0.01
@@ -98,15 +100,24 @@ def swingup_config(
     seed: int = 0,
     algo: str = "sac",
     variant: str = DEFAULT_VARIANT,
+    schedule_steps: int | None = None,
     **hyper,
 ) -> RLConfig:
     """The :class:`~ocrl.learning.sb3.RLConfig` of the swing-up baseline: exploring starts with a
     start-state curriculum (:data:`CURRICULUM_STEPS`), rewards scaled by :data:`REWARD_SCALE`
     for the learner, the best of its periodically assessed policies kept (:data:`SELECT_EVERY`),
     run as the :data:`TRAINING_VARIANTS` ``variant`` says, ``hyper`` overriding the algorithm's
-    defaults (and the variant's)."""
+    defaults (and the variant's).
+
+    ``schedule_steps`` lays the learning-rate decay and the curriculum out for a run of that many
+    steps (default: ``steps``); with ``steps < schedule_steps`` the run is the first ``steps``
+    steps of the longer one, step for step (its best policy up to there is kept)."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
+    if schedule_steps is not None and (isinstance(schedule_steps, bool) or int(schedule_steps) != schedule_steps
+                                       or schedule_steps < 1):
+        raise ValueError(f"schedule_steps must be an integer >= 1, got {schedule_steps!r}")
+    plan = int(steps) if schedule_steps is None else int(schedule_steps)
     change = TRAINING_VARIANTS[check_variant(variant)]
     env_kwargs = {
         "mu": float(mu),
@@ -114,14 +125,18 @@ def swingup_config(
         "random_start_box": list(TRAIN_START_BOX),
         **change.get("env_kwargs", {}),
     }
-    curriculum = {"steps": min(CURRICULUM_STEPS, max(1, int(steps) // 2)), "from": list(CURRICULUM_START_BOX)}
+    curriculum = {"steps": min(CURRICULUM_STEPS, max(1, plan // 2)), "from": list(CURRICULUM_START_BOX)}
+    hyperparams = {**SWINGUP_HYPERPARAMS.get(str(algo).lower(), {}), **change.get("hyperparams", {}), **hyper}
+    rate = hyperparams.get("learning_rate")
+    if plan != int(steps) and isinstance(rate, dict) and not {"until", "steps"} & set(rate):
+        hyperparams["learning_rate"] = {**rate, "steps": plan}  # decays over `plan` steps, not over this run
     return RLConfig(
         env=SWINGUP_ENV,
         env_kwargs=env_kwargs,
         algo=algo,
         steps=steps,
         seed=seed,
-        hyperparams={**SWINGUP_HYPERPARAMS.get(str(algo).lower(), {}), **change.get("hyperparams", {}), **hyper},
+        hyperparams=hyperparams,
         reward_scale=REWARD_SCALE,
         start_curriculum=curriculum,
         keep_best={"every": SELECT_EVERY, "env_kwargs": {"random_start_prob": 0.0}, "objective": "cost"},
@@ -138,15 +153,18 @@ def train_swingup(
     seed: int = 0,
     algo: str = "sac",
     variant: str = DEFAULT_VARIANT,
+    schedule_steps: int | None = None,
     progress: bool = False,
     callback=None,
     **hyper,
 ) -> Path:
     """Train "RL" on the plant with friction ``mu`` and save it to ``out_dir`` (cached: a finished
-    run of the same configuration there is reused). ``callback``: SB3 callback(s), e.g. a
+    run of the same configuration there is reused). ``schedule_steps``: as in
+    :func:`swingup_config`. ``callback``: SB3 callback(s), e.g. a
     :class:`~ocrl.learning.callbacks.ProgressFile`. Returns ``out_dir``."""
     out = Path(out_dir)
-    train(swingup_config(mu, steps, seed, algo, variant, **hyper), out, progress=progress, callback=callback)
+    config = swingup_config(mu, steps, seed, algo, variant, schedule_steps=schedule_steps, **hyper)
+    train(config, out, progress=progress, callback=callback)
     return out
 
 
@@ -234,7 +252,7 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
     """
     from ocrl.learning.envs import swingup_trajectory_cost
     from ocrl.ocp.closed_loop import r_squared
-    from ocrl.ocp.problems.swingup import SWINGUP, solve_swingup
+    from ocrl.ocp.problems.swingup import SWINGUP
 
     if model is None:
         model = load(run_dir)
@@ -243,7 +261,7 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
         steps_trained = int(getattr(model, "num_timesteps", 0))
     ctrl = PolicyController(model, _observe, SWINGUP.f_max)
     roll = rollout_swingup(ctrl, mu)
-    oc = solve_swingup(mu)
+    oc = _oc_reference(float(mu))
     x, u, mirrored = align_to_reference(roll["x"], roll["u"], oc.x)
     cost = swingup_trajectory_cost(roll["x"], roll["u"], SWINGUP)  # the learner's own selection measure
     k = len(u)
@@ -267,6 +285,15 @@ def evaluate_swingup(run_dir, *, mu: float, seed: int = 0, model=None) -> dict[s
         "seed": int(seed),
         "steps_trained": int(steps_trained),
     }
+
+
+@functools.lru_cache(maxsize=64)
+def _oc_reference(mu: float):
+    """OC at ``mu`` (deterministic), solved once per process: a study assesses many policies at
+    the same friction values. Read only."""
+    from ocrl.ocp.problems.swingup import solve_swingup
+
+    return solve_swingup(mu)
 
 
 def _observe(x):

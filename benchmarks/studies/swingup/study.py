@@ -57,7 +57,8 @@ def prepare_study(profile: Profile, out_dir: str | os.PathLike) -> Study:
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
     ctx = CellContext(out_dir=str(out), duration=profile.duration, rl_steps=profile.rl_steps,
-                      rl_algo=profile.rl_algo, rl_variant=profile.rl_variant, adapt_fraction=profile.adapt_fraction)
+                      rl_algo=profile.rl_algo, rl_variant=profile.rl_variant, adapt_fraction=profile.adapt_fraction,
+                      rl_schedule_steps=profile.rl_schedule_steps)
     store = CellStore(out)
     configs, hashes = method_hashes(profile.methods, ctx)
     store.check_config(configs, hashes)

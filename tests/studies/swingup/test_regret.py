@@ -96,6 +96,46 @@ def test_training_variant_reaches_the_learner_and_the_cell_keys():
     assert "compiled_plant" not in plain.env_kwargs
 
 
+def test_schedule_of_a_longer_run_reaches_the_learner_cell_keys_and_command_line():
+    """quick stops the 100 000-step learner at 70 000 steps: its learning-rate decay and curriculum
+    are those of the longer run (in the cell keys); a budget given on the command line takes the
+    schedules along unless they are given too; the default (no schedule) leaves earlier keys."""
+    import argparse
+
+    from ocrl.benchmarks.studies.swingup.regret_cli import profile_from_args
+    from ocrl.benchmarks.studies.swingup.rl import CURRICULUM_STEPS, swingup_config
+
+    quick = get_profile("quick")
+    assert quick.rl_steps < quick.rl_schedule_steps
+    ctx = M.CellContext(out_dir="/tmp/x", rl_steps=quick.rl_steps, rl_schedule_steps=quick.rl_schedule_steps)
+    learner = M.rl_config(ctx)["learner"]
+    assert learner["hyperparams"]["learning_rate"] == {"linear": [3e-4, 3e-5], "steps": quick.rl_schedule_steps}
+    assert learner["start_curriculum"]["steps"] == min(CURRICULUM_STEPS, quick.rl_schedule_steps // 2)
+    own = M.CellContext(out_dir="/tmp/x", rl_steps=quick.rl_steps)
+    assert M.method_config("RL", ctx) != M.method_config("RL", own)
+    # no schedule, or one equal to the budget: the plain config (keys of earlier runs unchanged)
+    plain = swingup_config(steps=5000).to_dict()
+    assert swingup_config(steps=5000, schedule_steps=5000).to_dict() == plain
+    assert "steps" not in plain["hyperparams"]["learning_rate"]
+
+    def args(*argv):
+        ns = dict(profile="quick", methods=None, mu=None, seeds=None, rl_steps=None, rl_schedule_steps=None,
+                  rl_variant=None, workers=None, dask_timeout=10.0)
+        for k, v in zip(argv[::2], argv[1::2], strict=True):
+            ns[k] = v
+        return argparse.Namespace(**ns)
+
+    assert profile_from_args(args()).rl_schedule_steps == quick.rl_schedule_steps
+    assert profile_from_args(args("rl_steps", 5000)).rl_schedule_steps is None
+    assert profile_from_args(args("rl_steps", 5000, "rl_schedule_steps", 8000)).rl_schedule_steps == 8000
+    with pytest.raises(ValueError, match="--rl-schedule-steps must be >= 1"):
+        profile_from_args(args("rl_schedule_steps", 0))
+    with pytest.raises(ValueError, match="rl_schedule_steps must be an integer >= 1"):
+        Profile(name="x", mu=(0.0,), rl_steps=10, rl_schedule_steps=2.5).validate()
+    with pytest.raises(ValueError, match="schedule_steps must be an integer >= 1"):
+        swingup_config(steps=10, schedule_steps=0)
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

@@ -192,3 +192,39 @@ def test_keep_best_cost_objective_is_the_task_cost_and_fails_violations():
     with pytest.raises(ValueError, match="keep_best must be"):
         RLConfig(keep_best={"every": 10, "objective": "regret"})
     assert RLConfig(keep_best={"every": 10, "objective": "cost"}).keep_best["objective"] == "cost"
+
+
+def test_run_stopped_before_its_schedule_is_the_longer_runs_first_steps():
+    """``schedule_steps``: a 400-step run laid out for 600 steps has the 600-step run's learning
+    rates and curriculum, so its weights are those of the 600-step run after 400 steps, exactly."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from ocrl.learning.sb3 import train
+
+    class Snapshot(BaseCallback):
+        """The actor's weights once the update after ``at`` steps is done (SB3 updates after the
+        step's callback, so they are taken at the next step's)."""
+
+        def __init__(self, at):
+            super().__init__()
+            self.at, self.weights = at, None
+
+        def _on_step(self):
+            if self.num_timesteps == self.at + 1:
+                self.weights = {k: v.clone() for k, v in self.model.actor.state_dict().items()}
+            return True
+
+    long_cfg = swingup_config(steps=600, seed=3, **TINY)
+    short_cfg = swingup_config(steps=400, seed=3, schedule_steps=600, **TINY)
+    assert short_cfg.start_curriculum == long_cfg.start_curriculum
+    assert short_cfg.hyperparams["learning_rate"] == {**long_cfg.hyperparams["learning_rate"], "steps": 600}
+    snap = Snapshot(400)
+    train(long_cfg, None, callback=snap)
+    short = train(short_cfg, None)
+    assert short.num_timesteps == 400 and snap.weights is not None
+    got = short.actor.state_dict()
+    assert all(torch.equal(got[k], snap.weights[k]) for k in got)
+    # without the schedule the 400-step run decays faster: other weights
+    own = train(swingup_config(steps=400, seed=3, **TINY), None).actor.state_dict()
+    assert not all(torch.equal(own[k], snap.weights[k]) for k in own)

@@ -53,7 +53,7 @@ lint: venv pkg
 docs: venv pkg
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
 
-# The main job: the quick profile of the break-even regret study (Ch. 3; ~7 min on 2 cores, RL training most of it).
+# The main job: the quick profile of the break-even regret study (Ch. 3; ~5 min on 2 cores, RL training most of it).
 # Writes results/regret/{cells.csv,summary.json,regret.png,trajectories.png,report.md}; running it
 # again resumes (finished cells are kept).
 run: venv $(SBX_STAMP)

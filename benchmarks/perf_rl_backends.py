@@ -41,8 +41,10 @@ from __future__ import annotations
 
 import os
 
+from ocrl.learning.jax_cpu import ONE_THREAD_XLA_FLAGS
+
 # one thread for XLA as for torch (set before JAX is imported anywhere)
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+os.environ.setdefault("XLA_FLAGS", ONE_THREAD_XLA_FLAGS)
 
 import argparse  # noqa: E402
 import hashlib  # noqa: E402

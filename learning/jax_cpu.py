@@ -51,9 +51,12 @@ def configure_jax_cpu(threads: int = 1) -> bool:
     if "jax" not in sys.modules and "XLA_FLAGS" not in os.environ:
         os.environ["XLA_FLAGS"] = ONE_THREAD_XLA_FLAGS
     import jax
-    from jax._src import xla_bridge
 
-    if xla_bridge.backends_are_initialized():
+    try:  # JAX has no public test for a started backend
+        from jax._src.xla_bridge import backends_are_initialized
+    except ImportError:
+        return False
+    if backends_are_initialized():
         return False
     if not hasattr(os, "sched_setaffinity"):  # not Linux: JAX sizes its pool by the core count
         jax.devices("cpu")

@@ -232,12 +232,15 @@ def test_jax_starts_with_one_compute_thread_and_every_cpu_allowed():
     """configure_jax_cpu(1): a large computation runs on one thread (JAX's own pool spreads it over
     the cores), and every thread of the process, JAX's included, may still run on every CPU."""
     pytest.importorskip("jax")
+    import os
     import subprocess
 
-    from ocrl.learning.jax_cpu import configure_jax_cpu
+    from ocrl.learning.jax_cpu import ONE_THREAD_XLA_FLAGS, configure_jax_cpu
 
-    def probe(mode):
-        env = {k: v for k, v in __import__("os").environ.items() if k != "XLA_FLAGS"}
+    def probe(mode):  # JAX's own pool with XLA's one-thread flags set, or configure_jax_cpu
+        env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+        if mode == "default":
+            env["XLA_FLAGS"] = ONE_THREAD_XLA_FLAGS
         out = subprocess.run([sys.executable, "-c", _POOL_PROBE, mode], capture_output=True, text=True, env=env,
                              check=True, timeout=300)
         return json.loads(out.stdout.strip().splitlines()[-1])
@@ -245,7 +248,7 @@ def test_jax_starts_with_one_compute_thread_and_every_cpu_allowed():
     ours = probe("one-thread")
     assert ours["started"] is True and ours["again"] is False  # once per process
     assert ours["busy_threads"] == 1 and ours["affinity_all"] and ours["value_ok"]
-    if len(ours["mask"]) >= 2:  # JAX's own pool uses more than one thread for the same work
+    if len(ours["mask"]) >= 2:  # JAX's own pool uses more than one thread for it, the flags notwithstanding
         assert probe("default")["busy_threads"] >= 2
     with pytest.raises(ValueError, match="threads must be >= 1"):
         configure_jax_cpu(0)

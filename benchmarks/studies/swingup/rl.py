@@ -114,8 +114,9 @@ def swingup_config(
     steps of the longer one, step for step (its best policy up to there is kept)."""
     if not np.isfinite(mu) or mu < 0:
         raise ValueError(f"mu must be a finite number >= 0, got {mu!r}")
-    if schedule_steps is not None and (isinstance(schedule_steps, bool) or int(schedule_steps) != schedule_steps
-                                       or schedule_steps < 1):
+    if schedule_steps is not None and (
+        isinstance(schedule_steps, bool) or not isinstance(schedule_steps, (int, np.integer)) or schedule_steps < 1
+    ):
         raise ValueError(f"schedule_steps must be an integer >= 1, got {schedule_steps!r}")
     plan = int(steps) if schedule_steps is None else int(schedule_steps)
     change = TRAINING_VARIANTS[check_variant(variant)]

@@ -26,10 +26,22 @@ class AdaptiveController(ControllerBase):
 
     Notes
     -----
-    ``stats`` adds ``mu_hat``-style entries ``p_hat`` (list), ``estimator_ms`` and the inner
-    controller's phase times as ``controller_feedback_ms`` / ``controller_preparation_ms``. An
-    estimator failure keeps the previous estimate and is reported (``estimator_success``).
+    A measurement with NaN or inf entries goes to the estimator as it is: it predicts without the
+    missing entries (or rejects a measurement its innovation gate refuses), and the controller acts
+    on the estimate in place of what the estimator could not use. ``stats["measurement"]`` says
+    which (``"ok"``, ``"missing"``, ``"partial"``, ``"rejected"``; see
+    :data:`ocrl.ocp.controller.MEASUREMENT_STATUS`).
+
+    ``stats`` hold the inner controller's (its status, ``restored``, ``deadline_miss`` and solver
+    keys) with the estimator's added: ``p_hat`` (list), ``estimator_ms``, ``estimator_success``,
+    ``estimator_status`` and ``nis`` when the estimator reports one. The phase times are the
+    loop's: ``feedback_ms`` is the estimator's update plus the inner controller's feedback (the
+    time from the measurement to the control), ``preparation_ms`` the inner controller's
+    preparation; ``controller_feedback_ms`` keeps the inner feedback alone. An estimator failure
+    keeps the previous estimate and is reported (``estimator_success``).
     """
+
+    handles_missing = True
 
     def __init__(self, controller, estimator, use_state_estimate: bool = False) -> None:
         super().__init__(controller.nu, None, controller.u_min, controller.u_max)
@@ -40,6 +52,11 @@ class AdaptiveController(ControllerBase):
         _warn_on_integrator_mismatch(controller, estimator)
         self._u_prev = None
 
+    @property
+    def ocp(self):
+        """The inner controller's problem (its bounds are what the closed loop checks), or None."""
+        return getattr(self.controller, "ocp", None)
+
     def _reset(self, x0) -> None:
         self.estimator.reset()
         self._u_prev = None
@@ -47,22 +64,40 @@ class AdaptiveController(ControllerBase):
         self.controller.reset(x0)
 
     def _compute(self, y: np.ndarray, t: float) -> np.ndarray:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = self.estimator.update(y, self._u_prev)
-        est_ms = 1e3 * (time.perf_counter() - t0)
+        est_ms, est_cpu = 1e3 * (time.perf_counter() - t0), 1e3 * (time.process_time() - c0)
         self.controller.set_parameters(self.estimator.p)
-        x = r.x_hat if (self.use_state_estimate and r.x_hat is not None) else y
+        measurement = getattr(r, "measurement", "ok")
+        x = y
+        if r.x_hat is not None:
+            if self.use_state_estimate or measurement == "rejected":
+                x = np.asarray(r.x_hat, float)
+            elif measurement != "ok":  # the estimate where the measurement had nothing
+                x = np.where(np.isfinite(y), y, r.x_hat)
         u = self.controller(x, t)
-        st = self.controller.stats
-        self.set_status(
-            st.get("status", "ok"),
-            bool(st.get("success", True)),
-            int(st.get("iterations", 0)),
+        st = dict(self.controller.stats)
+        if measurement == "ok" and st.get("measurement", "ok") != "ok":
+            measurement = st["measurement"]  # the estimator had no state yet: the controller filled in
+        extra = {k: v for k, v in st.items() if k not in ("status", "success", "iterations") and not k.endswith("_ms")}
+        extra.update(
+            measurement=measurement,
             p_hat=r.p_hat.tolist(),
             estimator_ms=est_ms,
             estimator_success=r.success,
+            estimator_status=getattr(r, "status", "ok"),
             controller_feedback_ms=st.get("feedback_ms", 0.0),
             controller_preparation_ms=st.get("preparation_ms", 0.0),
+        )
+        if getattr(r, "nis", None) is not None:
+            extra["nis"] = float(r.nis)
+        self.set_status(st.get("status", "ok"), bool(st.get("success", True)), int(st.get("iterations", 0)), **extra)
+        self.set_phase_times(
+            feedback_ms=est_ms + float(st.get("feedback_ms", 0.0)),
+            feedback_cpu_ms=est_cpu + float(st.get("feedback_cpu_ms", 0.0)),
+            preparation_ms=float(st.get("preparation_ms", 0.0)),
+            preparation_cpu_ms=float(st.get("preparation_cpu_ms", 0.0)),
+            estimator_ms=est_ms,
         )
         self._u_prev = np.asarray(u, float).copy()
         return u

@@ -18,6 +18,8 @@ is the gymnasium environment an SB3 algorithm learns ``u_RL`` in (plant + nomina
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ocrl.ocp.controller import ControllerBase, check_controller
@@ -100,21 +102,41 @@ class CompensatedController(ControllerBase):
         if self.nominal is not None:
             self.nominal.reset(x0)
 
+    @property
+    def ocp(self):
+        """The nominal controller's problem (its bounds are what the closed loop checks), or None."""
+        return getattr(self.nominal, "ocp", None)
+
+    def predicted_state(self) -> np.ndarray | None:
+        """The nominal controller's prediction of the current state (for missing measurement entries)."""
+        pred = getattr(self.nominal, "predicted_state", None)
+        return pred() if callable(pred) else None
+
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
         u_hat = np.zeros(self.nu) if self.nominal is None else np.asarray(self.nominal(x, t), float)
         nominal_stats = {} if self.nominal is None else dict(self.nominal.stats)
+        t0, c0 = time.perf_counter(), time.process_time()
         a = _policy_action(self.policy, self.observation(x))
+        policy_ms, policy_cpu = 1e3 * (time.perf_counter() - t0), 1e3 * (time.process_time() - c0)
         if a.shape != (self.nu,) or not np.all(np.isfinite(a)):
             raise ValueError(f"policy action must be {self.nu} finite numbers, got {a!r}")
         u_rl = self.u_rl_max * np.clip(a, -1.0, 1.0)
         ok = bool(nominal_stats.get("success", True))
+        extra = {k: v for k, v in nominal_stats.items()
+                 if k not in ("status", "success", "iterations", "measurement") and not k.endswith("_ms")}
+        extra.update(mode=self.mode, u_nominal=u_hat.tolist(), u_rl=u_rl.tolist(), policy_ms=policy_ms)
         self.set_status(
             nominal_stats.get("status", "policy") if self.nominal is not None else "policy",
             ok,
             int(nominal_stats.get("iterations", 0)),
-            mode=self.mode,
-            u_nominal=u_hat.tolist(),
-            u_rl=u_rl.tolist(),
-            **{k: v for k, v in nominal_stats.items() if k.endswith("_ms")},
+            **extra,
         )
+        if self.nominal is not None:
+            # the loop's phases: the nominal feedback and the policy, then the nominal preparation
+            self.set_phase_times(
+                feedback_ms=float(nominal_stats.get("feedback_ms", 0.0)) + policy_ms,
+                feedback_cpu_ms=float(nominal_stats.get("feedback_cpu_ms", 0.0)) + policy_cpu,
+                preparation_ms=float(nominal_stats.get("preparation_ms", 0.0)),
+                preparation_cpu_ms=float(nominal_stats.get("preparation_cpu_ms", 0.0)),
+            )
         return self.clip(u_hat + u_rl)

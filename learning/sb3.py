@@ -678,6 +678,13 @@ class PolicyController:
         Physical control per unit action (the environment's action scaling, e.g. 150 N).
     deterministic : bool
         Play the mean action (assessment) or sample (exploration).
+
+    Notes
+    -----
+    ``stats`` hold :data:`ocrl.ocp.controller.STANDARD_STATS` (a policy has no preparation phase and
+    no solver). A measurement with NaN or inf entries is data: a policy has no model to predict
+    with, so each missing entry keeps its last finite value (``stats["measurement"]``:
+    ``"partial"`` or ``"missing"``); with nothing known yet the call acts on zeros in their place.
     """
 
     def __init__(self, model, observe: Callable[[np.ndarray], np.ndarray], u_scale, deterministic: bool = True):
@@ -685,23 +692,38 @@ class PolicyController:
         self.observe = observe
         self.u_scale = np.atleast_1d(np.asarray(u_scale, float))
         self.deterministic = bool(deterministic)
-        self._stats: dict[str, Any] = {"status": "not called", "success": True, "iterations": 0, "feedback_ms": 0.0}
+        self._held: np.ndarray | None = None
+        self._stats: dict[str, Any] = self._blank("not called")
+
+    @staticmethod
+    def _blank(status: str) -> dict[str, Any]:
+        return {"status": status, "success": True, "iterations": 0, "restored": False, "deadline_miss": False,
+                "measurement": "ok", "feedback_ms": 0.0, "feedback_cpu_ms": 0.0, "preparation_ms": 0.0,
+                "preparation_cpu_ms": 0.0}
 
     def reset(self, x0=None) -> None:
-        self._stats = {"status": "reset", "success": True, "iterations": 0, "feedback_ms": 0.0}
+        self._held = None if x0 is None else np.asarray(x0, float).copy()
+        self._stats = self._blank("reset")
 
     def __call__(self, x, t: float = 0.0) -> np.ndarray:
+        t0, c0 = time.perf_counter(), time.process_time()
         x = np.asarray(x, float)
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"state contains NaN or inf: {x}")
-        t0 = time.perf_counter()
+        if x.ndim != 1:
+            raise ValueError(f"PolicyController: the state must be a vector, got shape {x.shape}")
+        bad = ~np.isfinite(x)
+        measurement = "ok"
+        if bad.any():
+            measurement = "missing" if bad.all() else "partial"
+            held = self._held if self._held is not None and self._held.shape == x.shape else np.zeros_like(x)
+            x = np.where(bad, held, x)
+        self._held = x.copy()
         a, _ = self.model.predict(self.observe(x), deterministic=self.deterministic)
         u = np.clip(np.asarray(a, float).reshape(-1), -1.0, 1.0) * self.u_scale
         self._stats = {
-            "status": "ok",
-            "success": True,
-            "iterations": 0,
+            **self._blank("ok"),
+            "measurement": measurement,
             "feedback_ms": 1e3 * (time.perf_counter() - t0),
+            "feedback_cpu_ms": 1e3 * (time.process_time() - c0),
         }
         return u
 

@@ -5,15 +5,18 @@ The steps, as in acados' examples:
 1. a problem (:class:`OCP`, usually :meth:`OCP.from_system` on an :class:`ocrl.models.System`),
 2. a solver (:class:`IpoptSolver` or :class:`SQPSolver` over :class:`MultipleShooting`) or a
    controller (:class:`RealTimeIteration`, :class:`IdealNMPC`, :class:`LQRController`),
-3. a closed loop on the numeric plant (:func:`simulate_closed_loop`).
+3. a closed loop on the numeric plant (:func:`simulate_closed_loop`), optionally with the faults a
+   robot's data has (:class:`Fault`: missing, stale and outlying measurements, impulses, parameter jumps).
 
 Every controller follows one protocol (:class:`Controller`: ``reset(x0)``, ``__call__(x, t) ->
 u``, ``stats``), so NMPC, LQR, RL policies and compensated controllers run in the same closed loop.
 Built-in problems (the cart-pendulum swing-up, Leo squatting) are in :mod:`ocrl.ocp.problems`.
 """
 
-from ocrl.ocp.closed_loop import ClosedLoopResult, r_squared, simulate_closed_loop
+from ocrl.ocp.closed_loop import ClosedLoopResult, periodic_states, r_squared, simulate_closed_loop
 from ocrl.ocp.controller import (
+    MEASUREMENT_STATUS,
+    STANDARD_STATS,
     ConstantController,
     Controller,
     ControllerBase,
@@ -22,6 +25,7 @@ from ocrl.ocp.controller import (
     wrap_angles,
 )
 from ocrl.ocp.cost import QuadraticCost, trajectory_cost
+from ocrl.ocp.faults import FAULT_KINDS, Fault
 from ocrl.ocp.guesses import interpolation_guess, rest_guess, solve_multistart, structured_guesses
 from ocrl.ocp.ipopt import IpoptSolver
 from ocrl.ocp.lqr import LQRController, discretize, dlqr, linearize
@@ -65,6 +69,11 @@ __all__ = [
     "wrap_angles",
     "simulate_closed_loop",
     "ClosedLoopResult",
+    "periodic_states",
+    "Fault",
+    "FAULT_KINDS",
+    "STANDARD_STATS",
+    "MEASUREMENT_STATUS",
     "r_squared",
     "QuadraticCost",
     "trajectory_cost",

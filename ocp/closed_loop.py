@@ -1,6 +1,7 @@
 """Closed-loop simulation of a controller on a system's numeric plant, and trajectory similarity.
 
->>> import numpy as np, models
+>>> import numpy as np
+>>> from ocrl import models
 >>> from ocrl.ocp.closed_loop import simulate_closed_loop
 >>> from ocrl.ocp.controller import ConstantController
 >>> cart = models.get_system("cart_pendulum")
@@ -12,20 +13,23 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import casadi as ca
 import numpy as np
 from tqdm import tqdm
 
 from ocrl.io import jsonable
 from ocrl.models.plant import PlantOptions
 from ocrl.models.system import System
-from ocrl.ocp.controller import REQUIRED_STATS, check_controller
+from ocrl.ocp.controller import REQUIRED_STATS, check_controller, wrap_angles
 from ocrl.ocp.cost import QuadraticCost, trajectory_cost
-from ocrl.ocp.problem import reference_values
+from ocrl.ocp.faults import Fault, FaultSchedule
+from ocrl.ocp.problem import OCP, as_vector, reference_values
 
-__all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared"]
+__all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared", "periodic_states"]
 
 
 @dataclass
@@ -51,10 +55,16 @@ class ClosedLoopResult:
     nonfinite_controls : int
         Steps whose control had NaN/inf (replaced by the previous control, zeros at ``k = 0``).
     violations : dict
-        State-bound violations over ``x_0 .. x_K``: ``per_state`` (name -> number of samples outside
-        ``[x_min, x_max]``), ``total`` (sum over states), ``samples`` (samples with any violation),
-        ``max`` (largest distance outside a bound, 0 if none), and ``controls`` (name -> number of
-        applied controls outside ``[u_min, u_max]``; the plant does not clip).
+        The plant's limits (the System's bounds) over ``x_0 .. x_K``: ``per_state`` (name -> number of
+        samples outside ``[x_min, x_max]``), ``total`` (sum over states), ``samples`` (samples with
+        any violation), ``max`` (largest distance outside a bound, 0 if none), and ``controls``
+        (name -> number of applied controls outside ``[u_min, u_max]``; the plant does not clip).
+        ``violations["ocp"]``: the same against the *controller's* problem (its
+        :class:`~ocrl.ocp.OCP` state bounds and path constraints ``g(x_k, u_k) >= 0``, the
+        constraints it was asked to keep; ``None`` when the controller has no ``ocp``):
+        ``per_state``, ``samples``, ``max`` (state bounds), ``path_samples``, ``path_max`` (the
+        largest ``-g``), ``controls`` and ``any_samples`` (samples violating either), all with a
+        tolerance of 1e-6.
     cost : float or None
         :func:`~ocrl.ocp.cost.trajectory_cost` of the run when a cost was given.
     timing : dict
@@ -66,6 +76,17 @@ class ClosedLoopResult:
     restorations : int
         Failed steps after which the controller restored its plan by the model's rollout
         (``stats["restored"]``, see :class:`~ocrl.ocp.rti.RealTimeIteration`'s ``on_failure``).
+    outcome : dict or None
+        Whether the task was achieved, whatever the solver said (``None`` without a target):
+        ``target`` (the state at the end it was scored against), ``final_error`` (the 2-norm of
+        ``x_K - target``, angles of :func:`periodic_states` wrapped into ``(-pi, pi]``),
+        ``final_errors`` (per state), ``max_error_last`` (the largest 2-norm error over the last
+        ``settle_window`` seconds), ``settle_tol``, ``settle_window`` and ``settled`` (every state
+        within ``settle_tol`` of the target over that window).
+    measurements : dict
+        ``injected`` (fault kind -> faulty samples handed to the controller, see
+        :mod:`ocrl.ocp.faults`) and ``reported`` (``stats["measurement"]`` value -> samples, for the
+        values other than ``"ok"``: how the controller took them).
     """
 
     t: np.ndarray
@@ -82,10 +103,18 @@ class ClosedLoopResult:
     meta: dict[str, Any] = field(default_factory=dict)
     deadline_misses: int = 0
     restorations: int = 0
+    outcome: dict[str, Any] | None = None
+    measurements: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def settled(self) -> bool | None:
+        """``outcome["settled"]`` (None without a target)."""
+        return None if self.outcome is None else bool(self.outcome["settled"])
 
     def to_dict(self, include_stats: bool = False) -> dict[str, Any]:
         """JSON-ready dict with keys ``t, x, u, cost, violations, failures, failed_steps,
-        nonfinite_controls, deadline_misses, restorations, timing, meta`` (and ``stats`` when ``include_stats``)."""
+        nonfinite_controls, deadline_misses, restorations, outcome, measurements, timing, meta`` (and
+        ``stats`` when ``include_stats``)."""
         out = {
             "t": self.t,
             "x": self.x,
@@ -97,6 +126,8 @@ class ClosedLoopResult:
             "nonfinite_controls": self.nonfinite_controls,
             "deadline_misses": self.deadline_misses,
             "restorations": self.restorations,
+            "outcome": self.outcome,
+            "measurements": self.measurements,
             "timing": self.timing,
             "meta": self.meta,
         }
@@ -115,14 +146,15 @@ def _positive(name: str, value) -> float:
     return value
 
 
-def _noise_std(noise_std, nx: int) -> np.ndarray:
-    arr = np.asarray(noise_std, dtype=float)
+def _per_state(name: str, value, nx: int) -> np.ndarray:
+    """A number or one per state, finite and >= 0."""
+    arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full(nx, float(arr))
     if arr.shape != (nx,):
-        raise ValueError(f"noise_std must be a number or have shape ({nx},), got shape {arr.shape}")
+        raise ValueError(f"{name} must be a number or have shape ({nx},), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"noise_std must be finite and >= 0, got {arr}")
+        raise ValueError(f"{name} must be finite and >= 0, got {arr}")
     return arr
 
 
@@ -138,6 +170,85 @@ def _violations(system: System, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
         "samples": int(outside.any(axis=1).sum()),
         "max": float(amount.max()) if amount.size else 0.0,
         "controls": {name: int(n) for name, n in zip(system.control_names, u_out.sum(axis=0), strict=True)},
+    }
+
+
+def periodic_states(system: System) -> tuple[int, ...]:
+    """Indices of the state entries that are angles without position limits (the ``q`` of a
+    revolute joint whose bounds are infinite): their errors are wrapped into ``(-pi, pi]``."""
+    out = []
+    for j in list(system.pin_model.joints)[1:]:
+        if j.nq == 1 and j.shortname().startswith("JointModelR") and "Unbounded" not in j.shortname():
+            i = int(j.idx_q)
+            if not (np.isfinite(system.x_min[i]) or np.isfinite(system.x_max[i])):
+                out.append(i)
+    return tuple(out)
+
+
+def _controller_ocp(controller) -> OCP | None:
+    """The problem the controller was asked to solve (``controller.ocp``: RTI, iNMPC, and the
+    wrappers that expose their inner controller's), or None."""
+    ocp = getattr(controller, "ocp", None)
+    return ocp if isinstance(ocp, OCP) else None
+
+
+def _ocp_violations(ocp: OCP, x: np.ndarray, u: np.ndarray, tol: float = 1e-6) -> dict[str, Any]:
+    """Violations of the controller's own bounds and path constraints along the run."""
+    names = ocp.state_names or tuple(str(i) for i in range(ocp.nx))
+    cnames = ocp.control_names or tuple(str(i) for i in range(ocp.nu))
+    amount = np.maximum(np.clip(ocp.x_min - x, 0.0, None), np.clip(x - ocp.x_max, 0.0, None))
+    outside = amount > tol
+    any_sample = outside.any(axis=1)
+    path_samples, path_max = 0, 0.0
+    if ocp.path_constraints is not None and len(u):
+        xs, us = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu)
+        g = ca.Function("g", [xs, us], [as_vector(ocp.path_constraints(xs, us), "path_constraints(x, u)")])
+        G = np.asarray(g.map(len(u))(x[:-1].T, u.T)).T  # (K, ng)
+        short = np.clip(-G, 0.0, None).max(axis=1)
+        bad = short > tol
+        path_samples, path_max = int(bad.sum()), float(short.max(initial=0.0))
+        any_sample[:-1] |= bad
+    u_out = (u < ocp.u_min - tol) | (u > ocp.u_max + tol)
+    return {
+        "per_state": {n: int(c) for n, c in zip(names, outside.sum(axis=0), strict=True)},
+        "samples": int(outside.any(axis=1).sum()),
+        "max": float(amount.max()) if amount.size else 0.0,
+        "path_samples": path_samples,
+        "path_max": path_max,
+        "controls": {n: int(c) for n, c in zip(cnames, u_out.sum(axis=0), strict=True)},
+        "any_samples": int(any_sample.sum()),
+    }
+
+
+def _target_values(target, t: np.ndarray, nx: int) -> np.ndarray:
+    """The target state at each time ``t`` (a fixed state or a reference ``t -> r``)."""
+    if callable(target):
+        r = np.asarray(target(t), float)
+        if r.ndim == 1 and nx == 1:
+            r = r.reshape(-1, 1)
+        if r.ndim != 2 or r.shape[0] != t.size or r.shape[1] < nx:
+            raise ValueError(f"target(t) for {t.size} times must return shape ({t.size}, {nx}), got {r.shape}")
+        return r[:, :nx]
+    arr = np.asarray(target, float).reshape(-1)
+    if arr.shape != (nx,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"target must be a finite state of {nx} entries or a callable t -> state, got {target!r}")
+    return np.tile(arr, (t.size, 1))
+
+
+def _outcome(x: np.ndarray, t: np.ndarray, target: np.ndarray, wrap: tuple[int, ...], tol: np.ndarray,
+             window: float) -> dict[str, Any]:
+    err = np.array([wrap_angles(xi - ri, wrap) for xi, ri in zip(x, target, strict=True)])
+    dist = np.linalg.norm(err, axis=1)
+    last = t >= t[-1] - window - 1e-9
+    settled = bool(np.all(np.abs(err[last]) <= tol))
+    return {
+        "target": target[-1].tolist(),
+        "final_error": float(dist[-1]),
+        "final_errors": np.abs(err[-1]).tolist(),
+        "max_error_last": float(dist[last].max()),
+        "settle_tol": tol.tolist() if np.ptp(tol) else float(tol[0]),
+        "settle_window": float(window),
+        "settled": settled,
     }
 
 
@@ -170,17 +281,31 @@ def simulate_closed_loop(
     cost: QuadraticCost | None = None,
     gamma: float = 1.0,
     reference=None,
+    faults: Sequence[Fault] | None = None,
+    target=None,
+    settle_tol=0.1,
+    settle_window: float = 1.0,
+    wrap: Sequence[int] | None = None,
+    constraints: OCP | None = None,
     progress: bool = False,
 ) -> ClosedLoopResult:
     """Run ``controller`` on the plant ``system.simulate`` for ``duration`` seconds at sampling time ``dt``.
 
     Each step ``k = 0 .. K-1`` (``K = floor(duration / dt)``, with a 1e-9 tolerance): measure
-    ``y_k = x_k + N(0, diag(noise_std^2))``, ask ``u_k = controller(y_k, k dt)``, then
-    ``x_{k+1} = system.simulate(x_k, u_k, dt, p=p_true, options=plant_options, u_prev=u_{k-1})``
-    (``u_{-1} = u_0``). ``controller.reset(x0)`` is called first.
+    ``y_k = x_k + N(0, diag(noise_std^2))`` (then apply the measurement ``faults`` of that sample),
+    ask ``u_k = controller(y_k, k dt)``, then ``x_{k+1} = system.simulate(x_k, u_k, dt, p=p_true,
+    options=plant_options, u_prev=u_{k-1})`` (``u_{-1} = u_0``). ``controller.reset(x0)`` is
+    called first.
 
     A non-finite control is a failure: it is replaced by the previous applied control (zeros at
-    ``k = 0``) and counted, as is every step whose ``stats["success"]`` is false.
+    ``k = 0``) and counted, as is every step whose ``stats["success"]`` is false. Faulty
+    measurements (NaN/inf entries, stale or outlying values) are handed to the controller as they
+    are: it reports in ``stats["measurement"]`` what it made of them (see
+    :data:`ocrl.ocp.controller.MEASUREMENT_STATUS`), and :attr:`ClosedLoopResult.measurements`
+    counts both. The task's outcome (distance to the target at the end and over the last
+    ``settle_window`` seconds) and the violations of the controller's own constraints are
+    reported besides the solver's status: a run whose every step was ``solved`` may still miss
+    its goal.
 
     Parameters
     ----------
@@ -208,6 +333,23 @@ def simulate_closed_loop(
     reference : callable, optional
         A time-varying reference ``t -> r`` (as :attr:`ocrl.ocp.OCP.reference`) the cost is scored
         against, e.g. ``ocp.reference``.
+    faults : sequence of Fault, optional
+        Measurement faults, state impulses and plant parameter jumps (:mod:`ocrl.ocp.faults`).
+    target : array_like or callable, optional
+        The state the task should end in (or ``t -> state``) for :attr:`ClosedLoopResult.outcome`;
+        default: ``reference`` when given, else ``cost.x_ref``; no outcome without any of them.
+    settle_tol : float or array_like, shape (nx,)
+        Largest error of each state from the target over the last ``settle_window`` seconds for
+        ``outcome["settled"]``.
+    settle_window : float
+        Length (s) of the final stretch the outcome looks at.
+    wrap : sequence of int, optional
+        State entries whose errors are wrapped into ``(-pi, pi]`` (default:
+        :func:`periodic_states`, the unbounded revolute joints).
+    constraints : OCP, optional
+        Whose state bounds and path constraints ``violations["ocp"]`` counts (default: the
+        controller's ``ocp``, also through :class:`~ocrl.estimation.AdaptiveController` and
+        :class:`~ocrl.learning.CompensatedController`).
     progress : bool
         Show a ``tqdm`` progress bar.
 
@@ -222,7 +364,7 @@ def simulate_closed_loop(
         or ``iterations``.
     ValueError
         For a bad ``x0`` (shape, NaN), non-positive ``dt``/``duration``, ``duration < dt``, bad
-        ``noise_std``, or a control of the wrong shape.
+        ``noise_std``, ``faults``, ``target`` or ``settle_tol``, or a control of the wrong shape.
     """
     check_controller(controller)
     x0 = system.check_state(x0)
@@ -232,9 +374,22 @@ def simulate_closed_loop(
     if n_steps < 1:
         raise ValueError(f"duration ({duration}) must be at least one sampling time dt ({dt})")
     p_true = system.check_params(p_true)
-    sigma = _noise_std(noise_std, system.nx)
+    sigma = _per_state("noise_std", noise_std, system.nx)
     if not math.isfinite(gamma) or gamma <= 0:
         raise ValueError(f"gamma must be a positive number, got {gamma!r}")
+    schedule = FaultSchedule(faults or (), dt, system.nx, system.np)
+    tol = _per_state("settle_tol", settle_tol, system.nx)
+    if np.any(tol <= 0):
+        raise ValueError(f"settle_tol must be positive, got {settle_tol!r}")
+    settle_window = _positive("settle_window", settle_window)
+    wrap = periodic_states(system) if wrap is None else tuple(int(i) for i in wrap)
+    if any(i < 0 or i >= system.nx for i in wrap):
+        raise ValueError(f"wrap indices must be state indices in 0..{system.nx - 1}, got {list(wrap)}")
+    if constraints is not None and not isinstance(constraints, OCP):
+        raise TypeError(f"constraints must be an OCP, got {type(constraints).__name__}")
+    ocp = constraints if constraints is not None else _controller_ocp(controller)
+    if ocp is not None and ocp.nx != system.nx:
+        ocp = None  # a controller of another state (e.g. a reduced model): its bounds do not apply here
     rng = np.random.default_rng(seed)
 
     nx, nu = system.nx, system.nu
@@ -247,11 +402,23 @@ def simulate_closed_loop(
     failed: list[int] = []
     nonfinite = 0
     u_prev: np.ndarray | None = None
+    injected: dict[str, int] = {}
+    delivered: np.ndarray | None = None
 
     controller.reset(x0.copy())
     for k in tqdm(range(n_steps), disable=not progress, desc=f"closed loop {system.name}", leave=False):
+        if schedule:
+            dx = schedule.impulse(k)
+            if dx is not None:
+                x[k] = x[k] + dx
+                injected["impulse"] = injected.get("impulse", 0) + 1
         noise = rng.standard_normal(nx) * sigma if np.any(sigma > 0) else np.zeros(nx)
         y[k] = x[k] + noise
+        if schedule:
+            y[k], kind = schedule.measure(k, y[k], delivered)
+            if kind is not None:
+                injected[kind] = injected.get(kind, 0) + 1
+            delivered = y[k].copy()
         uk = np.asarray(controller(y[k].copy(), float(t[k])), dtype=float)
         if uk.ndim == 0 and nu == 1:
             uk = uk.reshape(1)
@@ -275,9 +442,10 @@ def simulate_closed_loop(
         if bad:
             failed.append(k)
         u[k] = uk
+        pk = schedule.parameters(k, p_true) if schedule else p_true
         try:
             x[k + 1] = system.simulate(
-                x[k], uk, dt, p=p_true, options=plant_options, u_prev=uk if u_prev is None else u_prev
+                x[k], uk, dt, p=pk, options=plant_options, u_prev=uk if u_prev is None else u_prev
             )
         except (FloatingPointError, RuntimeError, ValueError) as exc:
             exc.add_note(f"closed loop: plant step {k} (t = {t[k]:.4g} s) with u = {uk.tolist()}")
@@ -289,6 +457,16 @@ def simulate_closed_loop(
         xr, ur = reference_values(reference, t, cost.nx, cost.nu, cost.u_ref)
         refs = {"x_ref": xr, "u_ref": ur[:-1]}
     value = None if cost is None else trajectory_cost(x, u, cost, gamma, dt, **refs)
+    if target is None:
+        target = reference if reference is not None else (None if cost is None else cost.x_ref)
+    outcome = None if target is None else _outcome(x, t, _target_values(target, t, nx), wrap, tol, settle_window)
+    violations = _violations(system, x, u)
+    violations["ocp"] = None if ocp is None else _ocp_violations(ocp, x, u)
+    reported: dict[str, int] = {}
+    for st in stats:
+        m = st.get("measurement", "ok")
+        if m != "ok":
+            reported[str(m)] = reported.get(str(m), 0) + 1
     return ClosedLoopResult(
         t=t,
         x=x,
@@ -300,9 +478,11 @@ def simulate_closed_loop(
         nonfinite_controls=nonfinite,
         deadline_misses=sum(1 for st in stats if st.get("deadline_miss")),
         restorations=sum(1 for st in stats if st.get("restored")),
-        violations=_violations(system, x, u),
+        violations=violations,
         cost=value,
         timing=_timing(stats),
+        outcome=outcome,
+        measurements={"injected": injected, "reported": reported},
         meta={
             "system": system.name,
             "controller": type(controller).__name__,
@@ -313,6 +493,7 @@ def simulate_closed_loop(
             "seed": seed,
             "gamma": gamma,
             "p_true": p_true.tolist(),
+            "faults": [f.to_dict() for f in schedule.faults],
         },
     )
 

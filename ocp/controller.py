@@ -11,8 +11,38 @@ writes :meth:`ControllerBase._compute`.
 >>> ctrl.reset([0.1, 0.0])
 >>> ctrl([0.1, 0.0], 0.0)
 array([-0.1])
->>> sorted(ctrl.stats)
-['feedback_cpu_ms', 'feedback_ms', 'iterations', 'saturated', 'status', 'success']
+>>> sorted(ctrl.stats)  # doctest: +NORMALIZE_WHITESPACE
+['deadline_miss', 'feedback_cpu_ms', 'feedback_ms', 'iterations', 'measurement', 'preparation_cpu_ms',
+ 'preparation_ms', 'restored', 'saturated', 'status', 'success']
+
+The stats vocabulary, the same for every controller of the toolbox (:data:`STANDARD_STATS`; the
+closed loop counts failures, restorations, deadline misses and measurement faults from them,
+through any wrapper):
+
+=======================  ===========================================================================
+key                      meaning
+=======================  ===========================================================================
+``status``               the controller's own word on the call (``"solved"``, ``"qp_failed:..."``,
+                         ``"ok"``, ``"policy"``...)
+``success``              the control came from the controller's normal path (a failed solver step:
+                         ``False``; its fallback control is still applied)
+``iterations``           solver iterations of the call (0 where there is no solver)
+``restored``             after a failed step the plan was restored (e.g. by the model's rollout)
+``deadline_miss``        the feedback was stopped at its deadline
+``measurement``          what the controller made of the measurement (:data:`MEASUREMENT_STATUS`):
+                         ``"ok"``, ``"missing"`` (no finite entry: the controller acted on its own
+                         prediction of the state), ``"partial"`` (the non-finite entries were filled
+                         from that prediction) or ``"rejected"`` (an estimator's gate refused it)
+``feedback_ms``          wall time from the measurement to the control (``feedback_cpu_ms``: the
+                         process's CPU time over the same span)
+``preparation_ms``       wall time of the work for the next sample done after the control was sent
+                         (0 for controllers without such a phase; ``preparation_cpu_ms`` likewise)
+=======================  ===========================================================================
+
+A measurement with NaN or inf entries is data, not an error: :class:`ControllerBase` fills the
+missing entries from :meth:`ControllerBase.predicted_state` (a model-based controller's prediction
+of the current state; by default the last finite value of each entry, held) and reports it in
+``stats["measurement"]``. A wrong shape is still refused at once.
 """
 
 from __future__ import annotations
@@ -30,12 +60,26 @@ __all__ = [
     "ConstantController",
     "LinearFeedback",
     "REQUIRED_STATS",
+    "STANDARD_STATS",
+    "MEASUREMENT_STATUS",
     "check_controller",
     "wrap_angles",
 ]
 
 #: Keys every ``stats`` dict must have (besides the phase times ``*_ms``).
 REQUIRED_STATS: tuple[str, ...] = ("status", "success", "iterations")
+
+#: Keys every controller of the toolbox reports after each call (see the module docstring's table).
+STANDARD_STATS: tuple[str, ...] = (
+    "status", "success", "iterations", "restored", "deadline_miss", "measurement",
+    "feedback_ms", "feedback_cpu_ms", "preparation_ms", "preparation_cpu_ms",
+)
+
+#: Values of ``stats["measurement"]``: the measurement was used as it came (``"ok"``), had no
+#: finite entry (``"missing"``), had some (``"partial"``), or was refused by an estimator's
+#: innovation gate (``"rejected"``). In all but ``"ok"`` the controller acted on its prediction
+#: for the entries it could not use.
+MEASUREMENT_STATUS: tuple[str, ...] = ("ok", "missing", "partial", "rejected")
 
 
 @runtime_checkable
@@ -100,23 +144,38 @@ def _bound(value, n: int, fill: float, name: str) -> np.ndarray:
 
 
 class ControllerBase:
-    """Bookkeeping shared by the controllers: stats of the last call, phase timing, control checks.
+    """Bookkeeping shared by the controllers: stats of the last call, phase timing, control checks,
+    and measurements with missing entries.
 
     A subclass implements :meth:`_compute` (the feedback phase) and optionally :meth:`_prepare`
-    (work for the *next* sample done after the control is known, timed as ``preparation_ms``) and
-    :meth:`_reset`. Inside them it may call :meth:`set_status` to report solver status,
-    iterations and extra keys, and :meth:`timed` to time further phases. Phases timed between
-    two calls (e.g. a separate ``prepare()`` method) are reported in the stats of the next call.
+    (work for the *next* sample done after the control is known, timed as ``preparation_ms``),
+    :meth:`_reset` and :meth:`predicted_state`. Inside them it may call :meth:`set_status` to
+    report solver status, iterations and extra keys, :meth:`timed` to time further phases and
+    :meth:`set_phase_times` to report phase times it measured itself (a wrapper's, from its inner
+    controller). Phases timed between two calls (e.g. a separate ``prepare()`` method) are
+    reported in the stats of the next call. Every call's stats hold :data:`STANDARD_STATS`.
+
+    A measurement with NaN or inf entries is not an error: those entries are filled from
+    :meth:`predicted_state` (for each entry without a prediction, its last finite value) before
+    :meth:`_compute` sees the state, and ``stats["measurement"]`` says so (``"partial"`` or
+    ``"missing"``). When no value is known at all (the first measurement of a run started without
+    ``x0`` is missing), the last applied control (zeros at first) is held and the call reports
+    ``status="measurement_missing"``, ``success=False``. A subclass that handles missing entries
+    itself (an estimator in front of a controller) sets ``handles_missing = True`` and gets the
+    measurement as it came.
 
     Parameters
     ----------
     nu : int
         Number of controls.
     nx : int, optional
-        Number of states; when given, ``x`` is checked for shape ``(nx,)`` and finiteness.
+        Number of states; when given, ``x`` is checked for shape ``(nx,)``.
     u_min, u_max : array_like, optional
         Control bounds used by :meth:`clip` (``-inf``/``+inf`` when omitted).
     """
+
+    #: The subclass's :meth:`_compute` takes measurements with non-finite entries as they are.
+    handles_missing: bool = False
 
     def __init__(self, nu: int, nx: int | None = None, u_min=None, u_max=None) -> None:
         if int(nu) < 1:
@@ -128,21 +187,31 @@ class ControllerBase:
         if np.any(self.u_min > self.u_max):
             raise ValueError(f"u_min must be <= u_max, got {self.u_min} and {self.u_max}")
         self._pending_ms: dict[str, float] = {}
+        self._phase_override: dict[str, float] = {}
         self._call: dict[str, Any] = {}
         self._stats: dict[str, Any] = self._reset_stats()
+        self._held_x: np.ndarray | None = None
+        self._u_last: np.ndarray | None = None
 
     # ------------------------------------------------------------------ protocol
     @property
     def stats(self) -> dict[str, Any]:
-        """Statistics of the last call (a copy): ``status``, ``success``, ``iterations``, ``*_ms``..."""
+        """Statistics of the last call (a copy): :data:`STANDARD_STATS` and the controller's own keys."""
         return dict(self._stats)
 
     def reset(self, x0=None) -> None:
-        """Start a new run at ``x0``: clear pending timings and stats, then call :meth:`_reset`."""
+        """Start a new run at ``x0``: clear pending timings and stats, then call :meth:`_reset`.
+
+        ``x0`` must be finite (a run starts from a known state)."""
         if x0 is not None:
             x0 = self._check_x(x0, "x0")
+            if not np.all(np.isfinite(x0)):
+                raise ValueError(f"{type(self).__name__}: x0 contains NaN or inf: {x0}")
         self._pending_ms = {}
+        self._phase_override = {}
         self._stats = self._reset_stats()
+        self._held_x = None if x0 is None else x0.copy()
+        self._u_last = None
         self._reset(x0)
 
     def __call__(self, x, t: float) -> np.ndarray:
@@ -150,9 +219,12 @@ class ControllerBase:
         self._t_call = time.perf_counter()
         x = self._check_x(x, "x")
         t = float(t)
-        self._call = {"status": "ok", "success": True, "iterations": 0}
+        self._call = {"status": "ok", "success": True, "iterations": 0, "restored": False, "deadline_miss": False,
+                      "measurement": "ok"}
+        self._phase_override = {}
         with self.timed("feedback"):
-            u = self._compute(x, t)
+            x, known = self._fill_measurement(x)
+            u = self._compute(x, t) if known else self._hold_control()
         u = np.asarray(u, dtype=float)
         if u.ndim == 0 and self.nu == 1:
             u = u.reshape(1)
@@ -160,12 +232,23 @@ class ControllerBase:
             raise ValueError(f"{type(self).__name__}._compute returned shape {u.shape}, expected ({self.nu},)")
         if not np.all(np.isfinite(u)):
             self.set_status("nonfinite_control", success=False)
-        if type(self)._prepare is not ControllerBase._prepare:
+        if known and type(self)._prepare is not ControllerBase._prepare:
             with self.timed("preparation"):
                 self._prepare(x, t, u)
-        self._stats = {**self._call, **self._pending_ms}
+        self._pending_ms.setdefault("preparation_ms", 0.0)
+        self._pending_ms.setdefault("preparation_cpu_ms", 0.0)
+        self._stats = {**self._call, **self._pending_ms, **self._phase_override}
         self._pending_ms = {}
+        if np.all(np.isfinite(u)):
+            self._u_last = u.copy()
         return u
+
+    def predicted_state(self) -> np.ndarray | None:
+        """The controller's prediction of the current sample's state, used for the missing entries
+        of a measurement (``None``: no prediction; the last finite value of each entry is held).
+
+        Model-based controllers override it (an NMPC's plan predicts the next state)."""
+        return None
 
     # ------------------------------------------------------------------ helpers for subclasses
     @contextmanager
@@ -186,25 +269,72 @@ class ControllerBase:
         """Report the outcome of the current call (extra keyword arguments become stats keys)."""
         self._call.update(status=str(status), success=bool(success), iterations=int(iterations), **extra)
 
+    def set_phase_times(self, **ms: float) -> None:
+        """Phase times of the current call measured by the subclass itself (keys ending in ``_ms``),
+        replacing this class's own timing of them: a wrapper reports its inner controller's
+        feedback and preparation (done inside the wrapper's call) as what they are."""
+        bad = [k for k in ms if not k.endswith("_ms")]
+        if bad:
+            raise ValueError(f"phase times are keys ending in _ms, got {bad}")
+        self._phase_override.update({k: float(v) for k, v in ms.items()})
+
     def clip(self, u) -> np.ndarray:
         """``u`` clipped to ``[u_min, u_max]``."""
         return np.clip(np.asarray(u, dtype=float), self.u_min, self.u_max)
 
     def _check_x(self, x, name: str) -> np.ndarray:
-        arr = np.asarray(x, dtype=float)
-        if self.nx is None:
-            return arr
-        if arr.ndim == 0 and self.nx == 1:
+        """``x`` as a float vector of the controller's state size (non-finite entries are data)."""
+        try:
+            arr = np.asarray(x, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"{type(self).__name__}: {name} must be an array of numbers, got {type(x).__name__}") \
+                from exc
+        if arr.ndim == 0 and self.nx in (None, 1):
             arr = arr.reshape(1)
+        if self.nx is None:
+            if arr.ndim != 1:
+                raise ValueError(f"{type(self).__name__}: {name} must be a vector, got shape {np.shape(x)}")
+            return arr
         if arr.shape != (self.nx,):
             raise ValueError(f"{type(self).__name__}: {name} must have shape ({self.nx},), got {np.shape(x)}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{type(self).__name__}: {name} contains NaN or inf: {arr}")
         return arr
+
+    def _fill_measurement(self, x: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The state :meth:`_compute` acts on, and whether any value is known for every entry."""
+        bad = ~np.isfinite(x)
+        if not bad.any() or self.handles_missing:
+            if not bad.any():
+                self._held_x = x.copy()
+            elif bad.all():
+                self._call["measurement"] = "missing"
+            else:
+                self._call["measurement"] = "partial"
+            return x, True
+        self._call["measurement"] = "missing" if bad.all() else "partial"
+        fill = np.full(x.shape, np.nan)
+        pred = self.predicted_state()
+        if pred is not None and np.shape(pred) == x.shape:
+            fill = np.asarray(pred, dtype=float).copy()
+        held = self._held_x
+        if held is not None and held.shape == x.shape:
+            fill = np.where(np.isfinite(fill), fill, held)
+        x = np.where(bad, fill, x)
+        if not np.all(np.isfinite(x)):
+            return x, False
+        self._held_x = x.copy()
+        return x, True
+
+    def _hold_control(self) -> np.ndarray:
+        """The control of a call with nothing known about the state: the last one applied (zeros at first)."""
+        self.set_status("measurement_missing", success=False)
+        u = np.zeros(self.nu) if self._u_last is None else self._u_last
+        return self.clip(u)
 
     @staticmethod
     def _reset_stats() -> dict[str, Any]:
-        return {"status": "reset", "success": True, "iterations": 0, "feedback_ms": 0.0}
+        return {"status": "reset", "success": True, "iterations": 0, "restored": False, "deadline_miss": False,
+                "measurement": "ok", "feedback_ms": 0.0, "feedback_cpu_ms": 0.0, "preparation_ms": 0.0,
+                "preparation_cpu_ms": 0.0}
 
     # ------------------------------------------------------------------ to override
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:

@@ -1,6 +1,7 @@
 """LQR around an equilibrium: CasADi linearization, zero-order-hold discretization, ``control.dlqr``.
 
->>> import numpy as np, models
+>>> import numpy as np
+>>> from ocrl import models
 >>> from ocrl.ocp.lqr import LQRController
 >>> cart = models.get_system("cart_pendulum")
 >>> lqr = LQRController(cart, Q=np.diag([2, 1, 0.2, 0.5]), R=[[5e-4]], dt=0.05, wrap=(1,))

@@ -48,6 +48,14 @@ class IdealNMPC(ControllerBase):
         """Model parameters used from the next sample on (e.g. an MHE estimate)."""
         self.p = self.ms.check_p(p)
 
+    def predicted_state(self) -> np.ndarray | None:
+        """The model's prediction of the current state: the last plan's second node (its first right
+        after :meth:`reset`); ``None`` before :meth:`reset`."""
+        if self.solution is None:
+            return None
+        xs, _ = self.ms.unpack(self.solution.w)
+        return xs[0 if getattr(self, "_fresh", False) else 1].copy()
+
     def _reset(self, x0) -> None:
         x0 = self.ocp.x0 if x0 is None else x0
         t0 = time.perf_counter()

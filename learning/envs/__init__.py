@@ -1,6 +1,7 @@
 """gymnasium environments of ocrl, registered on import as ``ocrl/<Name>-v<k>``.
 
->>> import gymnasium as gym, learning
+>>> import gymnasium as gym
+>>> import ocrl.learning  # registers the environments
 >>> env = gym.make("ocrl/CartPendulumSwingUp-v0", mu=0.1)
 >>> obs, info = env.reset(seed=0)
 >>> obs.shape, info["x"].tolist()

@@ -162,8 +162,10 @@ def test_violations_and_timing_summary(cart):
 def test_controller_base_timing_keys_reach_the_summary(cart):
     lqr = LQRController(cart, Q_CART, [[5e-4]], 0.05, wrap=(1,))
     res = simulate_closed_loop(cart, lqr, [0.0, 0.1, 0.0, 0.0], 0.2, 0.05, progress=True)
-    assert set(res.timing) == {"feedback_ms", "feedback_cpu_ms"}  # wall and CPU time of the one phase
+    # wall and CPU time of the one phase; the preparation phase it does not have is 0
+    assert set(res.timing) == {"feedback_ms", "feedback_cpu_ms", "preparation_ms", "preparation_cpu_ms"}
     assert set(res.timing["feedback_ms"]) == {"median", "p95", "max"}
+    assert res.timing["preparation_ms"]["max"] == 0.0
 
 
 @pytest.mark.parametrize(

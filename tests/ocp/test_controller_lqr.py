@@ -9,6 +9,7 @@ import scipy.signal
 from ocrl.models.system import System
 from ocrl.ocp.closed_loop import simulate_closed_loop
 from ocrl.ocp.controller import (
+    STANDARD_STATS,
     ConstantController,
     Controller,
     ControllerBase,
@@ -75,7 +76,8 @@ def test_constant_controller_and_stats_keys():
     np.testing.assert_array_equal(c(np.zeros(4), 0.05), [3.0, -1.0])
     st = c.stats
     assert st["status"] == "ok" and st["success"] is True and st["iterations"] == 0
-    assert "feedback_ms" in st and "preparation_ms" not in st
+    # the one stats vocabulary: a controller without a preparation phase reports it as 0
+    assert set(STANDARD_STATS) <= set(st) and st["preparation_ms"] == 0.0 and st["measurement"] == "ok"
     with pytest.raises(ValueError, match="finite"):
         ConstantController([np.nan])
 
@@ -94,8 +96,15 @@ def test_linear_feedback_formula_clipping_and_wrap():
     assert lf.stats["saturated"] is True and lf.stats["status"] == "saturated" and lf.stats["success"] is True
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         lf([1.0, 2.0], 0.0)
-    with pytest.raises(ValueError, match="NaN"):
-        lf([np.nan, 0.0, 0.0], 0.0)
+    # a missing entry is data: with no model to predict it, its last finite value (10) is held
+    u_nan = lf([np.nan, 0.5, 0.0], 0.0)
+    assert lf.stats["measurement"] == "partial" and lf.stats["success"] is True
+    np.testing.assert_array_equal(u_nan, lf([10.0, 0.5, 0.0], 0.0))
+    lf.reset([1.0, 0.0, 0.0])  # nothing measured yet: the reset state is what is known
+    np.testing.assert_array_equal(lf([np.inf, np.nan, -np.inf], 0.0), lf([1.0, 0.0, 0.0], 0.0))
+    lf.reset()
+    assert lf([np.nan, np.nan, np.nan], 0.0).tolist() == [0.0]  # nothing known: the last control (none: 0)
+    assert lf.stats["status"] == "measurement_missing" and lf.stats["success"] is False
 
 
 def test_wrap_angles_interval():

@@ -13,7 +13,7 @@ u``, ``stats``), so NMPC, LQR, RL policies and compensated controllers run in th
 Built-in problems (the cart-pendulum swing-up, Leo squatting) are in :mod:`ocrl.ocp.problems`.
 """
 
-from ocrl.ocp.closed_loop import ClosedLoopResult, periodic_states, r_squared, simulate_closed_loop
+from ocrl.ocp.closed_loop import ClosedLoopResult, periodic_states, r_squared, simulate_closed_loop, task_outcome
 from ocrl.ocp.controller import (
     MEASUREMENT_STATUS,
     STANDARD_STATS,
@@ -70,6 +70,7 @@ __all__ = [
     "simulate_closed_loop",
     "ClosedLoopResult",
     "periodic_states",
+    "task_outcome",
     "Fault",
     "FAULT_KINDS",
     "STANDARD_STATS",

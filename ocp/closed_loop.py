@@ -29,7 +29,7 @@ from ocrl.ocp.cost import QuadraticCost, trajectory_cost
 from ocrl.ocp.faults import Fault, FaultSchedule
 from ocrl.ocp.problem import OCP, as_vector, reference_values
 
-__all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared", "periodic_states"]
+__all__ = ["ClosedLoopResult", "simulate_closed_loop", "r_squared", "periodic_states", "task_outcome"]
 
 
 @dataclass
@@ -235,20 +235,57 @@ def _target_values(target, t: np.ndarray, nx: int) -> np.ndarray:
     return np.tile(arr, (t.size, 1))
 
 
-def _outcome(x: np.ndarray, t: np.ndarray, target: np.ndarray, wrap: tuple[int, ...], tol: np.ndarray,
-             window: float) -> dict[str, Any]:
-    err = np.array([wrap_angles(xi - ri, wrap) for xi, ri in zip(x, target, strict=True)])
+def task_outcome(x, t, target, *, wrap: Sequence[int] = (), settle_tol=0.1, settle_window: float = 1.0
+                 ) -> dict[str, Any]:
+    """Whether a trajectory achieved its task: how far it ends from the target and whether it stayed
+    there over its last ``settle_window`` seconds (what :attr:`ClosedLoopResult.outcome` holds; also
+    for stored or planned trajectories, e.g. an OC solution's).
+
+    Parameters
+    ----------
+    x : array_like, shape (K + 1, nx)
+        The states.
+    t : array_like, shape (K + 1,), or float
+        Their times, or the sampling time.
+    target : array_like, shape (nx,), or callable
+        The target state, or ``t -> state`` for an array of times (a reference).
+    wrap : sequence of int
+        Angle entries whose errors are wrapped into ``(-pi, pi]``.
+    settle_tol : float or array_like, shape (nx,)
+        Largest error of each state over the last ``settle_window`` seconds for ``settled``.
+    settle_window : float
+        Length (s) of the final stretch looked at.
+
+    Returns
+    -------
+    dict
+        ``target`` (at the end), ``final_error`` (2-norm), ``final_errors`` (per state, absolute),
+        ``max_error_last`` (largest 2-norm error over the window), ``settle_tol``, ``settle_window``,
+        ``settled``.
+    """
+    x = np.asarray(x, float)
+    if x.ndim != 2 or len(x) < 1:
+        raise ValueError(f"x must be a (K + 1, nx) array of states, got shape {x.shape}")
+    nx = x.shape[1]
+    t = np.arange(len(x)) * float(t) if np.ndim(t) == 0 else np.asarray(t, float)
+    if t.shape != (len(x),):
+        raise ValueError(f"t must give one time per state ({len(x)}), got shape {t.shape}")
+    tol = _per_state("settle_tol", settle_tol, nx)
+    if np.any(tol <= 0):
+        raise ValueError(f"settle_tol must be positive, got {settle_tol!r}")
+    settle_window = _positive("settle_window", settle_window)
+    ref = _target_values(target, t, nx)
+    err = np.array([wrap_angles(xi - ri, tuple(wrap)) for xi, ri in zip(x, ref, strict=True)])
     dist = np.linalg.norm(err, axis=1)
-    last = t >= t[-1] - window - 1e-9
-    settled = bool(np.all(np.abs(err[last]) <= tol))
+    last = t >= t[-1] - settle_window - 1e-9
     return {
-        "target": target[-1].tolist(),
+        "target": ref[-1].tolist(),
         "final_error": float(dist[-1]),
         "final_errors": np.abs(err[-1]).tolist(),
         "max_error_last": float(dist[last].max()),
         "settle_tol": tol.tolist() if np.ptp(tol) else float(tol[0]),
-        "settle_window": float(window),
-        "settled": settled,
+        "settle_window": float(settle_window),
+        "settled": bool(np.all(np.abs(err[last]) <= tol)),
     }
 
 
@@ -382,6 +419,8 @@ def simulate_closed_loop(
     if np.any(tol <= 0):
         raise ValueError(f"settle_tol must be positive, got {settle_tol!r}")
     settle_window = _positive("settle_window", settle_window)
+    if target is not None:
+        _target_values(target, np.zeros(1), system.nx)  # a bad target is refused before the run
     wrap = periodic_states(system) if wrap is None else tuple(int(i) for i in wrap)
     if any(i < 0 or i >= system.nx for i in wrap):
         raise ValueError(f"wrap indices must be state indices in 0..{system.nx - 1}, got {list(wrap)}")
@@ -459,7 +498,8 @@ def simulate_closed_loop(
     value = None if cost is None else trajectory_cost(x, u, cost, gamma, dt, **refs)
     if target is None:
         target = reference if reference is not None else (None if cost is None else cost.x_ref)
-    outcome = None if target is None else _outcome(x, t, _target_values(target, t, nx), wrap, tol, settle_window)
+    outcome = None if target is None else task_outcome(x, t, target, wrap=wrap, settle_tol=tol,
+                                                       settle_window=settle_window)
     violations = _violations(system, x, u)
     violations["ocp"] = None if ocp is None else _ocp_violations(ocp, x, u)
     reported: dict[str, int] = {}

@@ -64,6 +64,29 @@ def _cmd_mismatch(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a real default after each help text; an option without one (``None``) says in its own
+    help what it falls back to instead of ``(default: None)``."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is argparse.SUPPRESS or "(default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def _problem_defaults(problems) -> str:
+    """The named problems' task settings, for the help of the options that override them."""
+    parts = []
+    for name, pr in problems.items():
+        if pr.factory:
+            parts.append(f"{name}: its own OCP")
+            continue
+        q = ",".join(f"{v:g}" for v in pr.q_weights) if pr.q_weights else "ones"
+        r = ",".join(f"{v:g}" for v in pr.r_weights) if pr.r_weights else "0.01"
+        parts.append(f"{name}: q={q}, r={r}, horizon {pr.horizon:g} s, dt {pr.dt:g} s")
+    return "; ".join(parts)
+
+
 def add_parsers(sub) -> None:
     """Add ``mismatch`` to the ``ocrl`` sub-commands."""
     from ocrl.benchmarks.mismatch import METHODS, PROBLEMS
@@ -76,20 +99,30 @@ def add_parsers(sub) -> None:
         "plant.delay); every method runs on the plant at each value, scored against OC with the plant's "
         "value. Cells are saved as they finish and a second call resumes. Writes cells/, summary.json, "
         "regret.png and report.md.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog=f"Task settings of the named problems: {_problem_defaults(PROBLEMS)}. With --robot the defaults "
+        "are q = ones, r = 0.01, horizon 4 s, dt 0.02 s, goal zeros, gamma 1.",
+        formatter_class=_DefaultsFormatter,
     )
     p.add_argument("--problem", default="acrobot", choices=list(PROBLEMS), help="a named problem")
-    p.add_argument("--robot", help="instead of --problem: a built-in system, example-robot-data name or URDF path")
-    p.add_argument("--x0", type=_floats, help="start state, comma list ('pi' understood)")
-    p.add_argument("--goal", type=_floats, help="goal state (default: zeros)")
-    p.add_argument("--actuated", nargs="+", metavar="JOINT", help="torque-driven joints (URDF robots)")
-    p.add_argument("--u-max", type=_floats, help="torque bounds of the actuated joints")
-    p.add_argument("--horizon", type=finite_float, help="OCP horizon and closed-loop length (s)")
-    p.add_argument("--dt", type=finite_float, help="sampling time (s)")
-    p.add_argument("--rti-horizon", type=finite_float, help="prediction horizon of the RTI methods (s)")
-    p.add_argument("--q", type=_floats, help="diagonal state weights")
-    p.add_argument("--r", type=_floats, help="diagonal control weights")
-    p.add_argument("--gamma", type=finite_float, help="discount per sample")
+    p.add_argument("--robot", help="instead of --problem: a built-in system, example-robot-data name or URDF path "
+                   "(default: none, the named --problem)")
+    p.add_argument("--x0", type=_floats, help="start state, comma list ('pi' understood) (default: the problem's; "
+                   "required with --robot)")
+    p.add_argument("--goal", type=_floats, help="goal state (default: the problem's; zeros with --robot)")
+    p.add_argument("--actuated", nargs="+", metavar="JOINT", help="torque-driven joints (URDF robots) (default: the "
+                   "problem's; with --robot all joints)")
+    p.add_argument("--u-max", type=_floats, help="torque bounds of the actuated joints (default: the problem's; with "
+                   "--robot the URDF's effort limits)")
+    p.add_argument("--horizon", type=finite_float, help="OCP horizon and closed-loop length (s) (default: the "
+                   "problem's; 4 with --robot)")
+    p.add_argument("--dt", type=finite_float, help="sampling time (s) (default: the problem's; 0.02 with --robot)")
+    p.add_argument("--rti-horizon", type=finite_float, help="prediction horizon of the RTI methods (s) (default: the "
+                   "problem's, else --horizon)")
+    p.add_argument("--q", type=_floats, help="diagonal state weights, comma list (default: the problem's, see below; "
+                   "ones with --robot)")
+    p.add_argument("--r", type=_floats, help="diagonal control weights, comma list (default: the problem's, see below; "
+                   "0.01 with --robot)")
+    p.add_argument("--gamma", type=finite_float, help="discount per sample (default: the problem's; 1 with --robot)")
     p.add_argument("--knob", default="damping:joint2", help="what the plant changes")
     p.add_argument("--values", default="0:0.1:0.025", metavar="START:STOP:STEP", help="the plant's knob values")
     p.add_argument("--nominal", type=finite_float, help="the models' value of a parameter knob (default: the System's)")
@@ -101,8 +134,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--seeds", type=positive_int, default=1, help="seeds of RL")
     p.add_argument("--rl-steps", type=positive_int, default=20_000, help="RL training steps (nominal plant)")
     p.add_argument("--rl-algo", default="sac", help="SB3 algorithm")
-    p.add_argument("--rl-hyperparams", metavar="JSON", help='SB3 constructor overrides, e.g. \'{"gamma": 0.98}\'')
+    p.add_argument("--rl-hyperparams", metavar="JSON", help='SB3 constructor overrides, e.g. \'{"gamma": 0.98}\' '
+                   '(default: none, the algorithm\'s defaults)')
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help="the study folder")
     p.add_argument("--workers", type=positive_int, help="worker processes (default: min(2, CPUs))")
-    p.add_argument("--dask", metavar="ADDRESS", help="run the cells on this Dask scheduler")
+    p.add_argument("--dask", metavar="ADDRESS", help="run the cells on this Dask scheduler (default: none, local "
+                   "processes)")
     p.set_defaults(func=_cmd_mismatch)

@@ -27,7 +27,9 @@ _STYLE = {
 
 def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path:
     """Regret against the knob on a log axis (95 % bands for several seeds); values where OC found
-    no solution are shaded, the models' nominal value is marked."""
+    no solution are shaded grey, values where OC's solution does not reach the goal hatched red,
+    points whose closed loops did not reach the goal drawn hollow; the models' nominal value is
+    marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -36,7 +38,7 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
     path = Path(path)
     v = np.asarray(summary["values"], float)
     fig, ax = plt.subplots(figsize=(7.0, 4.4))
-    drawn = False
+    drawn = missed = False
     biggest = max([abs(r) for m in summary["methods"] for r in summary["rows"][m]["regret"] if r is not None] or [1.0])
     for m in summary["methods"]:
         if m == "OC":
@@ -45,6 +47,10 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
         y = np.array([np.nan if r is None else r for r in col["regret"]], float)
         color, ls, marker = _STYLE.get(m, ("gray", "-", "."))
         ax.plot(v, y, color=color, ls=ls, marker=marker, label=m)
+        reached = np.array([r is None or r >= 1 for r in col.get("reached", [None] * len(v))])
+        if not reached.all():
+            ax.plot(v[~reached], y[~reached], color=color, ls="none", marker=marker, mfc="white", ms=8)
+            missed = True
         drawn |= bool(np.any(np.isfinite(y)))
         lo = np.array([np.nan if r is None else r for r in col["ci_low"]], float)
         hi = np.array([np.nan if r is None else r for r in col["ci_high"]], float)
@@ -53,13 +59,22 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
     for x, ok in zip(v, summary["oc_converged"], strict=True):
         if not ok:
             ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), color="0.85", lw=0)
+    unreached = [x for x, ok in zip(v, summary.get("oc_reached", [None] * len(v)), strict=True) if ok is False]
+    for i, x in enumerate(unreached):
+        ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), facecolor="none", edgecolor=(0.84, 0.15, 0.16, 0.35), hatch="//",
+                   lw=0, label="OC does not reach the goal: regret not meaningful" if i == 0 else None)
+    if missed:
+        ax.plot([], [], ls="none", marker="o", mfc="white", color="0.3", label="hollow: did not reach the goal")
     if summary.get("nominal") is not None:
         ax.axvline(summary["nominal"], color="black", lw=0.8, ls="--", label="model's value")
     if drawn:  # logarithmic beyond +-REGRET_FLOOR, linear inside (a closed loop may beat a local OC)
         ax.set_yscale("symlog", linthresh=max(REGRET_FLOOR, 1e-5 * biggest))
     ax.set_xlabel(summary["knob"] + " of the plant")
     ax.set_ylabel("regret (cost - OC cost with the plant's value)")
-    ax.set_title(f"{summary['problem']}: regret against {summary['knob']}")
+    title = f"{summary['problem']}: regret against {summary['knob']}"
+    if unreached:
+        title += "\n(OC does not reach the goal at the hatched values)"
+    ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     meta = {"Software": "ocrl mismatch"}
@@ -70,6 +85,10 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
 
 def _spacing(v: np.ndarray) -> float:
     return float(np.min(np.diff(v))) if v.size > 1 else 1.0
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
 def _fmt(x, digits: int = 4) -> str:
@@ -89,10 +108,24 @@ def write_report(summary: dict[str, Any], path: str | Path) -> Path:
                      "a regret may be negative.")
     if summary["estimate"]:
         lines.append(f"The adaptive methods estimate {', '.join(summary['estimate'])} with MHE.")
+    w = summary.get("weights")
+    if w:
+        lines += ["", f"The task: from x0 = {_vec(w['x0'])} to the goal {_vec(w['goal'])} in {w['horizon']:g} s "
+                  f"(dt {w['dt']:g} s, discount {w['gamma']:g}), stage cost (x - goal)' diag(q) (x - goal) + u' "
+                  f"diag(r) u with q = {_vec(w['q'])}, r = {_vec(w['r'])}; |u| <= {_vec(w['u_max'])}"
+                  + (f"; the RTI methods predict {w['rti_horizon']:g} s" if w.get("rti_horizon") else "") + ". "
+                  f"A run *reached the goal* when its final state is within {w['goal_tol']:g} of the goal in every "
+                  f"state (angles wrapped), and *settled* when it stayed there over its last {w['settle_window']:g} s."]
+    warnings = summary.get("warnings") or []
+    if warnings:
+        lines += ["", "**Warnings: tasks that failed, whatever the solvers reported.**", ""]
+        lines += [f"- **{w}**" for w in warnings]
     lines += ["", "| method | " + " | ".join(f"{v:g}" for v in values) + " |",
               "|---|" + "---|" * len(values)]
-    lines.append("| OC cost | " + " | ".join(_fmt(c) if c is not None else "no solution" for c in summary["oc_cost"])
-                 + " |")
+    oc_reached = summary.get("oc_reached") or [None] * len(values)
+    lines.append("| OC cost | " + " | ".join(
+        ("no solution" if c is None else _fmt(c) + (" (does not reach the goal)" if ok is False else ""))
+        for c, ok in zip(summary["oc_cost"], oc_reached, strict=True)) + " |")
     for m in summary["methods"]:
         if m == "OC":
             continue
@@ -105,6 +138,11 @@ def write_report(summary: dict[str, Any], path: str | Path) -> Path:
                 txt += f" ({col['failures'][i]} failed)"
             if col["violation_samples"][i]:
                 txt += " [bounds violated]"
+            reached, settled = (col.get(k, [None] * len(values))[i] for k in ("reached", "settled"))
+            if reached is not None and reached < 1:
+                txt += " (did not reach the goal)" if reached == 0 else f" ({1 - reached:.0%} did not reach the goal)"
+            elif settled is not None and settled < 1:
+                txt += " (not settled)"
             cells.append(txt)
         lines.append(f"| {m} regret | " + " | ".join(cells) + " |")
     for m in summary["methods"]:

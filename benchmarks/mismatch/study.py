@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ocrl.benchmarks.engine.cells import run_json_cells
 from ocrl.benchmarks.mismatch.methods import METHODS, STOCHASTIC, CellTask, StudySettings, cell_name, run_cell
 from ocrl.benchmarks.mismatch.problem import Knob, MismatchProblem
@@ -129,7 +131,7 @@ def run_mismatch(
                               describe=_describe)
         done.update(d)
         failures.extend(f)
-        summary = summarise(done, methods, values, seeds, problem, knob, settings, system)
+        summary = summarise(done, methods, values, seeds, problem, knob, settings, system, ocp)
         summary["failed_cells"] = [{"cell": x["cell"], "error": x.get("error")} for x in failures]
         write_outputs(summary, out, config)
     log(f"summary, regret.png and report.md in {out}")
@@ -142,17 +144,78 @@ def _describe(name: str, res: dict[str, Any]) -> str:
         else f"no cost ({res.get('solver_status', 'diverged')}), {res['wall_s']:.1f} s "
 
 
+#: Largest distance of each state from the goal for "reached the goal" (at the end of the trajectory)
+#: and "settled" (over the last :data:`SETTLE_WINDOW` seconds of a closed loop), in the states' units.
+GOAL_TOL = 0.1
+#: The final stretch (s) a closed loop must stay within :data:`GOAL_TOL` of the goal to be settled.
+SETTLE_WINDOW = 1.0
+
+
+def _task(x, ocp, wrap) -> dict[str, Any] | None:
+    """The outcome of a stored trajectory against the problem's goal (see :func:`ocrl.ocp.task_outcome`)."""
+    from ocrl.ocp import task_outcome
+
+    if not x:
+        return None
+    window = min(SETTLE_WINDOW, 0.25 * ocp.horizon)
+    out = task_outcome(x, ocp.dt, ocp.cost.x_ref, wrap=wrap, settle_tol=GOAL_TOL, settle_window=window)
+    out["reached"] = bool(np.all(np.asarray(out["final_errors"]) <= GOAL_TOL))
+    return out
+
+
+def _weights(problem: MismatchProblem, ocp) -> dict[str, Any]:
+    """What the cells were scored with: the task as the OCP has it (resolved defaults included)."""
+    return {"x0": ocp.x0.tolist(), "goal": ocp.cost.x_ref.tolist(), "q": np.diag(ocp.cost.W).tolist(),
+            "r": np.diag(ocp.cost.V).tolist(), "horizon": ocp.horizon, "dt": ocp.dt, "gamma": ocp.gamma,
+            "u_max": ocp.u_max.tolist(), "rti_horizon": problem.rti_horizon,
+            "goal_tol": GOAL_TOL, "settle_window": min(SETTLE_WINDOW, 0.25 * ocp.horizon)}
+
+
+def _warnings(summary: dict[str, Any]) -> list[str]:
+    """Plain-language warnings about cells whose task failed, whatever their solver said."""
+    values, knob, out = summary["values"], summary["knob"], []
+    bad_oc = [v for v, ok, c in zip(values, summary["oc_reached"], summary["oc_cost"], strict=True)
+              if c is not None and ok is False]
+    if bad_oc:
+        out.append(f"OC did not reach the goal at {knob} = {', '.join(f'{v:g}' for v in bad_oc)} (final state more "
+                   f"than {GOAL_TOL:g} from it in some state): regrets against it are not meaningful there. "
+                   "Check the weights, the horizon and the control bounds (see the task above).")
+    for m in summary["methods"]:
+        if m == "OC":
+            continue
+        col = summary["rows"][m]
+        missed = [v for v, r in zip(values, col["reached"], strict=True) if r is not None and r < 1]
+        loose = [v for v, r, st in zip(values, col["reached"], col["settled"], strict=True)
+                 if r is not None and r >= 1 and st is not None and st < 1]
+        if missed:
+            out.append(f"{m} did not reach the goal at {knob} = {', '.join(f'{v:g}' for v in missed)}.")
+        if loose:
+            out.append(f"{m} ended at the goal but did not stay within {GOAL_TOL:g} of it over the last "
+                       f"{summary['weights']['settle_window']:g} s at {knob} = {', '.join(f'{v:g}' for v in loose)}.")
+    return out
+
+
 def summarise(done: dict[str, dict], methods, values, seeds: int, problem: MismatchProblem, knob: str,
-              settings: StudySettings, system) -> dict[str, Any]:
+              settings: StudySettings, system, ocp=None) -> dict[str, Any]:
     """Per method and value: mean cost and regret (cost - OC's cost at that value, Student-t 95 % CI
-    over seeds), failed steps, bound violations, the final distance to the goal, the estimate."""
+    over seeds), failed steps, bound violations, the final distance to the goal, whether the task
+    was reached (``reached``, ``settled``: the fraction of the runs, see :data:`GOAL_TOL`), the
+    estimate; ``oc_reached`` per value, ``weights`` (the task the cells were scored with) and
+    ``warnings`` (cells whose task failed)."""
     from ocrl.benchmarks.engine.stats import mean_ci
+    from ocrl.ocp import periodic_states
+
+    if ocp is None:
+        _, ocp = problem.build(knob)
+    wrap = periodic_states(system)
 
     oc = [done.get(cell_name("OC", v, 0), {}).get("cost") for v in values]
+    oc_task = [_task(done.get(cell_name("OC", v, 0), {}).get("x"), ocp, wrap) for v in values]
     rows: dict[str, dict[str, list]] = {}
     for m in methods:
         col: dict[str, list] = {k: [] for k in ("cost", "regret", "ci_low", "ci_high", "n", "failures",
-                                                "violation_samples", "final_error", "p_hat_final")}
+                                                "violation_samples", "final_error", "p_hat_final", "reached",
+                                                "settled")}
         for i, v in enumerate(values):
             runs = [done[n] for n in (cell_name(m, v, s) for s in range(seeds if m in STOCHASTIC else 1)) if n in done]
             costs = [r["cost"] for r in runs if r.get("cost") is not None]
@@ -168,18 +231,24 @@ def summarise(done: dict[str, dict], methods, values, seeds: int, problem: Misma
             col["n"].append(len(runs))
             col["failures"].append(sum(int(x.get("failures", 0)) for x in runs) if runs else None)
             col["violation_samples"].append(sum(int(x.get("violation_samples", 0)) for x in runs) if runs else None)
-            errs = [x["final_error"] for x in runs if "final_error" in x]
-            col["final_error"].append(max(errs) if errs else None)
+            tasks = [t for t in (_task(x.get("x"), ocp, wrap) for x in runs) if t is not None]
+            col["final_error"].append(max(t["final_error"] for t in tasks) if tasks else None)
+            col["reached"].append(float(np.mean([t["reached"] for t in tasks])) if tasks else None)
+            col["settled"].append(float(np.mean([t["settled"] for t in tasks])) if tasks else None)
             hats = [x["p_hat_final"] for x in runs if "p_hat_final" in x]
             col["p_hat_final"].append(hats[0] if hats else None)
         rows[m] = col
     nominal = settings.nominal
     if nominal is None and Knob(knob).is_parameter:
         nominal = float(system.p0[list(system.param_names).index(knob)])
-    return {"problem": problem.name, "knob": knob, "nominal": nominal, "values": list(values),
-            "methods": list(methods), "seeds": int(seeds), "oc_cost": oc, "oc_converged": [c is not None for c in oc],
-            "estimate": list(settings.estimate or ((knob,) if Knob(knob).is_parameter else ())), "rows": rows,
-            "break_even": break_even(rows, values)}
+    summary = {"problem": problem.name, "knob": knob, "nominal": nominal, "values": list(values),
+               "methods": list(methods), "seeds": int(seeds), "oc_cost": oc,
+               "oc_converged": [c is not None for c in oc],
+               "oc_reached": [None if t is None else t["reached"] for t in oc_task],
+               "estimate": list(settings.estimate or ((knob,) if Knob(knob).is_parameter else ())), "rows": rows,
+               "break_even": break_even(rows, values), "weights": _weights(problem, ocp)}
+    summary["warnings"] = _warnings(summary)
+    return summary
 
 
 def break_even(rows: dict[str, dict[str, list]], values) -> dict[str, float | None]:

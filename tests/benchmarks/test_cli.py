@@ -35,3 +35,26 @@ def test_explore_and_diffmodel_reject_bad_arguments_cleanly(capsys, tmp_path):
     assert "unknown strategies" in capsys.readouterr().err
     assert main(["diffmodel", "--budget", "0", "--seeds", "1", "--out", str(tmp_path)]) == 2
     assert "budget" in capsys.readouterr().err
+
+
+def _subparsers(parser, prefix=()):
+    """Every (sub)command's parser with its command words."""
+    import argparse
+
+    yield prefix, parser
+    for action in parser._actions:  # argparse has no public walk over sub-commands
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _subparsers(sub, (*prefix, name))
+
+
+def test_no_help_text_shows_a_default_of_none():
+    """An option without a value of its own says what it falls back to, not "(default: None)"."""
+    from ocrl.benchmarks.cli import build_parser
+
+    seen = 0
+    for words, parser in _subparsers(build_parser()):
+        text = parser.format_help()
+        assert "default: None" not in text, f"`ocrl {' '.join(words)} --help` shows a default of None"
+        seen += 1
+    assert seen > 10  # the walk found the sub-commands

@@ -115,3 +115,23 @@ def test_rl_trains_once_per_seed_and_its_cells_replay_from_the_saved_policy(tmp_
     else:
         raise AssertionError("no saved policy reproduces the RL cell")
     assert res.cost == pytest.approx(cell["cost"])
+
+
+@pytest.mark.slow
+def test_a_study_whose_oc_never_swings_up_says_so(tmp_path):
+    """The pendubot (joint1 driven, +-3 N m) with the --robot defaults (q = ones, r = 0.01, 4 s):
+    OC ends hanging about 2.2 from upright, and so does the RTI. Small, tidy regrets then mean
+    nothing; the report and the summary must say that, whatever the solvers reported."""
+    problem = MismatchProblem(robot="double_pendulum", actuated=("joint1",), u_max=(3.0,),
+                              x0=(np.pi, 0.0, 0.0, 0.0))
+    s = run_mismatch(problem, "damping:joint1", [0.1], tmp_path, methods=["OC", "NMPC"], workers=1,
+                     log=lambda _: None)
+    oc_x = np.asarray(json.loads((tmp_path / "cells" / "OC_v0.1_s0.json").read_text())["x"])
+    wrapped = np.pi - np.mod(np.pi - oc_x[-1, :2], 2 * np.pi)
+    assert np.max(np.abs(wrapped)) > 1.0  # independent of the summary: the OC trajectory ends far from upright
+    assert s["oc_converged"] == [True] and s["oc_reached"] == [False]
+    assert s["rows"]["NMPC"]["reached"] == [0.0] and s["rows"]["NMPC"]["regret"][0] is not None
+    report = (tmp_path / "report.md").read_text()
+    assert "OC did not reach the goal at damping:joint1 = 0.1" in report and "not meaningful" in report
+    assert "q = [1, 1, 1, 1], r = [0.01]" in report  # the weights the cells were scored with
+    assert "(did not reach the goal)" in report

@@ -49,10 +49,14 @@ def _save(fig, path: Path, provenance: dict | None) -> None:
 
 def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path:
     """Mean regret vs mu on a log axis with 95 % confidence bands (stochastic methods); runs that
-    violated the cart bounds are not drawn. Marks our break-even point and the thesis's (0.04)."""
+    violated the cart bounds are not drawn. Marks our break-even point and the thesis's (0.04);
+    points where some of a method's runs did not end upright are drawn hollow, values of mu where
+    OC did not reach the goal are hatched."""
     plt = _plt()
     path = Path(path)
     mus = np.asarray(summary["mu"], float)
+    rates = summary.get("swing_up_rate", {})
+    hollow = False
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     for m in summary["methods"]:
         if m == "OC":
@@ -63,6 +67,12 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
             continue
         st = STYLE.get(m, {})
         ax.plot(mus, mean, label=m, color=st.get("color"), ls=st.get("ls", "-"), marker=st.get("marker", "o"), ms=4)
+        rate = np.array([np.nan if r is None else r for r in (rates.get(m) or [None] * len(mus))], float)
+        low = rate < 1
+        if np.any(low):
+            ax.plot(mus[low], mean[low], ls="none", color=st.get("color"), marker=st.get("marker", "o"), ms=8,
+                    mfc="white")
+            hollow = True
         if m in STOCHASTIC:
             lo = np.array([np.nan if v is None else max(v, REGRET_FLOOR) for v in col["ci_low"]])
             hi = np.array([np.nan if v is None else max(v, REGRET_FLOOR) for v in col["ci_high"]])
@@ -71,6 +81,13 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
     if be.get("mu") is not None:
         ax.axvline(be["mu"], color="tab:red", lw=1, ls="--", label=f"break-even (ours) {be['mu']:g}")
     ax.axvline(be.get("thesis_mu", 0.04), color="grey", lw=1, ls=":", label="break-even (thesis) 0.04")
+    half = 0.5 * (float(np.min(np.diff(mus))) if mus.size > 1 else 0.01)
+    oc_bad = [mu for mu, r in zip(mus, rates.get("OC") or [], strict=False) if r is not None and r < 1]
+    for i, mu in enumerate(oc_bad):
+        ax.axvspan(mu - half, mu + half, facecolor="none", edgecolor=(0.84, 0.15, 0.16, 0.35), hatch="//", lw=0,
+                   label="OC not upright: regret not meaningful" if i == 0 else None)
+    if hollow:
+        ax.plot([], [], ls="none", marker="o", mfc="white", color="0.3", label="hollow: not every run upright")
     ax.set_yscale("log")
     ax.set_xlabel(r"pendulum friction $\mu$ [N s m$^{-2}$]")
     ax.set_ylabel("regret")

@@ -8,8 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from ocrl.benchmarks.studies.swingup.methods import R2_KEYS, STOCHASTIC
-from ocrl.benchmarks.studies.swingup.summary import THESIS
+from ocrl.benchmarks.studies.swingup.summary import THESIS, UPRIGHT_TOL
 from ocrl.io import write_atomic
+from ocrl.ocp.problems.swingup import SWINGUP
 
 __all__ = ["write_report", "render_report"]
 
@@ -125,8 +126,28 @@ def _findings(summary: dict[str, Any]) -> list[str]:
     return out
 
 
+def _task_warnings(summary: dict[str, Any]) -> list[str]:
+    """Bold warnings where OC or a controller did not swing up, whatever its solver reported (the RL
+    methods' budget is discussed with the break-even point)."""
+    rates, mus, out = summary.get("swing_up_rate", {}), summary["mu"], []
+    for m in summary["methods"]:
+        if m in STOCHASTIC:
+            continue
+        bad = [f"{mu:g}" for mu, r in zip(mus, rates.get(m) or [], strict=False) if r is not None and r < 1]
+        if not bad:
+            continue
+        if m == "OC":
+            out.append(f"**OC did not reach the goal (the pendulum upright) at μ = {', '.join(bad)}: regrets against "
+                       "it are not meaningful there.**")
+        else:
+            out.append(f"**“{m}” did not swing up at μ = {', '.join(bad)}** (its cells there end with the pendulum "
+                       f"more than {UPRIGHT_TOL:g} rad from upright), though its regret is counted.")
+    return [*out, ""] if out else []
+
+
 def _regret_table(summary: dict[str, Any]) -> list[str]:
     ms = [m for m in summary["methods"] if m != "OC"]
+    rates = summary.get("swing_up_rate", {})
     out = ["| μ | " + " | ".join(ms) + " |", "| ---: | " + " | ".join("---:" for _ in ms) + " |"]
     for i, mu in enumerate(summary["mu"]):
         cells = []
@@ -140,6 +161,9 @@ def _regret_table(summary: dict[str, Any]) -> list[str]:
                 s += f" [{_f(c['ci_low'][i])}, {_f(c['ci_high'][i])}]"
             if c["n_violated"][i]:
                 s += f" ({c['n_violated'][i]}/{c['n_cells'][i]} violated)"
+            rate = (rates.get(m) or [None] * len(summary["mu"]))[i]
+            if rate is not None and rate < 1:
+                s += " (not upright)" if rate == 0 else f" ({1 - rate:.0%} not upright)"
             cells.append(s)
         out.append(f"| {mu:g} | " + " | ".join(cells) + " |")
     return out
@@ -228,6 +252,7 @@ def render_report(summary: dict[str, Any]) -> str:
         f"{_f(wall.get('cells_total'), '.1f')} s, RL training {_f(wall.get('training_all_runs'), '.1f')} s. "
         "Figures: `regret.png` (Fig. 3.4), `trajectories.png` (Fig. 3.3).",
         "",
+        *_task_warnings(summary),
         "## Table 3.2 — similarity to OC at μ = 0 (R², %)",
         "",
         *_r2_rows(summary),
@@ -252,6 +277,11 @@ def render_report(summary: dict[str, Any]) -> str:
         "",
         "- Trajectory cost (3.6) 𝓛 = Σ γ^i L(x_i, u_i) T_s; regret = 𝓛_method − 𝓛_OC(μ), OC re-solved with "
         "the true μ (so OC's regret is 0).",
+        f"- The weights every cell is scored with: L(x, u) = x' W x + u' V u with W = diag("
+        f"{', '.join(f'{w:g}' for w in SWINGUP.W.diagonal())}), V = {SWINGUP.V[0, 0]:g}, γ = {SWINGUP.gamma:g}, "
+        f"T_s = {SWINGUP.dt:g} s, from x0 = [0, π, 0, 0] over {SWINGUP.horizon:g} s.",
+        f"- A run *swings up* when it ends with the pendulum within {UPRIGHT_TOL:g} rad of upright (angle wrapped); "
+        "“not upright” in the regret table marks the share of a method's cells that did not.",
         "- A cell *violates* when any sample leaves the cart limits |s| ≤ 2.4 m; such cells are left out of the "
         "mean regret (the thesis does not draw them) and counted separately.",
         "- Mean and 95 % confidence interval of the mean with Student's t distribution over the seeds.",

@@ -452,6 +452,8 @@ def test_cli_end_to_end_writes_the_contract(reference_run):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "report.md").read_text()
     assert "Table 3.2" in report and "Table 3.3" in report and "0.04" in report
+    assert "W = diag(2, 1, 0.2, 0.5), V = 0.0005" in report  # the weights the cells were scored with
+    assert "OC did not reach the goal" not in report  # OC swings up at every mu of the smoke grid
     assert len(list((out / "trajectories").glob("*.npz"))) == len(rows)
 
 
@@ -509,6 +511,23 @@ def test_swing_up_rate_counts_runs_ending_upright():
 
     assert swing_up_rate(rows, "RL", 0.0, load) == 0.5
     assert swing_up_rate(rows, "NMPC", 0.0, load) is None
+
+
+def test_the_report_warns_where_oc_or_a_controller_did_not_swing_up():
+    """Solver status is not task outcome: where OC's own trajectory does not end upright its regrets
+    are flagged as meaningless, and a controller that did not swing up is named."""
+    from ocrl.benchmarks.studies.swingup.report import _regret_table, _task_warnings
+
+    summary = {"methods": ["OC", "NMPC", "RL"], "mu": [0.0, 0.1],
+               "swing_up_rate": {"OC": [1.0, 0.0], "NMPC": [0.5, 1.0], "RL": [0.0, 0.0]},
+               "regret": {m: {"mean": [1.0, 2.0], "ci_low": [None, None], "ci_high": [None, None],
+                              "n_cells": [1, 1], "n_violated": [0, 0]} for m in ("NMPC", "RL")}}
+    text = "\n".join(_task_warnings(summary))
+    assert "OC did not reach the goal (the pendulum upright) at μ = 0.1: regrets against it are not meaningful" in text
+    assert "“NMPC” did not swing up at μ = 0" in text and "RL" not in text  # RL's budget is discussed elsewhere
+    table = "\n".join(_regret_table(summary))
+    assert "| 0 | 1 (50% not upright) | 1 (not upright) |" in table
+    assert _task_warnings({**summary, "swing_up_rate": {"OC": [1.0, 1.0], "NMPC": [1.0, 1.0]}}) == []
 
 
 def test_cells_without_rl_run_before_the_trainings_and_each_group_rewrites_the_outputs(tmp_path, fakes, monkeypatch):

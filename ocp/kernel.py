@@ -118,7 +118,8 @@ def _declare(lib) -> None:
     c_int, c_double, c_void_p = ctypes.c_int, ctypes.c_double, ctypes.c_void_p
     lib.ocrl_rti_create.restype = c_void_p
     lib.ocrl_rti_create.argtypes = [c_int, c_int, c_int, c_int, c_int, c_int, c_int, _I, c_int, _I, _P, _P, _P, _P,
-                                    c_int, c_int, c_double, c_double, c_int, c_double, c_double]
+                                    c_int, c_int, c_double, c_double, c_int, c_double, c_double, c_int, _P, _P,
+                                    c_int, c_double, c_double]
     lib.ocrl_rti_free.argtypes = [c_void_p]
     for name in ("ocrl_rti_set_w", "ocrl_rti_get_w", "ocrl_rti_set_p", "ocrl_rti_info"):
         getattr(lib, name).argtypes = [c_void_p, _P]
@@ -138,9 +139,10 @@ class RTIKernel:
     Parameters
     ----------
     lin : casadi.Function
-        ``(w, p, shift) -> (F, A, B, H, g, HN, gN, xN[, G, Gx, Gu])``: the linearisation at the
-        packed plan ``w`` (shifted first when ``shift`` is 1), dense, column-major blocks per
-        interval, costs already discounted; path constraints when ``ng > 0``.
+        ``(w, p, shift) -> (F, A, B, H, g, HN, gN, xN[, G, Gx, Gu][, GT, GxT, GuT])``: the
+        linearisation at the packed plan ``w`` (shifted first when ``shift`` is 1), dense,
+        column-major blocks per interval, costs already discounted; path constraints when
+        ``ng > 0``; the terminal rows ``g_N(x_N, u_{N-1})`` and their Jacobians when ``nt > 0``.
     N, nx, nu, np, ng : int
         Sizes; ``ng`` path constraints per node (nodes 1..N-1, node 0 too when ``path0``).
     x_min, x_max, u_min, u_max : array_like
@@ -158,13 +160,23 @@ class RTIKernel:
         HPIPM's tolerances (stationarity, equalities, inequalities, complementarity).
     max_step : float
         A larger step of any variable is rejected (the plan is kept).
+    terminal_lo, terminal_hi : array_like, optional
+        Bounds of the ``nt`` terminal rows, ``lo <= g_N <= hi`` (``+-inf`` where a side is absent,
+        ``lo = hi`` for an equality). The kernel places them on stage ``N - 1`` with the linearised
+        last interval substituted (HPIPM has no control at stage ``N``): exact for the QP.
+    soft_terminal : bool
+        The terminal rows carry slacks in every QP (weights ``terminal_slack_weights``); otherwise
+        they are hard, and softened with the state bounds in the slack QP.
+    terminal_slack_weights : (float, float)
+        Linear (exact l1) and quadratic weights of the terminal slacks with ``soft_terminal``.
     tag : str
         Name prefix of the cached library.
     """
 
     def __init__(self, lin: ca.Function, N: int, nx: int, nu: int, np_: int, ng: int, path0: bool, x_min, x_max,
                  u_min, u_max, N2: int, soft_mode: str = "fallback", slack_weights=(1e3, 1e1), iter_max: int = 50,
-                 tol: float = 1e-8, max_step: float = 1e3, tag: str = "rti_kernel") -> None:
+                 tol: float = 1e-8, max_step: float = 1e3, terminal_lo=None, terminal_hi=None,
+                 soft_terminal: bool = False, terminal_slack_weights=(1e3, 1e1), tag: str = "rti_kernel") -> None:
         modes = {"never": 0, "fallback": 1, "always": 2}
         if soft_mode not in modes:
             raise ValueError(f"soft_mode must be one of {list(modes)}, got {soft_mode!r}")
@@ -180,12 +192,22 @@ class RTIKernel:
         u_min, u_max = np.asarray(u_min, float), np.asarray(u_max, float)
         idxbx = np.nonzero(np.isfinite(x_min) | np.isfinite(x_max))[0].astype(np.int32)
         idxbu = np.nonzero(np.isfinite(u_min) | np.isfinite(u_max))[0].astype(np.int32)
-        keep = [x_min, x_max, u_min, u_max, idxbx, idxbu]
+        t_lo = np.zeros(0) if terminal_lo is None else np.asarray(terminal_lo, float).reshape(-1)
+        t_hi = np.zeros(0) if terminal_hi is None else np.asarray(terminal_hi, float).reshape(-1)
+        if t_lo.shape != t_hi.shape or np.any(np.isnan(t_lo)) or np.any(np.isnan(t_hi)) or np.any(t_lo > t_hi):
+            raise ValueError(f"terminal bounds must be of one size, without NaN, lo <= hi; got {t_lo} and {t_hi}")
+        self.nt = int(t_lo.size)
+        if self.nt and not lin.n_out() == 8 + 3 * (self.ng > 0) + 3:
+            raise ValueError(f"lin has {lin.n_out()} outputs; the terminal rows need GT, GxT and GuT last")
+        t_lo_c = np.ascontiguousarray(np.where(np.isfinite(t_lo), t_lo, -np.inf))
+        t_hi_c = np.ascontiguousarray(np.where(np.isfinite(t_hi), t_hi, np.inf))
+        keep = [x_min, x_max, u_min, u_max, idxbx, idxbu, t_lo_c, t_hi_c]
         self._handle = self._lib.ocrl_rti_create(
             self.N, self.nx, self.nu, self.np, self.ng, int(bool(path0)), len(idxbx), idxbx.ctypes.data_as(_I),
             len(idxbu), idxbu.ctypes.data_as(_I), *(_dptr(np.ascontiguousarray(a)) for a in keep[:4]), self.N2,
             modes[soft_mode], float(slack_weights[0]), float(slack_weights[1]), int(iter_max), float(tol),
-            float(max_step))
+            float(max_step), self.nt, _dptr(t_lo_c), _dptr(t_hi_c), int(bool(soft_terminal)),
+            float(terminal_slack_weights[0]), float(terminal_slack_weights[1]))
         if not self._handle:
             raise MemoryError("the RTI kernel could not allocate its workspace")
         self._keep = keep
@@ -193,7 +215,7 @@ class RTIKernel:
         self._u = np.zeros(self.nu)
         self._w = np.zeros(self.nw)
         self._p = np.zeros(max(self.np, 1))
-        self._info = np.zeros(9)
+        self._info = np.zeros(11)
         self._xp, self._up, self._wp, self._pp, self._ip = (_dptr(a) for a in (self._x, self._u, self._w, self._p,
                                                                                self._info))
 
@@ -230,7 +252,8 @@ class RTIKernel:
 
     def feedback(self, x, iter_max: int = 0) -> tuple[int, np.ndarray]:
         """The feedback phase for the measured state ``x`` (at most ``iter_max`` interior point
-        iterations per QP; 0: the default). Returns the status code and the first control of the
+        iterations over all the QPs it tries, the fallbacks getting what is left; 0: no cap, each
+        QP its default). Returns the status code and the first control of the
         plan (the new one on success, the shifted previous one on failure)."""
         self._x[:] = x
         st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, int(iter_max), self._up))
@@ -243,10 +266,12 @@ class RTIKernel:
 
     def info(self) -> dict:
         """Of the last feedback: ``status``, ``iterations`` (of all QPs tried), ``soft`` (the slack QP
-        answered), ``uncondensed`` (the uncondensed fallback answered), ``slack_max`` and HPIPM's
+        answered), ``uncondensed`` (the uncondensed fallback answered), ``slack_max`` (the largest
+        slack of the answering QP), ``terminal_slack_max`` (the largest slack of its terminal rows),
+        ``budget_hit`` (the iteration cap stopped a QP or left none for a fallback) and HPIPM's
         residuals of the last QP."""
         self._lib.ocrl_rti_info(self._handle, self._ip)
         i = self._info
         return {"status": int(i[0]), "iterations": int(i[1]), "soft": bool(i[2]), "slack_max": float(i[3]),
                 "res_stat": float(i[4]), "res_eq": float(i[5]), "res_ineq": float(i[6]), "res_comp": float(i[7]),
-                "uncondensed": bool(i[8])}
+                "uncondensed": bool(i[8]), "terminal_slack_max": float(i[9]), "budget_hit": bool(i[10])}

@@ -12,8 +12,18 @@
  *   s.t. dx_{k+1} = A_k dx_k + B_k du_k + (F_k - x_{k+1}),   dx_0 = x_measured - x_0,
  *        bounds on u (all nodes) and x (nodes 1..N), path constraints G_k + Gx_k dx + Gu_k du >= 0
  *        (nodes 1..N-1, and node 0 when they depend on the control),
- * optionally with slacks on the state bounds and path constraints (exact l1 plus a quadratic
- * penalty), in a second QP used when the hard one fails ("fallback") or always.
+ *        terminal rows lo <= G_T + Gx_T dx_N + Gu_T du_{N-1} <= hi (path constraints at x_N,
+ *        terminal inequalities, terminal equalities with lo = hi),
+ * optionally with slacks on the state bounds, path constraints and terminal rows (exact l1 plus a
+ * quadratic penalty), in a second QP used when the hard one fails ("fallback") or always; the
+ * terminal rows can carry slacks of their own weights in every QP (soft_terminal).
+ *
+ * HPIPM has no control at stage N, so the terminal rows are placed on stage N-1 with the
+ * linearised last interval substituted (exact for the QP): dx_N = A dx_{N-1} + B du_{N-1} + b gives
+ *   lo - G_T - Gx_T b <= (Gx_T A) dx_{N-1} + (Gx_T B + Gu_T) du_{N-1} <= hi - G_T - Gx_T b.
+ *
+ * Deadlines: a feedback capped at iter_max interior point iterations spends them over all the QPs
+ * it tries (the fallbacks get what the earlier QPs left).
  *
  * No threads, no allocation after ocrl_rti_create: the hot path is deterministic and single-threaded.
  */
@@ -56,7 +66,7 @@ typedef struct {
     struct d_part_cond_qp_arg carg;
     struct d_part_cond_qp_ws cws;
     int *block;
-    int N2, ns_total;
+    int N2, ns_total, soft, term_soft; /* soft: a slack QP; term_soft: the terminal rows carry slacks */
     /* per-stage masks of the box and general constraints (1 active, 0 an infinite side) */
     double **lb_mask, **ub_mask, **lg_mask, **ug_mask;
     /* soft-constraint data */
@@ -69,6 +79,9 @@ typedef struct {
 typedef struct {
     int N, nx, nu, np, ng, path0, nbx, nbu, N2, soft_mode, iter_max;
     double tol, max_step, slack_l1, slack_l2;
+    /* terminal rows: nt of them, bounds tlo/thi (+-inf where absent), own slack weights */
+    int nt, soft_terminal;
+    double term_l1, term_l2, *tlo, *thi;
     int *idxbx, *idxbu; /* bounded states (nodes 1..N), bounded controls */
     double *xmin, *xmax, *umin, *umax;
     double *w, *w_new, *p;
@@ -79,7 +92,7 @@ typedef struct {
     double *cw;
     double shift_flag;
     /* linearisation outputs */
-    double *F, *A, *B, *H, *g, *HN, *gN, *G, *Gx, *Gu, *xN;
+    double *F, *A, *B, *H, *g, *HN, *gN, *G, *Gx, *Gu, *xN, *GT, *GxT, *GuT;
     /* per-stage QP data (pointers into owned buffers) */
     double **pA, **pB, **pb, **pQ, **pS, **pR, **pq, **pr;
     double **plbx, **pubx, **plbu, **pubu, **pC, **pD, **plg, **pug;
@@ -90,8 +103,8 @@ typedef struct {
     qp_t hard, sparse, soft;
     int have_sparse, have_soft, sparse_ready, soft_ready, used_sparse;
     /* results of the last feedback */
-    int status, iterations, used_soft;
-    double slack_max, res_stat, res_eq, res_ineq, res_comp;
+    int status, iterations, used_soft, budget_hit;
+    double slack_max, term_slack_max, res_stat, res_eq, res_ineq, res_comp;
     double *du0;
 } rti_t;
 
@@ -111,20 +124,30 @@ static int nx_(rti_t *r, int k) { (void)k; return r->nx; }
 static int nu_(rti_t *r, int k) { return k < r->N ? r->nu : 0; }
 static int nbx_(rti_t *r, int k) { return k == 0 ? r->nx : r->nbx; }
 static int nbu_(rti_t *r, int k) { return k < r->N ? r->nbu : 0; }
-static int ng_(rti_t *r, int k) {
+/* path rows of stage k */
+static int ngp_(rti_t *r, int k) {
     if (r->ng == 0 || k == r->N) return 0;
     if (k == 0) return r->path0 ? r->ng : 0;
     return r->ng;
 }
+/* terminal rows of stage k (on stage N-1, see the top) */
+static int ngt_(rti_t *r, int k) { return k == r->N - 1 ? r->nt : 0; }
+/* all general rows of stage k: the path rows, then the terminal rows */
+static int ng_(rti_t *r, int k) { return ngp_(r, k) + ngt_(r, k); }
+/* softened terminal rows of stage k in a QP (soft: the slack QP, or soft_mode "always") */
+static int nts_(rti_t *r, int k, int soft) { return (soft || r->soft_terminal) ? ngt_(r, k) : 0; }
+/* slacks of stage k: [state bounds (k > 0), path rows] in a soft QP, then the softened terminal rows */
 static int ns_(rti_t *r, int k, int soft) {
-    if (!soft || k == 0) return (soft && k == 0) ? ng_(r, 0) : 0;
-    return nbx_(r, k) + ng_(r, k);
+    int n = soft ? (k > 0 ? nbx_(r, k) : 0) + ngp_(r, k) : 0;
+    return n + nts_(r, k, soft);
 }
 
 static int qp_create(rti_t *r, qp_t *q, int soft, int N2) {
     int N = r->N;
     int nx[N + 1], nu[N + 1], nbx[N + 1], nbu[N + 1], ng[N + 1], ns[N + 1];
     q->ns_total = 0;
+    q->term_soft = r->nt > 0 && (soft || r->soft_terminal);
+    q->soft = soft;
     for (int k = 0; k <= N; k++) {
         nx[k] = nx_(r, k); nu[k] = nu_(r, k); nbx[k] = nbx_(r, k); nbu[k] = nbu_(r, k);
         ng[k] = ng_(r, k); ns[k] = ns_(r, k, soft);
@@ -182,7 +205,12 @@ static int qp_create(rti_t *r, qp_t *q, int soft, int N2) {
         }
         q->lg_mask[k] = xmalloc(sizeof(double) * (ng[k] + 1));
         q->ug_mask[k] = xmalloc(sizeof(double) * (ng[k] + 1));
-        for (int i = 0; i < ng[k]; i++) { q->lg_mask[k][i] = 1.0; q->ug_mask[k][i] = 0.0; }
+        int npk = ngp_(r, k);
+        for (int i = 0; i < npk; i++) { q->lg_mask[k][i] = 1.0; q->ug_mask[k][i] = 0.0; }
+        for (int i = npk; i < ng[k]; i++) {
+            q->lg_mask[k][i] = isfinite(r->tlo[i - npk]) ? 1.0 : 0.0;
+            q->ug_mask[k][i] = isfinite(r->thi[i - npk]) ? 1.0 : 0.0;
+        }
     }
     /* soft constraints: the state bounds and the path constraints of each stage */
     q->idxs = xmalloc(sizeof(int *) * (N + 1));
@@ -201,15 +229,17 @@ static int qp_create(rti_t *r, qp_t *q, int soft, int N2) {
         q->Zu[k] = xmalloc(sizeof(double) * (n + 1));
         q->zl[k] = xmalloc(sizeof(double) * (n + 1));
         q->zu[k] = xmalloc(sizeof(double) * (n + 1));
-        int m = 0;
-        if (n) {
+        int m = 0, npk = ngp_(r, k), ntk = nts_(r, k, soft);
+        if (soft) {
             if (k > 0)
                 for (int i = 0; i < nbx[k]; i++) q->idxs[k][m++] = nbu[k] + i;
-            for (int i = 0; i < ng[k]; i++) q->idxs[k][m++] = nbu[k] + nbx[k] + i;
+            for (int i = 0; i < npk; i++) q->idxs[k][m++] = nbu[k] + nbx[k] + i;
         }
+        for (int i = 0; i < ntk; i++) q->idxs[k][m++] = nbu[k] + nbx[k] + npk + i;
         for (int i = 0; i < n; i++) {
-            q->Zl[k][i] = q->Zu[k][i] = r->slack_l2;
-            q->zl[k][i] = q->zu[k][i] = r->slack_l1;
+            int term = i >= n - ntk && r->soft_terminal; /* the terminal rows' own weights */
+            q->Zl[k][i] = q->Zu[k][i] = term ? r->term_l2 : r->slack_l2;
+            q->zl[k][i] = q->zu[k][i] = term ? r->term_l1 : r->slack_l1;
         }
     }
     /* the masks stay set (the data setters do not touch them); the condensing carries them over */
@@ -245,8 +275,12 @@ static void qp_free(rti_t *r, qp_t *q) {
 rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx, const int *idxbx, int nbu,
                        const int *idxbu, const double *xmin, const double *xmax, const double *umin,
                        const double *umax, int N2, int soft_mode, double slack_l1, double slack_l2, int iter_max,
-                       double tol, double max_step) {
+                       double tol, double max_step, int nt, const double *tlo, const double *thi,
+                       int soft_terminal, double term_l1, double term_l2) {
     rti_t *r = xmalloc(sizeof(rti_t));
+    r->nt = nt; r->soft_terminal = nt > 0 && soft_terminal; r->term_l1 = term_l1; r->term_l2 = term_l2;
+    r->tlo = xmalloc(sizeof(double) * (nt + 1)); memcpy(r->tlo, tlo, sizeof(double) * nt);
+    r->thi = xmalloc(sizeof(double) * (nt + 1)); memcpy(r->thi, thi, sizeof(double) * nt);
     r->N = N; r->nx = nx; r->nu = nu; r->np = np; r->ng = ng; r->path0 = path0;
     r->nbx = nbx; r->nbu = nbu; r->N2 = N2 < 1 ? 1 : (N2 > N ? N : N2);
     r->soft_mode = soft_mode; r->slack_l1 = slack_l1; r->slack_l2 = slack_l2;
@@ -280,6 +314,9 @@ rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx
     r->Gx = xmalloc(sizeof(double) * (ng * nx * N + 1));
     r->Gu = xmalloc(sizeof(double) * (ng * nu * N + 1));
     r->xN = xmalloc(sizeof(double) * nx);
+    r->GT = xmalloc(sizeof(double) * (nt + 1));
+    r->GxT = xmalloc(sizeof(double) * (nt * nx + 1));
+    r->GuT = xmalloc(sizeof(double) * (nt * nu + 1));
     /* per-stage buffers */
 #define PA(name, T) r->name = xmalloc(sizeof(T *) * (N + 1))
     PA(pA, double); PA(pB, double); PA(pb, double); PA(pQ, double); PA(pS, double); PA(pR, double);
@@ -296,13 +333,15 @@ rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx
     r->bufubx = xmalloc(sizeof(double) * nx * (N + 1));
     r->buflbu = xmalloc(sizeof(double) * nu * (N + 1));
     r->bufubu = xmalloc(sizeof(double) * nu * (N + 1));
-    r->bufC = xmalloc(sizeof(double) * (ng * nx * (N + 1) + 1));
-    r->bufD = xmalloc(sizeof(double) * (ng * nu * (N + 1) + 1));
-    r->buflg = xmalloc(sizeof(double) * (ng * (N + 1) + 1));
-    r->bufug = xmalloc(sizeof(double) * (ng * (N + 1) + 1));
+    int ng_all = ng * (N + 1) + nt; /* at most: ng rows per stage and the terminal rows */
+    r->bufC = xmalloc(sizeof(double) * (ng_all * nx + 1));
+    r->bufD = xmalloc(sizeof(double) * (ng_all * nu + 1));
+    r->buflg = xmalloc(sizeof(double) * (ng_all + 1));
+    r->bufug = xmalloc(sizeof(double) * (ng_all + 1));
     r->idx0 = xmalloc(sizeof(int) * nx);
     for (int i = 0; i < nx; i++) r->idx0[i] = i;
     r->x0_rel = xmalloc(sizeof(double) * nx);
+    int goff = 0; /* offset of stage k's general rows */
     for (int k = 0; k <= N; k++) {
         r->pA[k] = k < N ? r->A + k * nx * nx : NULL;
         r->pB[k] = k < N ? r->B + k * nx * nu : NULL;
@@ -316,20 +355,21 @@ rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx
         r->pubx[k] = r->bufubx + k * nx;
         r->plbu[k] = r->buflbu + k * nu;
         r->pubu[k] = r->bufubu + k * nu;
-        r->pC[k] = r->bufC + k * ng * nx;
-        r->pD[k] = r->bufD + k * ng * nu;
-        r->plg[k] = r->buflg + k * ng;
-        r->pug[k] = r->bufug + k * ng;
+        r->pC[k] = r->bufC + goff * nx;
+        r->pD[k] = r->bufD + goff * nu;
+        r->plg[k] = r->buflg + goff;
+        r->pug[k] = r->bufug + goff;
+        goff += ng_(r, k);
         r->pidxbx[k] = k == 0 ? r->idx0 : r->idxbx;
         r->pidxbu[k] = r->idxbu;
     }
-    for (int i = 0; i < ng * (N + 1); i++) r->bufug[i] = BIG;
+    for (int i = 0; i < ng_all; i++) r->bufug[i] = BIG;
     qp_create(r, &r->hard, soft_mode == 2, r->N2);
     /* fallbacks: the uncondensed QP (condensing unstable dynamics over long blocks can make the
      * condensed QP ill-conditioned), then the slack QP (a plant off the model: bounds infeasible) */
     r->have_sparse = r->N2 < N;
     if (r->have_sparse) qp_create(r, &r->sparse, soft_mode == 2, N);
-    r->have_soft = soft_mode == 1 && (nbx > 0 || ng > 0);
+    r->have_soft = soft_mode == 1 && (nbx > 0 || ng > 0 || nt > 0);
     if (r->have_soft) qp_create(r, &r->soft, 1, N);
     return r;
 }
@@ -344,7 +384,7 @@ void ocrl_rti_free(rti_t *r) {
                     r->pA, r->pB, r->pb, r->pQ, r->pS, r->pR, r->pq, r->pr, r->plbx, r->pubx, r->plbu, r->pubu,
                     r->pC, r->pD, r->plg, r->pug, r->pidxbx, r->pidxbu, r->bufQ, r->bufS, r->bufR, r->bufq,
                     r->bufr, r->bufb, r->buflbx, r->bufubx, r->buflbu, r->bufubu, r->bufC, r->bufD, r->buflg,
-                    r->bufug, r->idx0, r->x0_rel};
+                    r->bufug, r->idx0, r->x0_rel, r->tlo, r->thi, r->GT, r->GxT, r->GuT};
     for (size_t i = 0; i < sizeof(bufs) / sizeof(bufs[0]); i++) free(bufs[i]);
     free(r);
 }
@@ -373,16 +413,21 @@ int ocrl_rti_prepare(rti_t *r, int shift) {
     r->arg[0] = r->w;
     r->arg[1] = r->p;
     r->arg[2] = &r->shift_flag;
-    double *outs[] = {r->F, r->A, r->B, r->H, r->g, r->HN, r->gN, r->xN, r->G, r->Gx, r->Gu};
-    int nout = ng ? 11 : 8;
-    for (int i = 0; i < nout; i++) r->res[i] = outs[i];
+    /* outputs: F, A, B, H, g, HN, gN, xN, then [G, Gx, Gu] with path rows, [GT, GxT, GuT] with terminal rows */
+    double *outs[] = {r->F, r->A, r->B, r->H, r->g, r->HN, r->gN, r->xN, r->G, r->Gx, r->Gu, r->GT, r->GxT, r->GuT};
+    int nout = 8;
+    if (ng) for (int i = 8; i < 11; i++) r->res[nout++] = outs[i];
+    if (r->nt) for (int i = 11; i < 14; i++) r->res[nout++] = outs[i];
+    for (int i = 0; i < 8; i++) r->res[i] = outs[i];
     if (ocrl_rti_lin(r->arg, r->res, r->iw, r->cw, 0)) return RTI_LIN_FAILED;
     if (shift) memcpy(r->w + N * nz, r->xN, sizeof(double) * nx);
     /* check what the QP is built from */
     if (!finite_all(r->F, nx * N) || !finite_all(r->A, nx * nx * N) || !finite_all(r->B, nx * nu * N) ||
         !finite_all(r->H, nz * nz * N) || !finite_all(r->g, nz * N) || !finite_all(r->HN, nx * nx) ||
         !finite_all(r->gN, nx) || (ng && (!finite_all(r->G, ng * N) || !finite_all(r->Gx, ng * nx * N) ||
-                                           !finite_all(r->Gu, ng * nu * N))))
+                                           !finite_all(r->Gu, ng * nu * N))) ||
+        (r->nt && (!finite_all(r->GT, r->nt) || !finite_all(r->GxT, r->nt * nx) ||
+                   !finite_all(r->GuT, r->nt * nu))))
         return RTI_NONFINITE_DATA;
     for (int k = 0; k < N; k++) {
         const double *Hk = r->H + k * nz * nz, *gk = r->g + k * nz;
@@ -417,11 +462,38 @@ int ocrl_rti_prepare(rti_t *r, int shift) {
     for (int i = 0; i < nx; i++) r->plbx[0][i] = r->pubx[0][i] = 0.0;
     if (ng) {
         for (int k = 0; k < N; k++) {
-            if (!ng_(r, k)) continue;
-            /* C_k (ng x nx) and D_k (ng x nu), column-major, from the CasADi blocks */
-            memcpy(r->pC[k], r->Gx + k * ng * nx, sizeof(double) * ng * nx);
-            memcpy(r->pD[k], r->Gu + k * ng * nu, sizeof(double) * ng * nu);
+            int ld = ng_(r, k);
+            if (!ngp_(r, k)) continue;
+            /* C_k (ng x nx) and D_k (ng x nu), column-major with leading dimension ld (the stage's
+             * rows), from the CasADi blocks */
+            const double *Gx = r->Gx + k * ng * nx, *Gu = r->Gu + k * ng * nu;
+            for (int j = 0; j < nx; j++)
+                for (int i = 0; i < ng; i++) r->pC[k][i + j * ld] = Gx[i + j * ng];
+            for (int j = 0; j < nu; j++)
+                for (int i = 0; i < ng; i++) r->pD[k][i + j * ld] = Gu[i + j * ng];
             for (int i = 0; i < ng; i++) r->plg[k][i] = -r->G[k * ng + i];
+        }
+    }
+    if (r->nt) {
+        /* the terminal rows on stage N-1, the last interval substituted (see the top) */
+        int kt = N - 1, nt = r->nt, ld = ng_(r, kt), o = ngp_(r, kt);
+        const double *Ak = r->A + kt * nx * nx, *Bk = r->B + kt * nx * nu, *bk = r->pb[kt];
+        double *C = r->pC[kt], *D = r->pD[kt];
+        for (int i = 0; i < nt; i++) {
+            double off = r->GT[i];
+            for (int l = 0; l < nx; l++) off += r->GxT[i + l * nt] * bk[l];
+            for (int j = 0; j < nx; j++) {
+                double v = 0.0;
+                for (int l = 0; l < nx; l++) v += r->GxT[i + l * nt] * Ak[l + j * nx];
+                C[o + i + j * ld] = v;
+            }
+            for (int j = 0; j < nu; j++) {
+                double v = r->GuT[i + j * nt];
+                for (int l = 0; l < nx; l++) v += r->GxT[i + l * nt] * Bk[l + j * nx];
+                D[o + i + j * ld] = v;
+            }
+            r->plg[kt][o + i] = isfinite(r->tlo[i]) ? r->tlo[i] - off : -BIG;
+            r->pug[kt][o + i] = isfinite(r->thi[i]) ? r->thi[i] - off : BIG;
         }
     }
     qp_fill(r, &r->hard);
@@ -474,17 +546,18 @@ static int take_step(rti_t *r, qp_t *q) {
         }
     }
     if (big > r->max_step) return RTI_STEP_REJECTED;
-    r->slack_max = 0.0;
+    r->slack_max = r->term_slack_max = 0.0;
     if (q->ns_total) {
         for (int k = 0; k <= N; k++) {
-            int n = ns_(r, k, 1);
+            int n = ns_(r, k, q->soft), nts = nts_(r, k, q->soft);
             if (!n) continue;
             double sl[n], su[n];
             d_ocp_qp_sol_get_sl(k, &q->sol, sl);
             d_ocp_qp_sol_get_su(k, &q->sol, su);
             for (int i = 0; i < n; i++) {
-                if (sl[i] > r->slack_max) r->slack_max = sl[i];
-                if (su[i] > r->slack_max) r->slack_max = su[i];
+                double s = sl[i] > su[i] ? sl[i] : su[i];
+                if (s > r->slack_max) r->slack_max = s;
+                if (i >= n - nts && s > r->term_slack_max) r->term_slack_max = s; /* the terminal slacks come last */
             }
         }
     }
@@ -492,13 +565,15 @@ static int take_step(rti_t *r, qp_t *q) {
     return RTI_SOLVED;
 }
 
-/* Feedback for the measured state x. iter_max (<= 0: the default) caps the interior point
- * iterations of each QP (a deadline). On success w holds the new plan and u0 its first control;
- * on failure w is unchanged (the shifted previous plan) and u0 is its first control. */
+/* Feedback for the measured state x. iter_max (<= 0: no cap, each QP gets the default) caps the
+ * interior point iterations of the whole feedback (a deadline): the fallback QPs get what the
+ * earlier QPs left, and are skipped when nothing is left (budget_hit). On success w holds the new
+ * plan and u0 its first control; on failure w is unchanged (the shifted previous plan) and u0 is
+ * its first control. */
 int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
     int nx = r->nx, nu = r->nu;
-    r->used_soft = r->used_sparse = 0;
-    r->slack_max = 0.0;
+    r->used_soft = r->used_sparse = r->budget_hit = 0;
+    r->slack_max = r->term_slack_max = 0.0;
     r->iterations = 0;
     for (int i = 0; i < nx; i++) r->x0_rel[i] = x[i] - r->w[i];
     int st = RTI_NONFINITE_DATA;
@@ -507,22 +582,26 @@ int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
         st = qp_solve(r, &r->hard, r->x0_rel, iter_max, 0);
         if (st == RTI_SOLVED) st = take_step(r, &r->hard);
         it_total += r->iterations;
-        /* the fallbacks (not when a deadline cap stopped the QP: no time left) */
-        if (st != RTI_SOLVED && r->have_sparse && !(capped && st == RTI_MAX_ITER)) {
-            int st2 = qp_solve(r, &r->sparse, r->x0_rel, iter_max, !r->sparse_ready);
-            r->sparse_ready = 1;
+        if (capped && st == RTI_MAX_ITER) r->budget_hit = 1;
+        /* the fallbacks, with the iterations that remain */
+        for (int fb = 0; fb < 2 && st != RTI_SOLVED; fb++) {
+            int have = fb == 0 ? r->have_sparse : r->have_soft;
+            if (!have) continue;
+            int left = capped ? iter_max - it_total : 0;
+            if (capped && left < 1) { r->budget_hit = 1; break; }
+            qp_t *q = fb == 0 ? &r->sparse : &r->soft;
+            int *ready = fb == 0 ? &r->sparse_ready : &r->soft_ready;
+            int st2 = qp_solve(r, q, r->x0_rel, left, !*ready);
+            *ready = 1;
             it_total += r->iterations;
-            if (st2 == RTI_SOLVED) st2 = take_step(r, &r->sparse);
-            if (st2 == RTI_SOLVED) r->used_sparse = 1;
-            st = st2 == RTI_SOLVED || (capped && st2 == RTI_MAX_ITER) ? st2 : st;
-        }
-        if (st != RTI_SOLVED && r->have_soft && !(capped && st == RTI_MAX_ITER)) {
-            int st2 = qp_solve(r, &r->soft, r->x0_rel, iter_max, !r->soft_ready);
-            r->soft_ready = 1;
-            it_total += r->iterations;
-            if (st2 == RTI_SOLVED) st2 = take_step(r, &r->soft);
-            if (st2 == RTI_SOLVED) r->used_soft = 1;
-            st = st2 == RTI_SOLVED ? RTI_SOLVED : st;
+            if (st2 == RTI_SOLVED) st2 = take_step(r, q);
+            if (st2 == RTI_SOLVED) {
+                if (fb == 0) r->used_sparse = 1; else r->used_soft = 1;
+                st = RTI_SOLVED;
+            } else if (capped && st2 == RTI_MAX_ITER) { /* the budget ran out in the fallback */
+                r->budget_hit = 1;
+                st = st2;
+            } /* else: the first QP's status stands */
         }
         r->iterations = it_total;
         if (r->soft_mode == 2 && st == RTI_SOLVED) r->used_soft = 1;
@@ -533,9 +612,9 @@ int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
 }
 
 /* info of the last feedback: [status, iterations, used_soft, slack_max, res_stat, res_eq, res_ineq,
- * res_comp, used_sparse] */
+ * res_comp, used_sparse, term_slack_max, budget_hit] */
 void ocrl_rti_info(rti_t *r, double *info) {
     info[0] = r->status; info[1] = r->iterations; info[2] = r->used_soft; info[3] = r->slack_max;
     info[4] = r->res_stat; info[5] = r->res_eq; info[6] = r->res_ineq; info[7] = r->res_comp;
-    info[8] = r->used_sparse;
+    info[8] = r->used_sparse; info[9] = r->term_slack_max; info[10] = r->budget_hit;
 }

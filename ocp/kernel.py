@@ -125,7 +125,8 @@ def _declare(lib) -> None:
         getattr(lib, name).argtypes = [c_void_p, _P]
     lib.ocrl_rti_prepare.argtypes = [c_void_p, c_int]
     lib.ocrl_rti_prepare.restype = c_int
-    lib.ocrl_rti_feedback.argtypes = [c_void_p, _P, c_int, _P]
+    lib.ocrl_rti_feedback.argtypes = [c_void_p, _P, c_double, _P]
+    lib.ocrl_rti_calibrate.argtypes = [c_void_p, _P, _P]
     lib.ocrl_rti_feedback.restype = c_int
 
 
@@ -215,7 +216,7 @@ class RTIKernel:
         self._u = np.zeros(self.nu)
         self._w = np.zeros(self.nw)
         self._p = np.zeros(max(self.np, 1))
-        self._info = np.zeros(11)
+        self._info = np.zeros(12)
         self._xp, self._up, self._wp, self._pp, self._ip = (_dptr(a) for a in (self._x, self._u, self._w, self._p,
                                                                                self._info))
 
@@ -250,13 +251,23 @@ class RTIKernel:
         """The preparation phase; returns a :data:`KERNEL_STATUS` code (0: the QP is ready)."""
         return int(self._lib.ocrl_rti_prepare(self._handle, int(bool(shift))))
 
-    def feedback(self, x, iter_max: int = 0) -> tuple[int, np.ndarray]:
-        """The feedback phase for the measured state ``x`` (at most ``iter_max`` interior point
-        iterations over all the QPs it tries, the fallbacks getting what is left; 0: no cap, each
-        QP its default). Returns the status code and the first control of the
+    def calibrate(self, x) -> np.ndarray:
+        """Solve each QP (hard, uncondensed, slack: those there are) once at the measured state
+        ``x`` without taking its step, and return their times per interior point iteration (ms;
+        0 for a QP the kernel does not have). The feedback's time budget uses them."""
+        self._x[:] = x
+        t = np.zeros(3)
+        self._lib.ocrl_rti_calibrate(self._handle, self._xp, _dptr(t))
+        return t
+
+    def feedback(self, x, budget_ms: float = 0.0) -> tuple[int, np.ndarray]:
+        """The feedback phase for the measured state ``x``. ``budget_ms`` (0: none) is the time its
+        QPs may take: each QP it tries (the hard one, then the uncondensed and slack fallbacks) gets
+        the interior point iterations that fit in what is left, from its own measured time per
+        iteration (see :meth:`calibrate`), at most ``iter_max``. Returns the status code and the first control of the
         plan (the new one on success, the shifted previous one on failure)."""
         self._x[:] = x
-        st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, int(iter_max), self._up))
+        st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, float(budget_ms), self._up))
         return st, self._u.copy()
 
     def last_iterations(self) -> int:
@@ -268,10 +279,12 @@ class RTIKernel:
         """Of the last feedback: ``status``, ``iterations`` (of all QPs tried), ``soft`` (the slack QP
         answered), ``uncondensed`` (the uncondensed fallback answered), ``slack_max`` (the largest
         slack of the answering QP), ``terminal_slack_max`` (the largest slack of its terminal rows),
-        ``budget_hit`` (the iteration cap stopped a QP or left none for a fallback) and HPIPM's
-        residuals of the last QP."""
+        ``budget_hit`` (the time budget stopped a QP or left none for a fallback), ``granted`` (the
+        iterations the budget gave the QPs tried, summed; 0 without a budget) and HPIPM's residuals
+        of the last QP."""
         self._lib.ocrl_rti_info(self._handle, self._ip)
         i = self._info
         return {"status": int(i[0]), "iterations": int(i[1]), "soft": bool(i[2]), "slack_max": float(i[3]),
                 "res_stat": float(i[4]), "res_eq": float(i[5]), "res_ineq": float(i[6]), "res_comp": float(i[7]),
-                "uncondensed": bool(i[8]), "terminal_slack_max": float(i[9]), "budget_hit": bool(i[10])}
+                "uncondensed": bool(i[8]), "terminal_slack_max": float(i[9]), "budget_hit": bool(i[10]),
+                "granted": int(i[11])}

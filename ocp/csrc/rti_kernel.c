@@ -22,14 +22,17 @@
  * linearised last interval substituted (exact for the QP): dx_N = A dx_{N-1} + B du_{N-1} + b gives
  *   lo - G_T - Gx_T b <= (Gx_T A) dx_{N-1} + (Gx_T B + Gu_T) du_{N-1} <= hi - G_T - Gx_T b.
  *
- * Deadlines: a feedback capped at iter_max interior point iterations spends them over all the QPs
- * it tries (the fallbacks get what the earlier QPs left).
+ * Deadlines: a feedback given a time budget spends it over all the QPs it tries: each QP gets the
+ * interior point iterations that fit in what is left (from its own measured time per iteration,
+ * at most iter_max), and a fallback is skipped when none fits.
  *
  * No threads, no allocation after ocrl_rti_create: the hot path is deterministic and single-threaded.
  */
+#define _POSIX_C_SOURCE 199309L /* clock_gettime */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "hpipm_d_ocp_qp.h"
 #include "hpipm_d_ocp_qp_dim.h"
@@ -103,7 +106,8 @@ typedef struct {
     qp_t hard, sparse, soft;
     int have_sparse, have_soft, sparse_ready, soft_ready, used_sparse;
     /* results of the last feedback */
-    int status, iterations, used_soft, budget_hit;
+    int status, iterations, used_soft, budget_hit, granted;
+    double t_it[3]; /* measured ms per interior point iteration of the hard, uncondensed and slack QPs */
     double slack_max, term_slack_max, res_stat, res_eq, res_ineq, res_comp;
     double *du0;
 } rti_t;
@@ -506,7 +510,7 @@ static int qp_solve(rti_t *r, qp_t *q, const double *dx0, int iter_max, int need
     d_ocp_qp_set_lbx(0, (double *)dx0, &q->qp);
     d_ocp_qp_set_ubx(0, (double *)dx0, &q->qp);
     d_part_cond_qp_cond_rhs(&q->qp, &q->pqp, &q->carg, &q->cws);
-    int it = iter_max > 0 ? iter_max : r->iter_max;
+    int it = iter_max > 0 && iter_max < r->iter_max ? iter_max : r->iter_max;
     d_ocp_qp_ipm_arg_set_iter_max(&it, &q->arg);
     d_ocp_qp_ipm_solve(&q->pqp, &q->psol, &q->arg, &q->ws);
     int status;
@@ -565,43 +569,84 @@ static int take_step(rti_t *r, qp_t *q) {
     return RTI_SOLVED;
 }
 
-/* Feedback for the measured state x. iter_max (<= 0: no cap, each QP gets the default) caps the
- * interior point iterations of the whole feedback (a deadline): the fallback QPs get what the
- * earlier QPs left, and are skipped when nothing is left (budget_hit). On success w holds the new
- * plan and u0 its first control; on failure w is unchanged (the shifted previous plan) and u0 is
- * its first control. */
-int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
+static double now_ms(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return 1e3 * (double)ts.tv_sec + 1e-6 * (double)ts.tv_nsec;
+}
+
+/* one QP of kind kq (0 hard, 1 uncondensed, 2 slack) at most lim iterations; its time per iteration
+ * enters the moving average t_it[kq] */
+static int qp_timed(rti_t *r, int kq, int lim) {
+    qp_t *q = kq == 0 ? &r->hard : (kq == 1 ? &r->sparse : &r->soft);
+    int need_fill = 0;
+    if (kq == 1) { need_fill = !r->sparse_ready; r->sparse_ready = 1; }
+    if (kq == 2) { need_fill = !r->soft_ready; r->soft_ready = 1; }
+    double t0 = now_ms();
+    int st = qp_solve(r, q, r->x0_rel, lim, need_fill);
+    if (r->iterations > 0) {
+        double per = (now_ms() - t0) / r->iterations;
+        r->t_it[kq] = r->t_it[kq] > 0 ? 0.8 * r->t_it[kq] + 0.2 * per : per;
+    }
+    return st;
+}
+
+/* Measure the time per iteration of every QP kind at the measured state x (before a run with a
+ * deadline): each QP is solved once, its step not taken (the plan is unchanged). */
+void ocrl_rti_calibrate(rti_t *r, const double *x, double *t_it) {
+    for (int i = 0; i < r->nx; i++) r->x0_rel[i] = x[i] - r->w[i];
+    int have[3] = {1, r->have_sparse, r->have_soft};
+    for (int kq = 0; kq < 3; kq++) {
+        if (!have[kq] || !finite_all(r->x0_rel, r->nx)) continue;
+        r->t_it[kq] = 0.0;
+        qp_timed(r, kq, r->iter_max);
+    }
+    memcpy(t_it, r->t_it, sizeof(double) * 3);
+}
+
+/* Feedback for the measured state x. budget_ms (<= 0: none) is the time the QPs may take (a
+ * deadline): each QP tried gets the iterations that fit in what is left (its measured time per
+ * iteration; at most iter_max; the first QP at least one), a fallback is skipped when none fits,
+ * and budget_hit says that the budget stopped a QP or skipped a fallback; granted is the sum of
+ * the iteration limits given. On success w holds the new plan and u0 its first control; on failure
+ * w is unchanged (the shifted previous plan) and u0 is its first control. */
+int ocrl_rti_feedback(rti_t *r, const double *x, double budget_ms, double *u0) {
+    double t_start = now_ms();
     int nx = r->nx, nu = r->nu;
-    r->used_soft = r->used_sparse = r->budget_hit = 0;
+    r->used_soft = r->used_sparse = r->budget_hit = r->granted = 0;
     r->slack_max = r->term_slack_max = 0.0;
     r->iterations = 0;
     for (int i = 0; i < nx; i++) r->x0_rel[i] = x[i] - r->w[i];
     int st = RTI_NONFINITE_DATA;
     if (finite_all(r->x0_rel, nx)) {
-        int capped = iter_max > 0, it_total = 0;
-        st = qp_solve(r, &r->hard, r->x0_rel, iter_max, 0);
-        if (st == RTI_SOLVED) st = take_step(r, &r->hard);
-        it_total += r->iterations;
-        if (capped && st == RTI_MAX_ITER) r->budget_hit = 1;
-        /* the fallbacks, with the iterations that remain */
-        for (int fb = 0; fb < 2 && st != RTI_SOLVED; fb++) {
-            int have = fb == 0 ? r->have_sparse : r->have_soft;
-            if (!have) continue;
-            int left = capped ? iter_max - it_total : 0;
-            if (capped && left < 1) { r->budget_hit = 1; break; }
-            qp_t *q = fb == 0 ? &r->sparse : &r->soft;
-            int *ready = fb == 0 ? &r->sparse_ready : &r->soft_ready;
-            int st2 = qp_solve(r, q, r->x0_rel, left, !*ready);
-            *ready = 1;
+        int capped = budget_ms > 0, it_total = 0;
+        int have[3] = {1, r->have_sparse, r->have_soft};
+        /* the hard QP, then the fallbacks: uncondensed, slack */
+        for (int kq = 0; kq < 3 && (kq == 0 || st != RTI_SOLVED); kq++) {
+            if (!have[kq]) continue;
+            int lim = r->iter_max;
+            if (capped) {
+                double per = r->t_it[kq] > 0 ? r->t_it[kq] : r->t_it[0];
+                double fit = per > 0 ? (budget_ms - (now_ms() - t_start)) / per : (double)r->iter_max;
+                if (kq == 0 && fit < 1) fit = 1;
+                if (fit < 1) { r->budget_hit = 1; break; }
+                if (fit < lim) lim = (int)fit;
+                r->granted += lim;
+            }
+            qp_t *q = kq == 0 ? &r->hard : (kq == 1 ? &r->sparse : &r->soft);
+            int st2 = qp_timed(r, kq, lim);
             it_total += r->iterations;
             if (st2 == RTI_SOLVED) st2 = take_step(r, q);
             if (st2 == RTI_SOLVED) {
-                if (fb == 0) r->used_sparse = 1; else r->used_soft = 1;
+                if (kq == 1) r->used_sparse = 1;
+                if (kq == 2) r->used_soft = 1;
                 st = RTI_SOLVED;
-            } else if (capped && st2 == RTI_MAX_ITER) { /* the budget ran out in the fallback */
+            } else if (st2 == RTI_MAX_ITER && lim < r->iter_max) { /* stopped by the budget */
                 r->budget_hit = 1;
                 st = st2;
-            } /* else: the first QP's status stands */
+            } else if (kq == 0) {
+                st = st2; /* the first QP's status stands when the fallbacks fail too */
+            }
         }
         r->iterations = it_total;
         if (r->soft_mode == 2 && st == RTI_SOLVED) r->used_soft = 1;
@@ -612,9 +657,9 @@ int ocrl_rti_feedback(rti_t *r, const double *x, int iter_max, double *u0) {
 }
 
 /* info of the last feedback: [status, iterations, used_soft, slack_max, res_stat, res_eq, res_ineq,
- * res_comp, used_sparse, term_slack_max, budget_hit] */
+ * res_comp, used_sparse, term_slack_max, budget_hit, granted] */
 void ocrl_rti_info(rti_t *r, double *info) {
     info[0] = r->status; info[1] = r->iterations; info[2] = r->used_soft; info[3] = r->slack_max;
     info[4] = r->res_stat; info[5] = r->res_eq; info[6] = r->res_ineq; info[7] = r->res_comp;
-    info[8] = r->used_sparse; info[9] = r->term_slack_max; info[10] = r->budget_hit;
+    info[8] = r->used_sparse; info[9] = r->term_slack_max; info[10] = r->budget_hit; info[11] = r->granted;
 }

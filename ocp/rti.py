@@ -9,8 +9,16 @@ HPIPM's interior point method (a Riccati recursion over the blocks, insensitive 
 conditioning of unstable dynamics over long horizons). No Python runs per interval, no thread
 pool is involved, and the feedback can be given a deadline.
 
-The Python implementation below (the condensing in NumPy) serves the other backends and
-machines without a compiler:
+Terminal rows (``path_at_terminal``, ``terminal_constraints``, ``terminal_equality``) are imposed
+by the kernel too: linearised at the plan's last node and placed on the last interval's stage with
+that interval's linearised dynamics substituted (HPIPM has no control at stage ``N``), each row with
+its own lower and upper bound (an equality: equal bounds).
+
+The Python implementation below (the condensing in NumPy) is retired where the kernel serves. It
+still runs the problems the kernel does not take: the explicit Python QP backends (dense
+``"proxsuite"`` / ``"osqp"``, sparse ``"proxsuite-sparse"`` / ``"osqp-sparse"``), CVODES
+integration, machines without a C compiler (or ``codegen=False``), and ``backend="python"`` (to
+compare). Its phases are:
 
 * **preparation** (after a control is sent, before the next state is known): shift the
   trajectory, linearise the interval map at it, evaluate the cost's Hessian blocks and
@@ -183,8 +191,10 @@ class RealTimeIteration(ControllerBase):
         intervals, so that a block's inputs about match its state, the rule of Axehill's
         sparsity-controlled MPC; ``N``: none; 1: full condensing).
     deadline_ms : float, optional
-        Kernel: the feedback phase's deadline. The QP's interior point iterations are capped at
-        what fits (from the measured time per iteration); a QP stopped there is a failed step
+        Kernel: the feedback phase's deadline. The interior point iterations of the feedback (all
+        the QPs it tries: the uncondensed and slack fallbacks get what the first QP left) are
+        capped at what fits (``stats["iteration_cap"]``, from the time per iteration measured at
+        :meth:`reset` and then over the samples); a feedback stopped there is a failed step
         (``RTIStatus.DEADLINE``, ``stats["deadline_miss"]``, :attr:`deadline_misses`): the
         shifted previous plan's control is applied.
     qp_iter_max, qp_tol : int, float
@@ -198,26 +208,59 @@ class RealTimeIteration(ControllerBase):
         simulation from the measured state under its controls (one compiled call), so that the
         next linearisation is at a trajectory the model can follow, with no gaps; a plant off the
         model otherwise leaves a plan whose linearisation predicts divergence (a QP whose step
-        is rejected, sample after sample). ``"keep"``: the shifted plan as it is. Restorations
-        are counted (:attr:`restorations`, ``stats["restored"]``).
+        is rejected, sample after sample). ``"keep"``: the shifted plan as it is (a lost plan is
+        restored either way). Restorations run in the preparation phase, outside the timed
+        feedback, and are counted (:attr:`restorations`, ``stats["restored"]``).
+
+    soft_terminal : bool
+        Kernel: the terminal rows carry slacks in every QP (exact l1 plus quadratic penalty,
+        ``terminal_slack_weights``), so an unreachable terminal set or equality gives the plan that
+        misses it least instead of a failed step; ``stats["terminal_slack_max"]`` is the largest
+        terminal slack (the planned violation of the terminal rows). Without it the terminal rows
+        are hard, and softened (with ``slack_weights``) only in the slack fallback QP.
+    terminal_slack_weights : (float, float)
+        Linear and quadratic weights of the terminal slacks with ``soft_terminal``.
 
     Path constraints ``g(x, u) >= 0`` of the OCP are linearised into the QP (nodes 1..N-1, and
     node 0 when they depend on the control) and softened with the state bounds in the slack QP.
     Terminal rows (``path_at_terminal``, ``terminal_constraints``, ``terminal_equality``) are
-    linearised at the plan's last node and treated alike (an equality as a row with equal bounds);
-    the compiled kernel does not impose them yet, so such problems run on the NumPy path.
+    linearised at the plan's last node and treated alike (an equality as a row with equal bounds),
+    on the kernel as on the NumPy path. On the kernel they sit on stage ``N - 1`` with the last
+    interval substituted, ``dx_N = A dx_{N-1} + B du_{N-1} + b``, which is exact for the QP.
     A least-squares OCP (``stage_residual``) gets the Gauss-Newton Hessian ``2 J^T J``; a
     :class:`~ocrl.ocp.cost.QuadraticCost` or general ``stage_cost`` its exact one.
 
     Notes
     -----
-    ``stats`` per call: ``feedback_ms`` / ``feedback_cpu_ms`` (wall / CPU time from the measured
-    state to the control), ``preparation_ms`` / ``preparation_cpu_ms`` (shift, linearisation and
-    condensing for the next sample; reported with the call that did it), ``qp_iterations``,
-    ``status`` (``"solved"`` or ``"qp_failed:<qp_status>"``), ``rti_status`` (an
-    :class:`RTIStatus`), ``success``, ``soft``, ``slack_max``, ``fallback_qp``, ``deadline_miss``.
-    A failed step falls back to the shifted previous plan's control and is reported
-    (``success=False``, counted in :attr:`failures`), never hidden and never raised.
+    ``stats`` per call, on every call of both paths (failed ones too): ``status`` (``"solved"``
+    or ``"qp_failed:<qp_status>"``), ``success``, ``iterations`` (= ``qp_iterations``, of all
+    the QPs tried), ``restored``, ``deadline_miss``, ``feedback_ms`` / ``feedback_cpu_ms`` (wall /
+    CPU time from the measured state to the control), ``preparation_ms`` / ``preparation_cpu_ms``
+    (restoration, shift, linearisation and condensing for the next sample; reported with the call
+    that did it), ``rti_status`` (an :class:`RTIStatus`), ``qp_status``, ``soft``, ``slack_max``,
+    ``terminal_slack_max``, ``fallback_qp``, ``plan_lost``, ``iteration_cap`` (the deadline's cap,
+    0 without one), ``state_outside_bounds`` and ``start_clipped``.
+    A failed step falls back to the shifted previous plan's control (the last applied control
+    where that is not finite, clipped) and is reported (``success=False``, counted in
+    :attr:`failures`), never hidden and never raised.
+
+    **No NLP solve after** :meth:`reset`. IPOPT (``init_solver``) runs only there. A plan that is
+    lost (its linearisation not finite, or the NumPy path's plan not finite) gets no QP: the
+    feedback returns the fallback control at once (``RTIStatus.NONFINITE_DATA``,
+    ``stats["plan_lost"]``), and the preparation that follows restores the plan from the measured
+    state without an NLP solve: the model's rollout under the plan's controls, or, if that is not
+    finite, a constant plan at the measured state with held controls (``stats["restored"]``,
+    ``stats["restoration"]``; counted in :attr:`restorations` and, for lost plans, :attr:`reinits`).
+    After an ordinary failed step the same restoration runs there with ``on_failure="rollout"``.
+
+    **A start outside the state bounds.** An :class:`~ocrl.ocp.problem.OCP` refuses such an
+    ``x0``; :meth:`reset` does not: its initial NLP plans from ``x0`` clipped into the bounds
+    (:attr:`start_clipped`), and the first feedbacks from the measured state, whose bounds the QP
+    softens in its slack fallback. Every call reports ``stats["state_outside_bounds"]`` (the
+    measured state outside the OCP's state bounds) so that a closed loop can count such samples.
+
+    :meth:`predicted_state` is the plan's first node after the last preparation: the model's
+    prediction of the next measured state (e.g. to fill a measurement that has NaN entries).
     """
 
     def __init__(
@@ -235,6 +278,8 @@ class RealTimeIteration(ControllerBase):
         qp_tol: float = 1e-8,
         backend: str = "auto",
         on_failure: str = "rollout",
+        soft_terminal: bool = False,
+        terminal_slack_weights: tuple[float, float] = (1e3, 1e1),
     ) -> None:
         if backend not in ("auto", "kernel", "python"):
             raise ValueError(f"backend must be 'auto', 'kernel' or 'python', got {backend!r}")
@@ -248,13 +293,15 @@ class RealTimeIteration(ControllerBase):
             raise ValueError(f"on_failure must be 'rollout' or 'keep', got {on_failure!r}")
         if int(qp_iter_max) < 1:
             raise ValueError(f"qp_iter_max must be >= 1, got {qp_iter_max!r}")
+        tw = np.asarray(terminal_slack_weights, float)
+        if tw.shape != (2,) or not np.all(np.isfinite(tw)) or tw[0] <= 0 or tw[1] < 0:
+            raise ValueError("terminal_slack_weights must be (l1 > 0, l2 >= 0), got "
+                             f"{terminal_slack_weights!r}")
         super().__init__(ocp.nu, ocp.nx, ocp.u_min, ocp.u_max)
         self.ocp = ocp
         self.ms = MultipleShooting(ocp)
-        if self.ms.ng_terminal and backend == "kernel":
-            raise ValueError("the compiled kernel does not impose terminal constraints yet (path_at_terminal, "
-                             "terminal_constraints, terminal_equality); backend='python' (the default for such "
-                             "problems) does")
+        self.soft_terminal = bool(soft_terminal) and self.ms.ng_terminal > 0
+        self.terminal_slack_weights = (float(tw[0]), float(tw[1]))
         self.qp_name = qp
         self.p = ocp.p.copy()
         #: time of the sample the prepared QP is for (where a time-varying reference is read)
@@ -272,26 +319,40 @@ class RealTimeIteration(ControllerBase):
         self.reinits = 0
         self.deadline_misses = 0
         self.restorations = 0
+        self.start_clipped = False
         self.on_failure = on_failure
         self.init_time_s = 0.0
         self._kernel = None
         self._w = None
-        self._t_iter_ms: float | None = None
+        #: the kernel's measured ms per interior point iteration of its hard, uncondensed and slack QPs
+        self.qp_iteration_ms: np.ndarray | None = None
         self._prep_status = 0
+        self._prep_ok = True
         self._lost = False
+        self._pending_restore = False
+        self._cap = 0
+        #: ms of the deadline kept for the feedback's Python work after the QPs
+        self._margin_ms = 0.1
+        self._x_pred: np.ndarray | None = None
         self._u0 = np.zeros(ocp.nu)
+        self._u_last = np.clip(np.zeros(ocp.nu), ocp.u_min, ocp.u_max)
         from ocrl.ocp.kernel import kernel_available
 
         can = qp in ("auto", "hpipm") and codegen_enabled(codegen) and ocp.integrator == "rk4" and kernel_available()
         if backend == "kernel" and not can:
             raise ValueError("backend='kernel' needs qp='auto' or 'hpipm', RK4, code generation and a C compiler "
                              "(and CasADi's HPIPM)")
-        self._rollout = self._build_rollout(can or codegen_enabled(codegen)) if on_failure == "rollout" else None
-        if can and backend != "python" and not self.ms.ng_terminal:
+        # the plan's restoration after failed steps and lost plans (always built: a lost plan is
+        # restored whatever on_failure says)
+        self._rollout = self._build_rollout(can or codegen_enabled(codegen))
+        if can and backend != "python":
             self._build_kernel(soft_state_bounds, condensing)
             return
         if deadline_ms is not None:
             raise ValueError("deadline_ms needs the compiled kernel (qp='auto' or 'hpipm' with a C compiler and RK4)")
+        if self.soft_terminal:
+            raise ValueError("soft_terminal needs the compiled kernel (qp='auto' or 'hpipm' with a C compiler and "
+                             "RK4); the NumPy path softens the terminal rows only in its slack QP")
         self._build_functions(codegen)
         N = ocp.N
         n_path = self._path_nodes.size * self.ms.ng_path + self.ms.ng_terminal
@@ -371,20 +432,30 @@ class RealTimeIteration(ControllerBase):
             (fn,) = compile_functions([fn], tag="rti_rollout")
         return fn
 
-    def _restore(self, x: np.ndarray) -> bool:
-        """After a failed step: the plan's states from the model's rollout under its controls,
-        starting at the measured ``x`` (kept as it was when the rollout is not finite)."""
-        if self._rollout is None:
-            return False
+    def _restore(self, x: np.ndarray, u_held: np.ndarray, lost: bool) -> str:
+        """The plan for the current sample from the measured ``x``, without an NLP solve (in the
+        preparation, after a failed step or at a lost plan): the model's rollout from ``x`` under
+        the plan's controls (a control that is not finite replaced by the held ``u_held``), or,
+        when that rollout is not finite (or beyond ``1e6``), a constant plan at ``x`` with held
+        controls. Counted in :attr:`restorations`, and in :attr:`reinits` when the plan was lost.
+        Returns ``"rollout"`` or ``"constant"``."""
         ms = self.ms
-        w = self._kernel.plan() if self._kernel is not None else self._w
-        xs, us = ms.unpack(w)
-        X = np.asarray(self._rollout(x, us.T, self.p))
-        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(us))):
-            return False
-        self.w = ms.pack(np.vstack([x, X.T]), us)
+        u_held = self.clip(u_held)
+        _, us = ms.unpack(self.w)
+        us = np.where(np.all(np.isfinite(us), axis=1, keepdims=True), us, u_held)
+        us = np.clip(us, self.ocp.u_min, self.ocp.u_max)
+        with np.errstate(all="ignore"):
+            X = np.asarray(self._rollout(x, us.T, self.p), float)
+        if np.all(np.isfinite(X)) and np.max(np.abs(X), initial=0.0) <= 1e6:
+            self.w, how = ms.pack(np.vstack([x, X.T]), us), "rollout"
+        else:
+            self.w, how = ms.pack(np.tile(x, (ms.N + 1, 1)), np.tile(u_held, (ms.N, 1))), "constant"
         self.restorations += 1
-        return True
+        if lost:
+            self.reinits += 1
+        if self._kernel is None:  # the next preparation linearises the restored plan, cold
+            self._z = self._y = None
+        return how
 
     def _stage_functions(self):
         """SX functions of one interval: the map and its Jacobians, the stage cost's Hessian and
@@ -464,6 +535,8 @@ class RealTimeIteration(ControllerBase):
         ng = self.ms.ng_path
         if path is not None:
             outs += list(path.map(N)(X, U))
+        if self._term_rows is not None:  # at the (shifted) last node and the last control
+            outs += list(self._term_rows(xN, U[:, N - 1]))
         fn = ca.Function("ocrl_rti_lin", [W, Pall, S], [ca.densify(o) for o in outs])
         if condensing == "auto":
             # block inputs ~ block state; measured flat around it on the swing-up (nx/nu = 4) and
@@ -473,12 +546,16 @@ class RealTimeIteration(ControllerBase):
             N2 = int(condensing)
             if not 1 <= N2 <= N:
                 raise ValueError(f"condensing must be 'auto' or a number of blocks in 1..{N}, got {condensing!r}")
-        n_soft = len(self._bounded) + len(self._path_nodes) * ng
+        n_soft = len(self._bounded) + len(self._path_nodes) * ng + self.ms.ng_terminal
         self.soft_mode = soft_mode if n_soft else "never"
+        term = {}
+        if self.ms.ng_terminal:
+            term = dict(terminal_lo=self._term_lo, terminal_hi=self._term_hi, soft_terminal=self.soft_terminal,
+                        terminal_slack_weights=self.terminal_slack_weights)
         self._kernel = RTIKernel(
             fn, N, nx, nu, npar + n_ref, ng, self._path0, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, N2=N2,
             soft_mode=self.soft_mode, slack_weights=self.slack_weights, iter_max=self.qp_iter_max,
-            tol=self.qp_tol, max_step=self.max_step, tag="rti_kernel",
+            tol=self.qp_tol, max_step=self.max_step, tag="rti_kernel", **term,
         )
         self.condensing_blocks = self._kernel.N2
         self.codegen = True
@@ -527,6 +604,18 @@ class RealTimeIteration(ControllerBase):
         return self.ms.nlp_parameters(self.p, self._t_prep)
 
     # ------------------------------------------------------------------ protocol hooks
+    def predicted_state(self) -> np.ndarray | None:
+        """The model's prediction of the current sample's state: the plan's first node after the
+        last preparation (after :meth:`reset`: the start state), ``None`` before :meth:`reset`.
+
+        Returns
+        -------
+        numpy.ndarray or None
+            A copy, shape ``(nx,)``; finite (a lost plan is replaced by the one-step prediction
+            from the last measured state under the applied control).
+        """
+        return None if self._x_pred is None else self._x_pred.copy()
+
     def _reset(self, x0) -> None:
         x0 = self.ocp.x0 if x0 is None else x0
         t0 = time.perf_counter()
@@ -535,10 +624,23 @@ class RealTimeIteration(ControllerBase):
         self.deadline_misses = 0
         self.restorations = 0
         self._t_prep = 0.0
-        self._reinit(x0)
+        self._lost = self._pending_restore = False
+        # the initial NLP needs a start inside the state bounds: plan from x0 clipped into them
+        x0 = np.asarray(x0, float)
+        x0c = np.clip(x0, self.ocp.x_min, self.ocp.x_max)
+        self.start_clipped = bool(np.any(x0c != x0))
+        self._initialise(x0c)
+        w = self.w
+        u_first = w[self.ms.nx : self.ms.nx + self.ms.nu]
+        self._u_last = self.clip(u_first) if np.all(np.isfinite(u_first)) else self.clip(np.zeros(self.ms.nu))
+        if self._kernel is not None and self.deadline_ms is not None:
+            self._calibrate(x0c)
+        self._x_pred = x0.copy()
         self.init_time_s = time.perf_counter() - t0
 
-    def _reinit(self, x0) -> None:
+    def _initialise(self, x0) -> None:
+        """The plan from the initial NLP solve (IPOPT with the structured multistart, or
+        ``init_solver``): the only NLP solve of a run, in :meth:`reset`."""
         from ocrl.ocp.guesses import solve_multistart
         from ocrl.ocp.ipopt import IpoptSolver
 
@@ -551,123 +653,156 @@ class RealTimeIteration(ControllerBase):
             sol = self._init_solver.solve(x0=x0, p=self.p, t0=t)
         self.init_solution = sol
         self.w = sol.w.copy()
+        self._prepare_plan(shift=False)
+
+    def _calibrate(self, x0) -> None:
+        """The time per interior point iteration of each of the kernel's QPs before the first sample
+        (a deadline's budget needs them): each solved at ``x0`` on the initial plan, twice (the
+        second with warm caches), the steps not taken."""
+        for _ in range(2):
+            self.qp_iteration_ms = self._kernel.calibrate(x0)
+
+    def _prepare_plan(self, shift: bool) -> None:
+        """Linearise and prepare the QP at the plan (shifted by one sample first when ``shift``)."""
         if self._kernel is not None:
             if self.ms.n_ref:
                 self._kernel.set_parameters(self._parameters())
-            self._prep_status = self._kernel.prepare(shift=False)
+            self._prep_status = self._kernel.prepare(shift=shift)
             return
-        self._z = None
-        self._y = None
+        if shift:
+            self.w = self.ms.shift(self.w)
+            if self._z is not None:
+                nu = self.ms.nu
+                self._z = np.concatenate([self._z[nu:], self._z[-nu:]])
+                self._y = None
+        else:
+            self._z = self._y = None
         self._prepare_qp()
 
-    def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
-        self._t_prep = float(t)  # a re-initialisation in this call plans from now
+    def _plan_lost(self) -> bool:
+        """No QP can be built at the plan: its linearisation is not finite (or the NumPy path's
+        plan is not finite or beyond ``1e6``)."""
         if self._kernel is not None:
-            return self._compute_kernel(x)
-        ms = self.ms
-        nx, nu = ms.nx, ms.nu
-        w = self.w
-        if not np.all(np.isfinite(w)) or np.max(np.abs(w)) > 1e6:
-            # the linearisation point is lost: re-initialise from the measured state (counted)
-            self.reinits += 1
-            self._reinit(x)
-            w = self.w
-        ok, status, iters = self._feedback(x - w[:nx])
-        u = self.clip(self.w[nx : nx + nu])
-        restored = not ok and self._restore(x)
-        if restored:  # the next preparation linearises the restored plan, cold
-            self._z = self._y = None
-        extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback,
-                 "restored": restored}
-        self._report(ok, status, iters, extra)
+            return self._prep_status != 0
+        w = self._w
+        return not self._prep_ok or not np.all(np.isfinite(w)) or np.max(np.abs(w)) > 1e6
+
+    def _fallback_control(self) -> np.ndarray:
+        """A failed step's control: the shifted plan's first control if finite, else the last
+        applied control, clipped."""
+        nx, nu = self.ms.nx, self.ms.nu
+        u = self.w[nx : nx + nu]
+        return self.clip(u if np.all(np.isfinite(u)) else self._u_last)
+
+    def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
+        self._call["state_outside_bounds"] = bool(np.any(x < self.ocp.x_min) or np.any(x > self.ocp.x_max))
+        self._call["start_clipped"] = self.start_clipped
+        self._x_meas = x
+        self._lost = self._plan_lost()
+        if self._lost:
+            # no QP at a lost plan, and no NLP solve here: the fallback control at once; the
+            # preparation restores the plan (outside this timed feedback)
+            self._pending_restore = True
+            ok, status, iters, extra = False, RTIStatus.NONFINITE_DATA.value, 0, {}
+            u = self._fallback_control()
+        elif self._kernel is not None:
+            ok, status, iters, extra = self._compute_kernel()
+            u = self.clip(self._u0) if ok else self._fallback_control()
+        else:
+            nx, nu = self.ms.nx, self.ms.nu
+            ok, status, iters = self._feedback(x - self._w[:nx])
+            extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
+            u = self.clip(self._w[nx : nx + nu]) if ok else self._fallback_control()
+        if not ok:
+            self._pending_restore = self._pending_restore or self.on_failure == "rollout"
+        extra.setdefault("soft", False)
+        extra.setdefault("slack_max", 0.0)
+        extra.setdefault("terminal_slack_max", 0.0)
+        extra.setdefault("fallback_qp", False)
+        self._report(ok, status, iters, {**extra, "plan_lost": self._lost, "iteration_cap": self._cap})
         return u
 
-    def _compute_kernel(self, x: np.ndarray) -> np.ndarray:
+    def _compute_kernel(self) -> tuple[bool, str, int, dict]:
         """The feedback phase on the kernel: one call (its checks of the data are in C)."""
-        if self._prep_status != 0:
-            # the last preparation met a non-finite linearisation: the plan is lost; re-initialise
-            # from the measured state (counted) when the previous feedback already failed on it
-            if self._lost:
-                self.reinits += 1
-                self._reinit(x)
-            self._lost = True
-        else:
-            self._lost = False
-        self._x_meas = x
         ok, status, iters = self._feedback(None)
-        restored = False
-        if not ok:  # the shifted previous plan's first control
-            nx = self.ms.nx
-            self._u0 = self._kernel.plan()[nx : nx + self.ms.nu]
-            restored = self._restore(x)
         info = self._kernel.info()
-        extra = {"restored": restored, "soft": info["soft"], "slack_max": info["slack_max"],
-                 "fallback_qp": info["uncondensed"],
+        extra = {"soft": info["soft"], "slack_max": info["slack_max"],
+                 "terminal_slack_max": info["terminal_slack_max"], "fallback_qp": info["uncondensed"],
                  "qp_residual": max(info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
-        self._report(ok, status, iters, extra)
-        return np.minimum(np.maximum(self._u0, self.u_min), self.u_max)
+        return ok, status, iters, extra
 
     def _report(self, ok: bool, status: str, iters: int, extra: dict) -> None:
         miss = status == "deadline"
         if miss:
             self.deadline_misses += 1
+        common = dict(qp_status=status, qp_iterations=iters, deadline_miss=miss, restored=False, **extra)
         if ok:
-            self.set_status("solved", True, iters, qp_status=status, qp_iterations=iters,
-                            rti_status=RTIStatus.SOLVED, deadline_miss=False, **extra)
+            self.set_status("solved", True, iters, rti_status=RTIStatus.SOLVED, **common)
         else:
             # Fallback: the plan of the previous sample (already shifted), reported as a failure.
             self.failures += 1
             rti_status = _STATUS_OF.get(status, RTIStatus.QP_FAILED)
-            self.set_status(f"qp_failed:{status}", False, iters, qp_status=status, qp_iterations=iters,
-                            rti_status=rti_status, deadline_miss=miss, reinits=self.reinits,
-                            deadline_misses=self.deadline_misses, **extra)
+            self.set_status(f"qp_failed:{status}", False, iters, rti_status=rti_status, reinits=self.reinits,
+                            deadline_misses=self.deadline_misses, **common)
 
     def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
+        self._u_last = np.asarray(u, float).copy()
+        if self._pending_restore:
+            # after a failed step (on_failure="rollout") or at a lost plan: the plan for this
+            # sample from the measured state, without an NLP solve (reported with this call)
+            self._call["restored"] = True
+            self._call["restoration"] = self._restore(x, self._u_last, self._lost)
+            self._pending_restore = False
         self._t_prep = float(t) + self.ocp.dt  # the next sample's QP
-        if self._kernel is not None:
-            if self.ms.n_ref:
-                self._kernel.set_parameters(self._parameters())
-            self._prep_status = self._kernel.prepare(shift=True)
-            return
-        self.w = self.ms.shift(self.w)
-        if self._z is not None:
-            nu = self.ms.nu
-            self._z = np.concatenate([self._z[nu:], self._z[-nu:]])
-            self._y = None
-        self._prepare_qp()
+        self._prepare_plan(shift=True)
+        xp = self.w[: self.ms.nx]
+        if not np.all(np.isfinite(xp)):  # the plan is lost: the model's one step from x under u
+            with np.errstate(all="ignore"):
+                xp = np.asarray(self.ms.F(x, self._u_last, self.p), float).ravel()
+            if not np.all(np.isfinite(xp)):
+                xp = x
+        self._x_pred = np.array(xp, float)
 
-    def _iteration_cap(self) -> int:
-        """Interior point iterations that fit before the deadline (0: no deadline), from the measured
-        time per iteration of the previous samples."""
-        if self.deadline_ms is None or self._t_iter_ms is None:
-            return 0
+    def _budget_ms(self) -> float:
+        """What is left of the deadline for the QPs of this feedback (0: no deadline; at least a
+        microsecond: the first QP always gets an iteration)."""
+        if self.deadline_ms is None:
+            return 0.0
         spent = 1e3 * (time.perf_counter() - self._t_call)
-        return int(max(1, min(self.qp_iter_max, (self.deadline_ms - spent) / self._t_iter_ms)))
+        return max(1e-3, self.deadline_ms - spent - self._margin_ms)
 
     def _feedback_kernel(self, dx0) -> tuple[bool, str, int]:
-        """One kernel feedback for the measured state of this call (``dx0`` is implied)."""
+        """One kernel feedback for the measured state of this call (``dx0`` is implied). With a
+        deadline, the QPs it tries share what is left of it: each gets the interior point
+        iterations that fit (from its own measured time per iteration; ``stats["iteration_cap"]``
+        is their sum), and a fallback that does not fit is not tried (a ``DEADLINE`` step)."""
         k = self._kernel
-        if self._prep_status != 0:  # the preparation found no finite QP: nothing to solve
-            return False, RTIStatus.NONFINITE_DATA.value, 0
-        cap = self._iteration_cap()
-        t0 = time.perf_counter()
-        code, self._u0 = k.feedback(self._x_meas, cap)
-        dt_ms = 1e3 * (time.perf_counter() - t0)
-        it = k.last_iterations()
-        if it > 0:  # time per interior point iteration (a moving average)
-            per = dt_ms / it
-            self._t_iter_ms = per if self._t_iter_ms is None else 0.8 * self._t_iter_ms + 0.2 * per
+        code, self._u0 = k.feedback(self._x_meas, self._budget_ms())
+        info = k.info()
+        self._cap = info["granted"]
         status = _KERNEL_TO_STATUS[code]
-        if status is RTIStatus.MAX_ITER and cap and cap < self.qp_iter_max:
+        if status is not RTIStatus.SOLVED and self.deadline_ms is not None and info["budget_hit"]:
             status = RTIStatus.DEADLINE
-        return status is RTIStatus.SOLVED, status.value, it
+        return status is RTIStatus.SOLVED, status.value, info["iterations"]
 
     # ------------------------------------------------------------------ the two phases
     def _prepare_qp(self) -> None:
+        """The NumPy path's preparation: linearise, then condense. Non-finite data (a lost plan's
+        linearisation, or a condensing that overflows over a long unstable horizon) raises no
+        warning: it is checked (``_prep_ok``: the linearisation, ``_cond_ok``: the condensed QP)
+        and the feedback reports ``nonfinite_data``."""
+        self._cond_ok = False
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            self._prepare_qp_data()
+
+    def _prepare_qp_data(self) -> None:
         ms, ocp = self.ms, self.ocp
         nx, nu, N = ms.nx, ms.nu, ms.N
         xs, us = ms.unpack(self.w)
         flat = np.asarray(self._eval(xs[:-1].T, us.T, self._parameters(), xs[-1])).ravel()
+        self._prep_ok = bool(np.all(np.isfinite(flat)))
+        if not self._prep_ok:  # a lost plan: no QP (the feedback restores the plan, see _compute)
+            return
         Fk, Ak, Bk, Hk, gk, HN, gN, *rest = np.split(flat, np.cumsum(self._sizes)[:-1])
         path = rest[:3] if ms.ng_path else []
         term_rows = rest[-3:] if ms.ng_terminal else []
@@ -769,15 +904,29 @@ class RealTimeIteration(ControllerBase):
         self._lu = (ocp.u_min - us).reshape(-1)
         self._uu = (ocp.u_max - us).reshape(-1)
         self._Gam, self._Phi, self._sig = Gam, Phi, sig
+        self._cond_ok = all(bool(np.all(np.isfinite(a))) for a in (Hc, self._gc0, self._Gx0, Cx, self._Cx_phi,
+                                                                     self._Cx_sig, Phi, Gam, sig))
 
     def _feedback(self, dx0: np.ndarray) -> tuple[bool, str, int]:
         if self._kernel is not None:
             return self._feedback_kernel(dx0)
         if hasattr(self, "_sparse"):
             return self._feedback_sparse(dx0)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._feedback_dense(dx0)
+
+    def _feedback_dense(self, dx0: np.ndarray) -> tuple[bool, str, int]:
+        """The condensed QP (with the sparse HPIPM QP as ``"auto"``'s fallback)."""
+        if not self._cond_ok:  # the condensing overflowed (a long unstable horizon)
+            if self._fallback_hpipm:
+                self._z = self._y = None
+                ok2, status2, it2 = self._feedback_hpipm(dx0)
+                self._soft_used, self._slack_max, self._used_fallback = False, 0.0, ok2
+                return ok2, f"{RTIStatus.NONFINITE_DATA.value}->hpipm:{status2}", it2
+            return False, RTIStatus.NONFINITE_DATA.value, 0
         g = self._gc0 + self._Gx0 @ dx0
         off = self._Cx_phi @ dx0 + self._Cx_sig
-        if not (np.all(np.isfinite(self._Hc)) and np.all(np.isfinite(g)) and np.all(np.isfinite(off))):
+        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(off))):
             return False, RTIStatus.NONFINITE_DATA.value, 0
         soft = self.soft_mode == "always"
         if not soft:

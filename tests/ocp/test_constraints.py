@@ -63,14 +63,16 @@ def test_path_constraints_at_the_last_node_only_when_asked():
     assert np.all(xs_held[:, 0] <= 0.5 + 1e-7)
 
 
-def test_rti_imposes_the_terminal_equality_every_sample_as_the_analytic_minimum_energy_control():
+@pytest.mark.parametrize("backend", ["kernel", "python"])
+def test_rti_imposes_the_terminal_equality_every_sample_as_the_analytic_minimum_energy_control(backend):
     """Linear dynamics, quadratic cost, linear terminal rows: one RTI step is the exact QP, so every
     sample's control is the minimum-energy control from that sample's state (the goal always
-    N samples ahead), and the terminal set with an inactive row changes nothing."""
+    N samples ahead), and the terminal set with an inactive row changes nothing. On the compiled
+    kernel (the rows on stage N-1 with the last interval substituted) and on the NumPy path."""
     goal = np.array([1.0, 0.0])
     for extra in ({}, {"terminal_constraints": lambda x: [x[0] + 5.0]}):
-        rti = RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x - ca.DM(goal), **extra))
-        assert rti.backend == "python"
+        rti = RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x - ca.DM(goal), **extra), backend=backend)
+        assert rti.backend == backend
         A, B = np.array([[1.0, DT], [0.0, 1.0]]), np.array([DT**2 / 2, DT])
         x = np.zeros(2)
         rti.reset(x)
@@ -88,10 +90,11 @@ def test_constraint_functions_are_checked_and_rti_says_what_it_does_not_take():
         _energy_ocp(terminal_equality=[1.0, 0.0])
     with pytest.raises(ValueError, match="returned an empty sequence"):
         IpoptSolver(_energy_ocp(terminal_constraints=lambda x: []))
-    with pytest.raises(ValueError, match="compiled kernel does not impose terminal constraints"):
-        RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x), backend="kernel")
+    assert RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x), backend="kernel").backend == "kernel"
     with pytest.raises(ValueError, match="does not handle path or terminal constraints"):
-        RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x), qp="hpipm")
+        RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x), qp="hpipm", backend="python")
+    with pytest.raises(ValueError, match="soft_terminal needs the compiled kernel"):
+        RealTimeIteration(_energy_ocp(terminal_equality=lambda x: x), soft_terminal=True, backend="python")
 
 
 def test_a_large_models_nlp_is_not_compiled_by_default_and_the_log_says_why(caplog):

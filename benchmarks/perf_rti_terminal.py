@@ -12,8 +12,8 @@ Two swing-ups with ``terminal_equality = x - x_goal`` (the upright) on top of a 
 Each runs on the compiled kernel without a deadline and with ``deadline_ms`` (the feedback's QPs
 share what is left of it), and, unless ``--no-python``, on the NumPy path (``backend="python"``,
 where such problems ran before the kernel had terminal rows). Per run: failed steps, restorations,
-deadline misses, IPOPT calls during the closed loop (the initial solver is wrapped and counted:
-``reset`` calls it, a feedback must not), the final wrapped angle errors, and wall and CPU time of
+deadline misses, IPOPT calls (the initial solver is wrapped and counted: ``reset`` calls it, a
+controller call must not), the final wrapped angle errors, and wall and CPU time of
 the feedback and preparation phases (median, p95, max), with the largest feedback against the
 deadline. Prints one JSON object (``--out`` also writes it).
 
@@ -40,18 +40,32 @@ DEADLINES_MS = {"pendubot": 2.0, "cart": 1.0}
 
 
 class CountingSolver:
-    """An initial solver that counts its ``solve`` calls (everything else is the wrapped solver's)."""
+    """An initial solver that counts its ``solve`` calls, apart those made inside a controller call
+    (``in_call`` set by :class:`MarkedRTI`) from the others (``reset``); everything else is the
+    wrapped solver's."""
 
     def __init__(self, solver) -> None:
         self._solver = solver
-        self.calls = 0
+        self.calls = {"reset": 0, "call": 0}
+        self.in_call = False
 
     def solve(self, *args, **kwargs):
-        self.calls += 1
+        self.calls["call" if self.in_call else "reset"] += 1
         return self._solver.solve(*args, **kwargs)
 
     def __getattr__(self, name):
         return getattr(self._solver, name)
+
+
+class MarkedRTI(RealTimeIteration):
+    """A real-time iteration that tells its counting initial solver when a call is running."""
+
+    def __call__(self, x, t):
+        self._init_solver.in_call = True
+        try:
+            return super().__call__(x, t)
+        finally:
+            self._init_solver.in_call = False
 
 
 def _wrap(a):
@@ -79,11 +93,10 @@ def _phase(stats: list[dict], key: str) -> dict[str, float]:
 def run(system, ocp: OCP, angles: list[int], p_true, duration: float, backend: str,
         deadline_ms: float | None) -> dict[str, Any]:
     init = CountingSolver(IpoptSolver(ocp))
-    ctrl = RealTimeIteration(ocp, backend=backend, deadline_ms=deadline_ms, init_solver=init)
+    ctrl = MarkedRTI(ocp, backend=backend, deadline_ms=deadline_ms, init_solver=init)
     t0 = time.perf_counter()
-    ctrl.reset(ocp.x0)
+    ctrl.reset(ocp.x0)  # once to time it (and to compile); the closed loop resets again
     reset_s = time.perf_counter() - t0
-    calls_at_reset = init.calls
     kw = {} if p_true is None else {"p_true": p_true}
     t0, c0 = time.perf_counter(), time.process_time()
     res = simulate_closed_loop(system, ctrl, ocp.x0, duration, ocp.dt, cost=ocp.cost, **kw)
@@ -99,8 +112,9 @@ def run(system, ocp: OCP, angles: list[int], p_true, duration: float, backend: s
         "restorations": res.restorations,
         "reinits": ctrl.reinits,
         "deadline_misses": res.deadline_misses,
-        "ipopt_calls_at_reset": calls_at_reset,
-        "ipopt_calls_in_closed_loop": init.calls - calls_at_reset,
+        "ipopt_calls_in_resets": init.calls["reset"],
+        "ipopt_calls_in_controller_calls": init.calls["call"],
+        "uncondensed_fallbacks": int(sum(bool(st.get("fallback_qp")) for st in res.stats)),
         "final_wrapped_angle_error": np.abs(_wrap(x[-1, angles])).tolist(),
         "final_state": x[-1].tolist(),
         "cost": float(res.cost),

@@ -177,8 +177,11 @@ static int qp_create(rti_t *r, qp_t *q, int soft, int N2) {
     d_ocp_qp_create(&q->pdim, &q->pqp, MEM(d_ocp_qp_memsize(&q->pdim)));
     d_ocp_qp_sol_create(&q->pdim, &q->psol, MEM(d_ocp_qp_sol_memsize(&q->pdim)));
     d_ocp_qp_ipm_arg_create(&q->pdim, &q->arg, MEM(d_ocp_qp_ipm_arg_memsize(&q->pdim)));
-    /* the hard QP for speed, the slack QP (the fallback: a plant off the model) for robustness */
-    d_ocp_qp_ipm_arg_set_default(soft && r->soft_mode == 1 ? ROBUST : SPEED, &q->arg);
+    /* the slack QP (the fallback: a plant off the model) for robustness; the hard QP for speed,
+     * except with terminal rows: an equality as two-sided rows made SPEED's partially condensed
+     * QP stop at its minimum step on up to a third of the swing-ups' samples (each then solved by
+     * the slower uncondensed fallback); ROBUST solves them in a few iterations */
+    d_ocp_qp_ipm_arg_set_default(soft && r->soft_mode == 1 ? ROBUST : (r->nt ? ROBUST : SPEED), &q->arg);
     if (N2 == N && !soft) d_ocp_qp_ipm_arg_set_default(ROBUST, &q->arg); /* the uncondensed fallback */
     double tol = r->tol;
     d_ocp_qp_ipm_arg_set_tol_stat(&tol, &q->arg);

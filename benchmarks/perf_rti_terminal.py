@@ -5,7 +5,7 @@ Two swing-ups with ``terminal_equality = x - x_goal`` (the upright) on top of a 
 * ``pendubot``: example-robot-data's double pendulum, the shoulder driven (+-3 N m), the elbow
   passive, from hanging; 4 s horizon of 0.02 s intervals (200), W = diag(10, 10, 0.1, 0.1),
   V = 0.01; the nominal plant;
-* ``cart``: the SPEC cart-pendulum swing-up (``swingup_ocp``, frozen model mu = 0) with 3 s of
+* ``cart``: the thesis's cart-pendulum swing-up (``swingup_ocp``, frozen model mu = 0) with 3 s of
   horizon (60 intervals of 0.05 s) and the upright at the track's centre as terminal equality; the
   plant with friction mu = 0 and mu = 0.1.
 

@@ -66,7 +66,7 @@ def _pendubot_ocp() -> tuple:
 
 
 def _cart_terminal_ocp(horizon: float = 3.0) -> OCP:
-    """The SPEC swing-up (frozen model: no friction) with 3 s of horizon, as in the other RTI tests
+    """The thesis's cart-pendulum swing-up (frozen model: no friction) with 3 s of horizon, as in the other RTI tests
     (the swing-up to the upright takes about 2.5 s), and the upright at the track's centre as a
     terminal equality on top of its cost."""
     return swingup_ocp(0.0, horizon=horizon).replace(terminal_equality=lambda x: x - ca.DM.zeros(4))

@@ -315,6 +315,7 @@ class RealTimeIteration(ControllerBase):
         #: largest accepted state change of one QP step; larger steps count as failures
         self.max_step = 1e3
         self._bounded = np.nonzero(np.isfinite(ocp.x_min) | np.isfinite(ocp.x_max))[0]
+        self._x_lo, self._x_hi = ocp.x_min.copy(), ocp.x_max.copy()
         self.failures = 0
         self.reinits = 0
         self.deadline_misses = 0
@@ -695,8 +696,9 @@ class RealTimeIteration(ControllerBase):
         return self.clip(u if np.all(np.isfinite(u)) else self._u_last)
 
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
-        self._call["state_outside_bounds"] = bool(np.any(x < self.ocp.x_min) or np.any(x > self.ocp.x_max))
-        self._call["start_clipped"] = self.start_clipped
+        call = self._call
+        call["state_outside_bounds"] = bool(((x < self._x_lo) | (x > self._x_hi)).any())
+        call["start_clipped"] = self.start_clipped
         self._x_meas = x
         self._lost = self._plan_lost()
         if self._lost:
@@ -707,7 +709,7 @@ class RealTimeIteration(ControllerBase):
             u = self._fallback_control()
         elif self._kernel is not None:
             ok, status, iters, extra = self._compute_kernel()
-            u = self.clip(self._u0) if ok else self._fallback_control()
+            u = np.minimum(np.maximum(self._u0, self.u_min), self.u_max) if ok else self._fallback_control()
         else:
             nx, nu = self.ms.nx, self.ms.nu
             ok, status, iters = self._feedback(x - self._w[:nx])
@@ -725,7 +727,7 @@ class RealTimeIteration(ControllerBase):
     def _compute_kernel(self) -> tuple[bool, str, int, dict]:
         """The feedback phase on the kernel: one call (its checks of the data are in C)."""
         ok, status, iters = self._feedback(None)
-        info = self._kernel.info()
+        info = self._info
         extra = {"soft": info["soft"], "slack_max": info["slack_max"],
                  "terminal_slack_max": info["terminal_slack_max"], "fallback_qp": info["uncondensed"],
                  "qp_residual": max(info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
@@ -778,7 +780,7 @@ class RealTimeIteration(ControllerBase):
         is their sum), and a fallback that does not fit is not tried (a ``DEADLINE`` step)."""
         k = self._kernel
         code, self._u0 = k.feedback(self._x_meas, self._budget_ms())
-        info = k.info()
+        info = self._info = k.info()
         self._cap = info["granted"]
         status = _KERNEL_TO_STATUS[code]
         if status is not RTIStatus.SOLVED and self.deadline_ms is not None and info["budget_hit"]:

@@ -275,6 +275,13 @@ class RTIKernel:
         self._lib.ocrl_rti_info(self._handle, self._ip)
         return int(self._info[1])
 
+    def info_array(self) -> np.ndarray:
+        """The raw info of the last feedback (the kernel's own buffer, overwritten by the next call):
+        ``[status, iterations, soft, slack_max, res_stat, res_eq, res_ineq, res_comp, uncondensed,
+        terminal_slack_max, budget_hit, granted]`` (see :meth:`info`)."""
+        self._lib.ocrl_rti_info(self._handle, self._ip)
+        return self._info
+
     def info(self) -> dict:
         """Of the last feedback: ``status``, ``iterations`` (of all QPs tried), ``soft`` (the slack QP
         answered), ``uncondensed`` (the uncondensed fallback answered), ``slack_max`` (the largest

@@ -700,52 +700,46 @@ class RealTimeIteration(ControllerBase):
         call["state_outside_bounds"] = bool(((x < self._x_lo) | (x > self._x_hi)).any())
         call["start_clipped"] = self.start_clipped
         self._x_meas = x
-        self._lost = self._plan_lost()
-        if self._lost:
+        lost = self._lost = self._plan_lost()
+        if lost:
             # no QP at a lost plan, and no NLP solve here: the fallback control at once; the
             # preparation restores the plan (outside this timed feedback)
             self._pending_restore = True
-            ok, status, iters, extra = False, RTIStatus.NONFINITE_DATA.value, 0, {}
+            ok, status, iters = False, RTIStatus.NONFINITE_DATA.value, 0
+            call.update(soft=False, slack_max=0.0, terminal_slack_max=0.0, fallback_qp=False)
             u = self._fallback_control()
         elif self._kernel is not None:
-            ok, status, iters, extra = self._compute_kernel()
+            ok, status, iters = self._feedback(None)
+            i = self._info  # [status, iterations, soft, slack_max, residuals (4), uncondensed, terminal slack, ...]
+            call.update(soft=bool(i[2]), slack_max=float(i[3]), terminal_slack_max=float(i[9]),
+                        fallback_qp=bool(i[8]), qp_residual=float(i[4:8].max()))
             u = np.minimum(np.maximum(self._u0, self.u_min), self.u_max) if ok else self._fallback_control()
         else:
             nx, nu = self.ms.nx, self.ms.nu
             ok, status, iters = self._feedback(x - self._w[:nx])
-            extra = {"soft": self._soft_used, "slack_max": self._slack_max, "fallback_qp": self._used_fallback}
+            call.update(soft=self._soft_used, slack_max=self._slack_max, terminal_slack_max=0.0,
+                        fallback_qp=self._used_fallback)
             u = self.clip(self._w[nx : nx + nu]) if ok else self._fallback_control()
         if not ok:
             self._pending_restore = self._pending_restore or self.on_failure == "rollout"
-        extra.setdefault("soft", False)
-        extra.setdefault("slack_max", 0.0)
-        extra.setdefault("terminal_slack_max", 0.0)
-        extra.setdefault("fallback_qp", False)
-        self._report(ok, status, iters, {**extra, "plan_lost": self._lost, "iteration_cap": self._cap})
+        call["plan_lost"] = lost
+        call["iteration_cap"] = self._cap
+        self._report(ok, status, iters)
         return u
 
-    def _compute_kernel(self) -> tuple[bool, str, int, dict]:
-        """The feedback phase on the kernel: one call (its checks of the data are in C)."""
-        ok, status, iters = self._feedback(None)
-        info = self._info
-        extra = {"soft": info["soft"], "slack_max": info["slack_max"],
-                 "terminal_slack_max": info["terminal_slack_max"], "fallback_qp": info["uncondensed"],
-                 "qp_residual": max(info["res_stat"], info["res_eq"], info["res_ineq"], info["res_comp"])}
-        return ok, status, iters, extra
-
-    def _report(self, ok: bool, status: str, iters: int, extra: dict) -> None:
+    def _report(self, ok: bool, status: str, iters: int) -> None:
         miss = status == "deadline"
         if miss:
             self.deadline_misses += 1
-        common = dict(qp_status=status, qp_iterations=iters, deadline_miss=miss, restored=False, **extra)
+        self._call.update(qp_status=status, qp_iterations=iters, deadline_miss=miss, restored=False)
         if ok:
-            self.set_status("solved", True, iters, rti_status=RTIStatus.SOLVED, **common)
+            self.set_status("solved", True, iters, rti_status=RTIStatus.SOLVED)
         else:
             # Fallback: the plan of the previous sample (already shifted), reported as a failure.
             self.failures += 1
             rti_status = _STATUS_OF.get(status, RTIStatus.QP_FAILED)
             self.set_status(f"qp_failed:{status}", False, iters, rti_status=rti_status, reinits=self.reinits,
-                            deadline_misses=self.deadline_misses, **common)
+                            deadline_misses=self.deadline_misses)
 
     def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
         self._u_last = np.asarray(u, float).copy()
@@ -779,13 +773,13 @@ class RealTimeIteration(ControllerBase):
         iterations that fit (from its own measured time per iteration; ``stats["iteration_cap"]``
         is their sum), and a fallback that does not fit is not tried (a ``DEADLINE`` step)."""
         k = self._kernel
-        code, self._u0 = k.feedback(self._x_meas, self._budget_ms())
-        info = self._info = k.info()
-        self._cap = info["granted"]
+        code, self._u0 = k.feedback(self._x_meas, self._budget_ms() if self.deadline_ms is not None else 0.0)
+        info = self._info = k.info_array()
+        self._cap = int(info[11])  # the iterations granted
         status = _KERNEL_TO_STATUS[code]
-        if status is not RTIStatus.SOLVED and self.deadline_ms is not None and info["budget_hit"]:
+        if status is not RTIStatus.SOLVED and self.deadline_ms is not None and info[10]:  # the budget stopped it
             status = RTIStatus.DEADLINE
-        return status is RTIStatus.SOLVED, status.value, info["iterations"]
+        return status is RTIStatus.SOLVED, status.value, int(info[1])
 
     # ------------------------------------------------------------------ the two phases
     def _prepare_qp(self) -> None:

@@ -47,6 +47,7 @@ of the current state; by default the last finite value of each entry, held) and 
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -130,6 +131,13 @@ def wrap_angles(dx, indices: Sequence[int]) -> np.ndarray:
         idx = list(indices)
         dx[idx] = np.pi - np.mod(np.pi - dx[idx], 2 * np.pi)
     return dx
+
+
+def _finite(a: np.ndarray) -> bool:
+    """Every entry of the vector ``a`` is finite (a dot product: one pass, no temporary arrays; an
+    overflow of it is checked entry by entry)."""
+    s = float(a @ a) if a.ndim == 1 else float(np.sum(a * a))
+    return math.isfinite(s) or bool(np.isfinite(a).all())
 
 
 def _bound(value, n: int, fill: float, name: str) -> np.ndarray:
@@ -216,30 +224,43 @@ class ControllerBase:
 
     def __call__(self, x, t: float) -> np.ndarray:
         """The control for state ``x`` at time ``t``; updates :attr:`stats`."""
-        self._t_call = time.perf_counter()
+        # the phases are timed inline (a context manager costs microseconds on a hot path)
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        self._t_call = wall0
         x = self._check_x(x, "x")
         t = float(t)
         self._call = {"status": "ok", "success": True, "iterations": 0, "restored": False, "deadline_miss": False,
                       "measurement": "ok"}
         self._phase_override = {}
-        with self.timed("feedback"):
+        pending = self._pending_ms
+        if _finite(x):
+            self._held_x = x.copy()
+            known = True
+        else:
             x, known = self._fill_measurement(x)
-            u = self._compute(x, t) if known else self._hold_control()
+        u = self._compute(x, t) if known else self._hold_control()
+        wall1, cpu1 = time.perf_counter(), time.process_time()
+        pending["feedback_ms"] = pending.get("feedback_ms", 0.0) + 1e3 * (wall1 - wall0)
+        pending["feedback_cpu_ms"] = pending.get("feedback_cpu_ms", 0.0) + 1e3 * (cpu1 - cpu0)
         u = np.asarray(u, dtype=float)
         if u.ndim == 0 and self.nu == 1:
             u = u.reshape(1)
         if u.shape != (self.nu,):
             raise ValueError(f"{type(self).__name__}._compute returned shape {u.shape}, expected ({self.nu},)")
-        if not np.all(np.isfinite(u)):
+        u_finite = _finite(u)
+        if not u_finite:
             self.set_status("nonfinite_control", success=False)
         if known and type(self)._prepare is not ControllerBase._prepare:
-            with self.timed("preparation"):
-                self._prepare(x, t, u)
-        self._pending_ms.setdefault("preparation_ms", 0.0)
-        self._pending_ms.setdefault("preparation_cpu_ms", 0.0)
-        self._stats = {**self._call, **self._pending_ms, **self._phase_override}
+            self._prepare(x, t, u)
+            wall2, cpu2 = time.perf_counter(), time.process_time()
+            pending["preparation_ms"] = pending.get("preparation_ms", 0.0) + 1e3 * (wall2 - wall1)
+            pending["preparation_cpu_ms"] = pending.get("preparation_cpu_ms", 0.0) + 1e3 * (cpu2 - cpu1)
+        else:
+            pending.setdefault("preparation_ms", 0.0)
+            pending.setdefault("preparation_cpu_ms", 0.0)
+        self._stats = {**self._call, **pending, **self._phase_override}
         self._pending_ms = {}
-        if np.all(np.isfinite(u)):
+        if u_finite:
             self._u_last = u.copy()
         return u
 
@@ -300,15 +321,14 @@ class ControllerBase:
         return arr
 
     def _fill_measurement(self, x: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The state :meth:`_compute` acts on, and whether any value is known for every entry."""
+        """The state :meth:`_compute` acts on for a measurement with non-finite entries, and whether
+        a value is known for every entry."""
         bad = ~np.isfinite(x)
-        if not bad.any() or self.handles_missing:
-            if not bad.any():
-                self._held_x = x.copy()
-            elif bad.all():
-                self._call["measurement"] = "missing"
-            else:
-                self._call["measurement"] = "partial"
+        if not bad.any():  # finite after all (its squared norm overflowed)
+            self._held_x = x.copy()
+            return x, True
+        if self.handles_missing:
+            self._call["measurement"] = "missing" if bad.all() else "partial"
             return x, True
         self._call["measurement"] = "missing" if bad.all() else "partial"
         fill = np.full(x.shape, np.nan)

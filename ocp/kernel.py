@@ -125,7 +125,7 @@ def _declare(lib) -> None:
         getattr(lib, name).argtypes = [c_void_p, _P]
     lib.ocrl_rti_prepare.argtypes = [c_void_p, c_int]
     lib.ocrl_rti_prepare.restype = c_int
-    lib.ocrl_rti_feedback.argtypes = [c_void_p, _P, c_double, _P]
+    lib.ocrl_rti_feedback.argtypes = [c_void_p, _P, c_double, _P, _P]
     lib.ocrl_rti_calibrate.argtypes = [c_void_p, _P, _P]
     lib.ocrl_rti_feedback.restype = c_int
 
@@ -216,7 +216,7 @@ class RTIKernel:
         self._u = np.zeros(self.nu)
         self._w = np.zeros(self.nw)
         self._p = np.zeros(max(self.np, 1))
-        self._info = np.zeros(12)
+        self._info = np.zeros(13)
         self._xp, self._up, self._wp, self._pp, self._ip = (_dptr(a) for a in (self._x, self._u, self._w, self._p,
                                                                                self._info))
 
@@ -265,10 +265,17 @@ class RTIKernel:
         QPs may take: each QP it tries (the hard one, then the uncondensed and slack fallbacks) gets
         the interior point iterations that fit in what is left, from its own measured time per
         iteration (see :meth:`calibrate`), at most ``iter_max``. Returns the status code and the first control of the
-        plan (the new one on success, the shifted previous one on failure)."""
+        plan (the new one on success, the shifted previous one on failure), inside the control
+        bounds; the call's info is in :attr:`last_info` (no second call into the library)."""
         self._x[:] = x
-        st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, float(budget_ms), self._up))
+        st = int(self._lib.ocrl_rti_feedback(self._handle, self._xp, float(budget_ms), self._up, self._ip))
         return st, self._u.copy()
+
+    @property
+    def last_info(self) -> np.ndarray:
+        """The raw info of the last :meth:`feedback` (the kernel's buffer, overwritten by the next
+        call), as :meth:`info_array` describes it."""
+        return self._info
 
     def last_iterations(self) -> int:
         """Interior point iterations of the last feedback (all QPs it tried)."""
@@ -278,7 +285,8 @@ class RTIKernel:
     def info_array(self) -> np.ndarray:
         """The raw info of the last feedback (the kernel's own buffer, overwritten by the next call):
         ``[status, iterations, soft, slack_max, res_stat, res_eq, res_ineq, res_comp, uncondensed,
-        terminal_slack_max, budget_hit, granted]`` (see :meth:`info`)."""
+        terminal_slack_max, budget_hit, granted, outside]`` (see :meth:`info`; ``outside``: the
+        measured state was outside the state bounds)."""
         self._lib.ocrl_rti_info(self._handle, self._ip)
         return self._info
 

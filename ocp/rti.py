@@ -688,6 +688,10 @@ class RealTimeIteration(ControllerBase):
         w = self._w
         return not self._prep_ok or not np.all(np.isfinite(w)) or np.max(np.abs(w)) > 1e6
 
+    def _outside(self, x: np.ndarray) -> bool:
+        """The measured state is outside the OCP's state bounds (the kernel checks it in C)."""
+        return bool(((x < self._x_lo) | (x > self._x_hi)).any())
+
     def _fallback_control(self) -> np.ndarray:
         """A failed step's control: the shifted plan's first control if finite, else the last
         applied control, clipped."""
@@ -697,7 +701,6 @@ class RealTimeIteration(ControllerBase):
 
     def _compute(self, x: np.ndarray, t: float) -> np.ndarray:
         call = self._call
-        call["state_outside_bounds"] = bool(((x < self._x_lo) | (x > self._x_hi)).any())
         call["start_clipped"] = self.start_clipped
         self._x_meas = x
         lost = self._lost = self._plan_lost()
@@ -706,19 +709,22 @@ class RealTimeIteration(ControllerBase):
             # preparation restores the plan (outside this timed feedback)
             self._pending_restore = True
             ok, status, iters = False, RTIStatus.NONFINITE_DATA.value, 0
-            call.update(soft=False, slack_max=0.0, terminal_slack_max=0.0, fallback_qp=False)
+            call.update(soft=False, slack_max=0.0, terminal_slack_max=0.0, fallback_qp=False,
+                        state_outside_bounds=self._outside(x))
             u = self._fallback_control()
         elif self._kernel is not None:
             ok, status, iters = self._feedback(None)
-            i = self._info  # [status, iterations, soft, slack_max, residuals (4), uncondensed, terminal slack, ...]
-            call.update(soft=bool(i[2]), slack_max=float(i[3]), terminal_slack_max=float(i[9]),
-                        fallback_qp=bool(i[8]), qp_residual=float(i[4:8].max()))
-            u = np.minimum(np.maximum(self._u0, self.u_min), self.u_max) if ok else self._fallback_control()
+            # [status, iterations, soft, slack_max, residuals (4), uncondensed, terminal slack, budget hit,
+            #  granted, outside the state bounds]
+            i = self._info.tolist()
+            call.update(soft=bool(i[2]), slack_max=i[3], terminal_slack_max=i[9], fallback_qp=bool(i[8]),
+                        qp_residual=max(i[4:8]), state_outside_bounds=bool(i[12]))
+            u = self._u0 if ok else self._fallback_control()  # the kernel's control is inside its bounds
         else:
             nx, nu = self.ms.nx, self.ms.nu
             ok, status, iters = self._feedback(x - self._w[:nx])
             call.update(soft=self._soft_used, slack_max=self._slack_max, terminal_slack_max=0.0,
-                        fallback_qp=self._used_fallback)
+                        fallback_qp=self._used_fallback, state_outside_bounds=self._outside(x))
             u = self.clip(self._w[nx : nx + nu]) if ok else self._fallback_control()
         if not ok:
             self._pending_restore = self._pending_restore or self.on_failure == "rollout"
@@ -774,7 +780,7 @@ class RealTimeIteration(ControllerBase):
         is their sum), and a fallback that does not fit is not tried (a ``DEADLINE`` step)."""
         k = self._kernel
         code, self._u0 = k.feedback(self._x_meas, self._budget_ms() if self.deadline_ms is not None else 0.0)
-        info = self._info = k.info_array()
+        info = self._info = k.last_info
         self._cap = int(info[11])  # the iterations granted
         status = _KERNEL_TO_STATUS[code]
         if status is not RTIStatus.SOLVED and self.deadline_ms is not None and info[10]:  # the budget stopped it

@@ -106,7 +106,7 @@ typedef struct {
     qp_t hard, sparse, soft;
     int have_sparse, have_soft, sparse_ready, soft_ready, used_sparse;
     /* results of the last feedback */
-    int status, iterations, used_soft, budget_hit, granted;
+    int status, iterations, used_soft, budget_hit, granted, outside;
     double t_it[3]; /* measured ms per interior point iteration of the hard, uncondensed and slack QPs */
     double slack_max, term_slack_max, res_stat, res_eq, res_ineq, res_comp;
     double *du0;
@@ -613,9 +613,16 @@ void ocrl_rti_calibrate(rti_t *r, const double *x, double *t_it) {
  * and budget_hit says that the budget stopped a QP or skipped a fallback; granted is the sum of
  * the iteration limits given. On success w holds the new plan and u0 its first control; on failure
  * w is unchanged (the shifted previous plan) and u0 is its first control. */
-int ocrl_rti_feedback(rti_t *r, const double *x, double budget_ms, double *u0) {
+void ocrl_rti_info(rti_t *r, double *info);
+
+/* Feedback (as above); info (when not NULL) receives ocrl_rti_info's entries of this call, so that
+ * one call gives the caller everything. */
+int ocrl_rti_feedback(rti_t *r, const double *x, double budget_ms, double *u0, double *info) {
     double t_start = now_ms();
     int nx = r->nx, nu = r->nu;
+    r->outside = 0;
+    for (int i = 0; i < nx; i++)
+        if (x[i] < r->xmin[i] || x[i] > r->xmax[i]) r->outside = 1;
     r->used_soft = r->used_sparse = r->budget_hit = r->granted = 0;
     r->slack_max = r->term_slack_max = 0.0;
     r->iterations = 0;
@@ -654,15 +661,22 @@ int ocrl_rti_feedback(rti_t *r, const double *x, double budget_ms, double *u0) {
         r->iterations = it_total;
         if (r->soft_mode == 2 && st == RTI_SOLVED) r->used_soft = 1;
     }
-    memcpy(u0, r->w + nx, sizeof(double) * nu);
+    /* the first control, inside its bounds (the QP keeps it there up to its tolerance) */
+    for (int i = 0; i < nu; i++) {
+        double v = r->w[nx + i];
+        u0[i] = v < r->umin[i] ? r->umin[i] : (v > r->umax[i] ? r->umax[i] : v);
+    }
     r->status = st;
+    if (info) ocrl_rti_info(r, info);
     return st;
 }
 
 /* info of the last feedback: [status, iterations, used_soft, slack_max, res_stat, res_eq, res_ineq,
- * res_comp, used_sparse, term_slack_max, budget_hit, granted] */
+ * res_comp, used_sparse, term_slack_max, budget_hit, granted, outside (the measured state was outside the
+ * state bounds)] */
 void ocrl_rti_info(rti_t *r, double *info) {
     info[0] = r->status; info[1] = r->iterations; info[2] = r->used_soft; info[3] = r->slack_max;
     info[4] = r->res_stat; info[5] = r->res_eq; info[6] = r->res_ineq; info[7] = r->res_comp;
     info[8] = r->used_sparse; info[9] = r->term_slack_max; info[10] = r->budget_hit; info[11] = r->granted;
+    info[12] = r->outside;
 }

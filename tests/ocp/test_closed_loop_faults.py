@@ -214,3 +214,30 @@ def test_restorations_and_deadline_misses_reach_the_result_through_the_adaptive_
     # the wrapper's phases are the loop's: the estimator's update plus the inner feedback
     assert st["feedback_ms"] == pytest.approx(st["estimator_ms"] + st["controller_feedback_ms"])
     assert st["preparation_ms"] == st["controller_preparation_ms"]
+
+
+def test_a_missing_measurement_makes_the_rti_act_on_its_own_prediction(cart):
+    """RTI's plan predicts the state of the next sample: a missing measurement is replaced by it, so
+    the control equals that of an RTI handed the prediction explicitly; a partial one keeps its
+    finite entries."""
+    ocp = swingup_ocp(0.0, horizon=3.0)
+    a, b = RealTimeIteration(ocp), RealTimeIteration(ocp)
+    x = SWINGUP.x0.copy()
+    a.reset(x)
+    b.reset(x)
+    for k in range(12):
+        if k == 6:
+            pred = b.predicted_state()
+            ua, ub = a(np.full(4, np.nan), k * DT), b(pred, k * DT)
+            assert a.stats["measurement"] == "missing" and b.stats["measurement"] == "ok"
+        elif k == 9:
+            part = x.copy()
+            part[2:] = np.nan
+            filled = np.concatenate([x[:2], b.predicted_state()[2:]])
+            ua, ub = a(part, k * DT), b(filled, k * DT)
+            assert a.stats["measurement"] == "partial"
+        else:
+            ua, ub = a(x, k * DT), b(x, k * DT)
+        np.testing.assert_array_equal(ua, ub)
+        assert a.stats["success"]
+        x = cart.simulate(x, ua, DT)

@@ -70,6 +70,7 @@ def build_cart_pendulum(**kwargs) -> System:
         control_names=("F",),
         param_names=("mu",),
         p0=np.array([par.mu]),
+        p_min=np.array([0.0]),  # a friction coefficient: mu >= 0
         u_min=np.array([-par.f_max]),
         u_max=np.array([par.f_max]),
         x_min=np.array([-par.s_max, -inf, -inf, -inf]),

@@ -74,6 +74,7 @@ def build_inverted_pendulum(**kwargs) -> System:
         control_names=("U",),
         param_names=("b",),
         p0=np.array([par.damping]),
+        p_min=np.array([0.0]),  # a viscous damping: b >= 0
         u_min=np.array([-par.u_max]),
         u_max=np.array([par.u_max]),
         x_min=np.array([-inf, -inf]),

@@ -192,6 +192,7 @@ def build_leo_squat(**kwargs) -> System:
         control_names=controls,
         param_names=("b",),
         p0=np.array([par.viscous]),
+        p_min=np.array([0.0]),  # a viscous friction: b >= 0
         u_min=-par.u_max * np.ones(nu),
         u_max=par.u_max * np.ones(nu),
         x_min=np.concatenate([par.q_min[:njoint], -np.inf * np.ones(njoint)]),

@@ -224,6 +224,7 @@ def build_leo_walk(**kwargs) -> System:
         control_names=tuple(f"U_{j}" for j in LEO_WALK_JOINTS),
         param_names=("b",),
         p0=np.array([par.viscous]),
+        p_min=np.array([0.0]),  # a viscous friction: b >= 0
         u_min=-par.u_max * np.ones(nu),
         u_max=par.u_max * np.ones(nu),
         x_min=np.concatenate([-big, par.q_min, -np.inf * np.ones(nb + nu)]),

@@ -114,6 +114,11 @@ class System:
         of :attr:`pin_model`) has the spatial inertia ``inertias[body] + (p[k] - ref) * U``
         (``U`` 6x6, Pinocchio's ordering), symbolically in :attr:`ode` and numerically in
         :meth:`simulate` (e.g. a payload or a link mass; see :func:`ocrl.models.from_urdf`).
+    p_min, p_max : numpy.ndarray
+        Declared physical bounds of the parameters (default ``-inf`` / ``+inf``: none), e.g. a
+        friction or a damping ``>= 0``. They are a property of the model, not of a task: the
+        estimators (:mod:`ocrl.estimation`) keep their estimates inside them. Validated: shape
+        ``(np,)``, no NaN, ``p_min <= p0 <= p_max``. :meth:`simulate` does not enforce them.
     """
 
     name: str
@@ -131,9 +136,12 @@ class System:
     substep: float = 0.005
     extras: dict = field(default_factory=dict)
     inertia_terms: tuple = ()
+    p_min: np.ndarray | None = None
+    p_max: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.p0 = np.asarray(self.p0, dtype=float).reshape(-1)
+        self.p_min, self.p_max = self._check_param_bounds(self.p_min, self.p_max)
         for attr, n in (("u_min", self.nu), ("u_max", self.nu), ("x_min", self.nx), ("x_max", self.nx)):
             setattr(self, attr, np.asarray(getattr(self, attr), dtype=float).reshape(n))
         if len(self.state_names) != self.nx:
@@ -146,6 +154,38 @@ class System:
             if not 0 <= int(k) < self.np or not 1 <= int(body) < self.pin_model.njoints or np.shape(U) != (6, 6):
                 raise ValueError(f"{self.name}: inertia term (k={k}, body={body}) needs a parameter index, "
                                  "a body (joint index >= 1) and a 6x6 spatial inertia")
+
+    def _check_param_bounds(self, p_min, p_max) -> tuple[np.ndarray, np.ndarray]:
+        n = self.p0.size
+        out = []
+        for name, value, fill in (("p_min", p_min, -np.inf), ("p_max", p_max, np.inf)):
+            arr = np.full(n, fill) if value is None else np.asarray(value, dtype=float).reshape(-1)
+            if arr.shape != (n,) or np.any(np.isnan(arr)):
+                raise ValueError(f"{self.name}: {name} must have {n} entries (one per parameter "
+                                 f"{list(self.param_names)}) without NaN, got {value!r}")
+            out.append(arr)
+        lo, hi = out
+        bad = [k for k in range(n) if not lo[k] <= self.p0[k] <= hi[k]]
+        if bad:
+            raise ValueError(f"{self.name}: parameter(s) {[self.param_names[k] for k in bad]} have p0 "
+                             f"{self.p0[bad].tolist()} outside their bounds p_min {lo[bad].tolist()}, "
+                             f"p_max {hi[bad].tolist()}")
+        return lo, hi
+
+    def param_bounds(self, names=None) -> dict[str, tuple[float, float]]:
+        """The declared bounds ``name -> (p_min, p_max)`` of the parameters ``names`` (default: all).
+
+        Raises
+        ------
+        ValueError
+            For a name that is not one of :attr:`param_names`.
+        """
+        names = self.param_names if names is None else tuple(names)
+        unknown = [n for n in names if n not in self.param_names]
+        if unknown:
+            raise ValueError(f"{self.name} has no parameter(s) {unknown}; its parameters are {list(self.param_names)}")
+        idx = [self.param_names.index(n) for n in names]
+        return {n: (float(self.p_min[i]), float(self.p_max[i])) for n, i in zip(names, idx, strict=True)}
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -511,7 +551,9 @@ class System:
 
     def __repr__(self) -> str:
         params = dict(zip(self.param_names, self.p0.tolist(), strict=True))
+        # the declared bounds only (a parameter without any is left out)
+        bounds = {n: b for n, b in self.param_bounds().items() if np.isfinite(b).any()}
         return (
             f"System({self.name!r}, nx={self.nx}, nu={self.nu}, states={list(self.state_names)}, "
-            f"controls={list(self.control_names)}, params={params})"
+            f"controls={list(self.control_names)}, params={params}, param_bounds={bounds})"
         )

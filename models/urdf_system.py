@@ -19,12 +19,17 @@ from ocrl.models.rbd import UnsupportedJointError, _parse_joint
 from ocrl.models.robots import list_example_robots, load_example_robot
 from ocrl.models.system import System
 
-__all__ = ["from_urdf", "URDF_PARAMETERS"]
+__all__ = ["from_urdf", "URDF_PARAMETERS", "MASS_FLOOR"]
 
 log = logging.getLogger(__name__)
 
 #: The parameter names ``from_urdf`` understands (``<joint>`` / ``<link>``: a name of the model).
 URDF_PARAMETERS = ("damping:<joint>", "payload", "mass:<link>")
+#: Declared lower bound of a ``"mass:<link>"`` parameter, as a fraction of the body's URDF mass. The
+#: parameter scales the body's whole spatial inertia, so at zero the body has none (a leaf body's
+#: joint then has no inertia and the dynamics divide by zero): the bound says "mass > 0" as a
+#: closed bound. Any small positive fraction says so; an estimate near it means the model is wrong.
+MASS_FLOOR = 1e-3
 
 
 def _load(source) -> tuple[pin.Model, str]:
@@ -96,7 +101,10 @@ def from_urdf(
         ``"damping:<joint>"`` (viscous damping, nominal value the URDF's ``<dynamics damping>``),
         ``"payload"`` (a point mass at the origin of ``payload_frame``, nominal ``payload``) and
         ``"mass:<link>"`` (the mass of the moving body that carries ``<link>``, its inertia
-        scaled with it; Pinocchio merges links joined by fixed joints into one body).
+        scaled with it; Pinocchio merges links joined by fixed joints into one body, so this is
+        the mass of all of them together). Their declared bounds (``System.p_min``): damping
+        ``>= 0``, payload ``>= 0``, mass ``>= MASS_FLOOR`` times the body's URDF mass (a mass
+        ``> 0``: at zero the body would have no inertia at all).
     name : str, optional
         The System's name (default: the robot's).
     payload_frame : str, optional
@@ -164,6 +172,7 @@ def from_urdf(
     damping = np.array(model.damping, float).copy()
     damp_param: dict[int, int] = {}  # velocity index -> parameter index
     p0: list[float] = []
+    p_min: list[float] = []  # the declared physical bounds (see the docstring)
     terms = []
     frames = [f.name for f in model.frames]
     for k, pname in enumerate(params):
@@ -173,6 +182,7 @@ def from_urdf(
                 raise ValueError(f"{robot}: parameter {pname!r}: unknown joint {arg!r}; joints are {joints}")
             damp_param[vidx[arg]] = k
             p0.append(float(damping[vidx[arg]]))
+            p_min.append(0.0)
         elif kind == "payload" and not arg:
             fname = payload_frame or frames[-1]
             if not model.existFrame(fname):
@@ -182,7 +192,10 @@ def from_urdf(
             if body < 1:
                 raise ValueError(f"{robot}: payload_frame {fname!r} is fixed to the world; pick a moving link's frame")
             terms.append((k, body, 0.0, _point_mass_inertia(frame.placement.translation)))
+            if payload < 0 or not np.isfinite(payload):
+                raise ValueError(f"{robot}: payload must be a finite mass >= 0 kg, got {payload!r}")
             p0.append(float(payload))
+            p_min.append(0.0)
         elif kind == "mass" and arg:
             if not model.existFrame(arg) or model.frames[model.getFrameId(arg)].type != pin.FrameType.BODY:
                 links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
@@ -195,6 +208,7 @@ def from_urdf(
                 raise ValueError(f"{robot}: parameter {pname!r}: the body of {arg!r} has no mass to scale")
             terms.append((k, body, m0, model.inertias[body].matrix() / m0))
             p0.append(m0)
+            p_min.append(MASS_FLOOR * m0)
         else:
             raise ValueError(f"{robot}: unknown parameter {pname!r}; known kinds are {list(URDF_PARAMETERS)}")
     if payload and "payload" not in params:
@@ -227,6 +241,7 @@ def from_urdf(
         control_names=tuple(f"tau_{j}" for j in actuated),
         param_names=tuple(params),
         p0=np.array(p0, float),
+        p_min=np.array(p_min, float),
         u_min=u_min,
         u_max=u_max,
         x_min=x_min,

@@ -46,6 +46,6 @@ def double_pendulum(actuated=("joint1", "joint2"), u_max: float = 2.0, damping: 
     return System(
         name="double_pendulum", pin_model=pm, actuation=actuation,
         state_names=("q1", "q2", "v1", "v2"), control_names=tuple(f"tau_{a}" for a in actuated),
-        param_names=("damping",), p0=np.array([damping]), u_min=-u_max * np.ones(n), u_max=u_max * np.ones(n),
+        param_names=("damping",), p0=np.array([damping]), p_min=np.array([0.0]), u_min=-u_max * np.ones(n), u_max=u_max * np.ones(n),
         x_min=np.full(4, -np.inf), x_max=np.full(4, np.inf),
     )

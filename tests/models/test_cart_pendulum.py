@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -84,3 +85,20 @@ def test_params_dataclass_is_the_source_of_truth():
     x, u = np.array([0, 0.4, 0, 1.0]), np.array([5.0])
     ref = closed_form_ode(x, u, 0.0, CartPendulumParams(m_pend=2.0, length=0.3))
     np.testing.assert_allclose(np.array(s.ode(x, u, [0.0])).ravel(), ref, rtol=1e-12)
+
+
+def test_the_friction_is_declared_non_negative_and_bounds_are_validated():
+    cart = models.get_system("cart_pendulum")
+    assert cart.p_min.tolist() == [0.0] and cart.p_max.tolist() == [np.inf]
+    assert cart.param_bounds() == {"mu": (0.0, np.inf)}
+    assert "param_bounds={'mu': (0.0, inf)}" in repr(cart)
+    with pytest.raises(ValueError, match=r"\['mu'\] have p0 \[-0.1\] outside their bounds"):
+        models.get_system("cart_pendulum", mu=-0.1)
+    with pytest.raises(ValueError, match="p_min must have 1 entries"):
+        replace(cart, p_min=[0.0, 0.0])
+    with pytest.raises(ValueError, match="p_max must have 1 entries .* without NaN"):
+        replace(cart, p_max=[np.nan])
+    with pytest.raises(ValueError, match="no parameter"):
+        cart.param_bounds(["kappa"])
+    free = replace(cart, p_min=None)  # undeclared: no bound
+    assert free.param_bounds() == {"mu": (-np.inf, np.inf)} and "param_bounds={}" in repr(free)

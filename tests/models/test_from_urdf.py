@@ -111,3 +111,24 @@ def test_errors_name_the_joint_the_link_or_the_parameter():
     floating = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
     with pytest.raises(UnsupportedJointError, match="joint 'root_joint'"):
         from_urdf(floating, u_max=1.0)
+
+
+def test_parameters_declare_their_physical_bounds_and_a_mass_stays_positive():
+    """damping >= 0 and payload >= 0; ``mass:<link>`` is the mass of the body that carries the link
+    (UR5's ee_link is fixed to wrist_3's body: that body's merged mass), whose whole inertia scales
+    with it, so at zero the dynamics are undefined (NaN): its bound is a positive floor."""
+    from ocrl.models.urdf_system import MASS_FLOOR
+
+    s = from_urdf("ur5", params=["damping:elbow_joint", "payload", "mass:ee_link"], payload=0.5)
+    ref = load_example_robot("ur5")
+    m_body = ref.inertias[ref.getJointId("wrist_3_joint")].mass
+    assert s.p0.tolist() == pytest.approx([0.0, 0.5, m_body])
+    assert s.p_min.tolist() == pytest.approx([0.0, 0.0, MASS_FLOOR * m_body]) and 0 < MASS_FLOOR < 1
+    assert np.all(np.isinf(s.p_max))
+    assert s.param_bounds(["mass:ee_link"]) == {"mass:ee_link": (pytest.approx(MASS_FLOOR * m_body), np.inf)}
+    x, u = np.r_[np.full(6, 0.3), np.full(6, 0.1)], np.zeros(6)
+    at_floor = _ode(s, x, u, [0.0, 0.0, MASS_FLOOR * m_body])
+    assert np.all(np.isfinite(at_floor))
+    assert not np.all(np.isfinite(_ode(s, x, u, [0.0, 0.0, 0.0])))  # why the floor is > 0
+    with pytest.raises(ValueError, match="payload must be a finite mass >= 0"):
+        from_urdf("ur5", params=["payload"], payload=-1.0)

@@ -1,4 +1,12 @@
-"""Kalman-filter baselines (filterpy) on the state augmented with the estimated parameters."""
+"""Kalman-filter baselines (filterpy) on the state augmented with the estimated parameters.
+
+Their ``update`` has the MHE's interface (:meth:`~ocrl.estimation.MovingHorizonEstimator.update`):
+NaN/inf entries of ``y`` or ``False`` entries of ``mask`` are missing; a sample without a valid
+entry is a prediction alone, a partial one updates with the rows of ``H`` and ``R`` of its valid
+entries; the result says which (:data:`~ocrl.estimation.mhe.MEASUREMENT_STATUS`) and has the NIS
+of the update. The parameter estimates are kept inside the bounds (the System's declared ones by
+default) by projection after every step. There is no gate: these are the plain baselines.
+"""
 
 from __future__ import annotations
 
@@ -9,7 +17,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from ocrl.estimation.defaults import check_estimate, default_substeps
-from ocrl.estimation.mhe import MHEResult, _diag
+from ocrl.estimation.mhe import MHEResult, _diag, check_measurement, measurement_status
 from ocrl.models.system import System
 
 __all__ = ["ExtendedKalmanEstimator", "UnscentedKalmanEstimator"]
@@ -35,8 +43,10 @@ class ExtendedKalmanEstimator:
     The prediction and its Jacobian come from the system's CasADi RK4 interval map (built once)
     with ``substeps`` steps per sample (default: the system's resolution, ``ceil(dt /
     system.substep)``). ``estimate`` (required) names the parameters to estimate; the other
-    arguments are as for :class:`~ocrl.estimation.MovingHorizonEstimator`, plus ``param_std``
-    (the parameters' random walk per sample) and ``process_std``.
+    arguments are as for :class:`~ocrl.estimation.MovingHorizonEstimator` (``p_bounds``: the
+    System's declared bounds by default, the given entries win), plus ``param_std`` (the
+    parameters' random walk per sample) and ``process_std``. ``covariance`` is the filter's
+    covariance of ``[x_hat; p_hat]``.
     """
 
     def __init__(
@@ -52,6 +62,7 @@ class ExtendedKalmanEstimator:
         prior_param_std=0.1,
         p_init=None,
         substeps: int | None = None,
+        p_bounds: dict | None = None,
     ) -> None:
         estimate = check_estimate(system, estimate)
         substeps = default_substeps(system, dt, substeps)
@@ -63,6 +74,18 @@ class ExtendedKalmanEstimator:
         nx, npe = system.nx, len(self.idx)
         self.ny = nx if measure == "state" else system.nq
         self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
+        bounds = system.param_bounds(estimate)
+        extra = sorted(set(p_bounds or {}) - set(estimate))
+        if extra:
+            raise ValueError(f"p_bounds names {extra}, which are not estimated (estimate={list(estimate)})")
+        bounds.update({k: tuple(v) for k, v in (p_bounds or {}).items()})
+        self.p_lo = np.array([float(bounds[n][0]) for n in estimate])
+        self.p_hi = np.array([float(bounds[n][1]) for n in estimate])
+        if np.any(np.isnan(self.p_lo) | np.isnan(self.p_hi)) or np.any(self.p_lo > self.p_hi):
+            raise ValueError(f"p_bounds must be (lo, hi) with lo <= hi, got {bounds}")
+        pe0 = self.p_full[self.idx]
+        if np.any(pe0 < self.p_lo) or np.any(pe0 > self.p_hi):
+            raise ValueError(f"p_init {dict(zip(estimate, pe0.tolist(), strict=True))} is outside the bounds {bounds}")
         F = system.rk4(self.dt, substeps)
         z, u = ca.SX.sym("z", nx + npe), ca.SX.sym("u", system.nu)
         entries = [ca.SX(v) for v in self.p_full]
@@ -90,9 +113,10 @@ class ExtendedKalmanEstimator:
         self.kf._u = u
         self.kf.predict()
 
-    def _correct(self, y: np.ndarray) -> None:
-        H = self.H
-        self.kf.update(y, HJacobian=lambda _x: H, Hx=lambda x: H @ x)
+    def _correct(self, y: np.ndarray, idx: np.ndarray) -> None:
+        """Update with the entries ``idx`` of ``y``: the rows of ``H`` and ``R`` of those entries."""
+        H, R = self.H[idx], self.R[np.ix_(idx, idx)]
+        self.kf.update(y[idx], HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=R)
 
     def reset(self, x0=None, p0=None) -> None:
         """Start again from the prior (state ``x0``: the first measurement by default)."""
@@ -106,31 +130,61 @@ class ExtendedKalmanEstimator:
         self.p_hat = self.p_full[self.idx].copy()
         self.failures = 0
 
-    def update(self, y, u_prev=None) -> MHEResult:
-        """Predict with ``u_prev`` (skipped for the first measurement), then correct with ``y``."""
-        y = np.asarray(y, float).reshape(-1)
-        if y.shape != (self.ny,) or not np.all(np.isfinite(y)):
-            raise ValueError(f"measurement y must be {self.ny} finite numbers ({self.measure}), got {y}")
+    def update(self, y, u_prev=None, mask=None) -> MHEResult:
+        """Predict with ``u_prev`` (skipped for the first measurement), then correct with the valid
+        entries of ``y`` (NaN/inf or ``mask`` False: missing; none valid: no correction).
+
+        Returns an :class:`~ocrl.estimation.MHEResult` with ``measurement`` and ``nis`` (of the
+        correction, with as many degrees of freedom as entries used). Before any valid entry
+        (and without a prior ``x0``) there is nothing to start from: ``x_hat`` is None,
+        ``status`` ``"not_started"``. Wrong types and shapes raise ``TypeError`` / ``ValueError``.
+        """
+        y, valid = check_measurement(y, mask, self.ny, self.measure)
         nx = self.system.nx
         t0 = time.perf_counter()
+        idx = np.flatnonzero(valid)
         if not self._started:
+            if idx.size == 0 and self._x0 is None:
+                return MHEResult(None, self.p_hat.copy(), True, "not_started", 0, 0.0, -1, measurement="missing")
             x0 = np.zeros(nx) if self._x0 is None else self._x0.copy()
             if self._x0 is None:
                 x0[: self.ny] = y
             self.kf.x = np.concatenate([x0, self.p_hat])
             self._started = True
+            predicted = self._x0 is not None  # the prior is the measurement itself: no innovation
         else:
             if u_prev is None:
                 raise ValueError("update() needs u_prev, the control applied since the previous measurement")
             self._predict(self.system.check_control(u_prev))
-        self._correct(y)
+            self._project()
+            predicted = True
+        nis, dof = float("nan"), 0
+        if idx.size:
+            self._correct(y, idx)
+            self._project()
+            if predicted:
+                r = np.asarray(self.kf.y, float).reshape(-1)
+                nis, dof = float(r @ np.linalg.solve(np.asarray(self.kf.S, float), r)), int(idx.size)
         dt_ms = 1e3 * (time.perf_counter() - t0)
         ok = bool(np.all(np.isfinite(self.kf.x)))
         if not ok:
             self.failures += 1
         self.p_hat = self.kf.x[nx:].copy()
         self.p_full[self.idx] = self.p_hat
-        return MHEResult(self.kf.x[:nx].copy(), self.p_hat.copy(), ok, "ok" if ok else "nonfinite", 1, dt_ms, 1)
+        return MHEResult(self.kf.x[:nx].copy(), self.p_hat.copy(), ok, "ok" if ok else "nonfinite", 1, dt_ms, 1,
+                         measurement=measurement_status(valid, valid), nis=nis, nis_dof=dof)
+
+    def _project(self) -> None:
+        """Keep the parameter estimates inside their bounds (the mean only; the covariance stays)."""
+        nx = self.system.nx
+        x = np.array(self.kf.x, float)
+        x[nx:] = np.clip(x[nx:], self.p_lo, self.p_hi)
+        self.kf.x = x
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The filter's covariance of ``[x_hat; p_hat]`` (a copy)."""
+        return np.array(self.kf.P, float)
 
     @property
     def x_hat(self) -> np.ndarray:
@@ -177,5 +231,6 @@ class UnscentedKalmanEstimator(ExtendedKalmanEstimator):
         self._u = u
         self.kf.predict()
 
-    def _correct(self, y: np.ndarray) -> None:
-        self.kf.update(y)
+    def _correct(self, y: np.ndarray, idx: np.ndarray) -> None:
+        H, R = self.H[idx], self.R[np.ix_(idx, idx)]
+        self.kf.update(y[idx], R=R, hx=lambda zz: H @ zz)

@@ -3,18 +3,21 @@
 Over the last ``N`` samples, with the applied controls fixed, the estimator solves the
 least-squares problem
 
-``min  ||x_0 - xbar||^2_{Px} + ||p - pbar||^2_{Pp} + sum_i ||y_i - h(x_i)||^2_{R^-1}
+``min  ||x_0 - xbar||^2_{Px} + ||p - pbar||^2_{Pp} + sum_i rho(W_i (y_i - h(x_i)))
        + sum_i ||x_{i+1} - F(x_i, u_i, p)||^2_{Q^-1}``
 
-subject to bounds on the estimated parameters (friction ``mu >= 0``). The first two terms are
-the arrival cost, a Gaussian prior on ``z_0 = [x_0; p]`` with a full covariance. Once the
-window slides, the prior is moved forward with an extended-Kalman step (Rao, Rawlings & Lee
-2003): mean = this window's estimate of its second node and of ``p``; covariance = the EKF
-prediction from node 0 (process noise plus a parameter random walk ``param_walk_std``) and its
-correction with the measurement of node 1. Without that, information about ``p`` gathered
-during excitation is forgotten and the estimate drifts while the system rests. Process noise
-may be zero for exact dynamics (then the defects are hard constraints). Measurements are the
-full state or the positions only.
+subject to bounds on the estimated parameters (by default the System's declared ones,
+``System.p_min`` / ``p_max``: a friction ``mu >= 0``). ``W_i`` holds the measurement weights
+``1 / meas_std`` per node and entry (zero for a missing entry) and ``rho`` is the square
+(``loss="l2"``) or Huber's loss (``loss="huber"``). The first two terms are the arrival cost,
+a Gaussian prior on ``z_0 = [x_0; p]`` with a full covariance. Once the window slides, the prior
+is moved forward with an extended-Kalman step (Rao, Rawlings & Lee 2003): mean = this window's
+estimate of its second node and of ``p``; covariance = the EKF prediction from node 0 (process
+noise plus a parameter random walk ``param_walk_std``) and its correction with the measured
+entries of node 1. Without that, information about ``p`` gathered during excitation is
+forgotten and the estimate drifts while the system rests. Process noise may be zero for exact
+dynamics (then the defects are hard constraints). Measurements are the full state or the
+positions only.
 
 Two modes solve that problem:
 
@@ -28,6 +31,31 @@ Two modes solve that problem:
   hard defects eliminated exactly by forward substitution (as in :mod:`ocrl.ocp.rti`), which
   leaves the first state, the parameters and the soft-defect states. ProxSuite's dense ProxQP
   solves the condensed QP with the parameter bounds, warm-started.
+
+Measurements as data, and robustness to bad ones (see :class:`MovingHorizonEstimator`):
+
+* a NaN or inf entry of ``y``, or a ``False`` entry of ``mask``, is *missing*: its weight is
+  zero in that node for as long as the node is in the window. A sample without any valid entry
+  is not solved for: the estimate is the model's prediction from the previous one. What happened
+  is ``MHEResult.measurement`` (:data:`MEASUREMENT_STATUS`).
+* **covariance and NIS**: the estimator keeps the covariance of its current estimate
+  ``[x_hat; p_hat]`` (:attr:`MovingHorizonEstimator.covariance`), an EKF covariance carried
+  along the MHE's own estimates: predicted through each interval's sensitivities (process
+  noise and the parameter random walk added, as in the arrival cost) and corrected with the
+  entries the update used. Every update reports the normalised innovation squared
+  ``nis = nu' S^-1 nu`` of those entries against the prediction from the previous estimate,
+  ``S = H P_pred H' + R``.
+* **gating** (``gate=True``): a sample whose ``nis`` exceeds the ``gate_probability`` quantile of
+  the chi-square distribution with as many degrees of freedom as valid entries is *rejected*
+  (treated as missing). After ``gate_reopen`` consecutive rejections the next sample is
+  accepted whatever its innovation, and the covariances (the current estimate's and the
+  arrival cost's) are inflated by the initial prior, so that a real change of the plant (a
+  parameter jump) is not rejected forever.
+* **Huber's loss** (``loss="huber"``): quadratic within ``huber_threshold`` standard deviations,
+  linear outside (``mode="ideal"`` in the NLP; ``mode="rti"`` by reweighting ``W`` from the
+  residuals at the linearisation point, one reweighting per sample).
+* **bounded change** (``param_rate_max``): ``|p_k - p_{k-1}| <= param_rate_max`` per sample, a
+  hard limit on the estimate's step (off by default).
 """
 
 from __future__ import annotations
@@ -35,6 +63,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -43,12 +72,21 @@ from ocrl.estimation.defaults import check_estimate, default_substeps
 from ocrl.models.system import System
 from ocrl.ocp.qp import DenseProxQP, QPResult
 
-__all__ = ["MovingHorizonEstimator", "MHEResult", "MHETrajectory"]
+__all__ = ["MovingHorizonEstimator", "MHEResult", "MHETrajectory", "MEASUREMENT_STATUS"]
 
 _BIG = 1e20  # ProxSuite's infinity
 #: Interval maps longer than this (in CasADi instructions) are differentiated one RK4 substep at a
 #: time (see :meth:`MovingHorizonEstimator._step_sensitivities`).
 CHAIN_INSTRUCTIONS = 10_000
+
+#: The values of ``MHEResult.measurement``: what an update (of the MHE, the EKF or the UKF) did with
+#: its measurement. Defined here once.
+MEASUREMENT_STATUS: dict[str, str] = {
+    "ok": "every entry valid and used",
+    "partial": "some entries missing (NaN, inf or mask False): the valid ones used, the others not",
+    "missing": "no valid entry: the estimate is the prediction from the previous one, without an update",
+    "rejected": "the innovation failed the chi-square gate: the sample is treated as missing",
+}
 
 
 @dataclass
@@ -56,8 +94,14 @@ class MHEResult:
     """One estimator update.
 
     ``iterations`` counts IPOPT iterations (``mode="ideal"``) or the QP iterations of the one
-    Gauss-Newton step (``mode="rti"``); ``info`` of an RTI update holds ``qp_status``,
-    ``qp_iterations`` and the times ``linearise_ms`` and ``qp_ms``.
+    Gauss-Newton step (``mode="rti"``), 0 for an update without a solve; ``info`` of an RTI
+    update holds ``qp_status``, ``qp_iterations`` and the times ``linearise_ms`` and ``qp_ms``.
+    ``measurement`` is one of :data:`MEASUREMENT_STATUS`. ``nis`` is the normalised innovation
+    squared ``nu' S^-1 nu`` of the entries the update used, against the prediction from the
+    previous estimate (``S = H P_pred H' + R``), with ``nis_dof`` (their number) degrees of
+    freedom; NaN with 0 when no entry was used or there was no prediction (the first sample,
+    whose prior is the measurement itself). ``info`` of a gated update also holds ``gate_nis``
+    (the statistic the gate saw, also when it rejected), ``gate_threshold`` and ``gate_reopened``.
     """
 
     x_hat: np.ndarray
@@ -68,6 +112,9 @@ class MHEResult:
     time_ms: float
     window: int
     info: dict = field(default_factory=dict)
+    measurement: str = "ok"
+    nis: float = float("nan")
+    nis_dof: int = 0
 
 
 @dataclass
@@ -81,6 +128,9 @@ class MHETrajectory:
     window: np.ndarray  # (K+1,) intervals in the window
     failures: int
     results: list[MHEResult]
+    measurement: np.ndarray = field(default_factory=lambda: np.array([], dtype=object))  # (K+1,) str
+    nis: np.ndarray = field(default_factory=lambda: np.array([]))  # (K+1,)
+    nis_dof: np.ndarray = field(default_factory=lambda: np.array([], dtype=int))  # (K+1,)
 
 
 def _diag(value, n: int, name: str) -> np.ndarray:
@@ -90,6 +140,62 @@ def _diag(value, n: int, name: str) -> np.ndarray:
     if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"{name} must be {n} non-negative finite numbers (a diagonal), got {value!r}")
     return arr
+
+
+def check_measurement(y, mask, ny: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(y, valid)``: the measurement with its missing entries set to 0, and which entries are valid.
+
+    An entry is missing when it is NaN or inf or ``mask`` (booleans, True = valid) says so. Wrong
+    shapes and types raise at once.
+
+    Raises
+    ------
+    TypeError
+        ``y`` is None or not numbers; ``mask`` is not booleans.
+    ValueError
+        ``y`` or ``mask`` does not have ``ny`` entries.
+    """
+    if y is None:
+        raise TypeError(f"measurement y must be {ny} numbers ({what}), got None (a missing sample is NaNs)")
+    try:
+        arr = np.asarray(y, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"measurement y must be {ny} numbers ({what}), got {type(y).__name__} {y!r}") from exc
+    arr = arr.reshape(-1)
+    if arr.shape != (ny,):
+        raise ValueError(f"measurement y must have {ny} entries ({what}), got shape {np.shape(y)}")
+    valid = np.isfinite(arr)
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.dtype != bool:
+            raise TypeError(f"mask must be {ny} booleans (True = valid), got dtype {m.dtype}: {mask!r}")
+        if m.reshape(-1).shape != (ny,):
+            raise ValueError(f"mask must have {ny} entries ({what}), got shape {m.shape}")
+        valid &= m.reshape(-1)
+    return np.where(valid, arr, 0.0), valid
+
+
+def measurement_status(valid: np.ndarray, accepted: np.ndarray) -> str:
+    """The :data:`MEASUREMENT_STATUS` of an update with these valid and accepted entries."""
+    if not accepted.any():
+        return "rejected" if valid.any() else "missing"
+    return "ok" if accepted.all() else "partial"
+
+
+@lru_cache(maxsize=64)
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The ``probability`` quantile of the chi-square distribution with ``dof`` degrees of freedom."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(probability, dof))
+
+
+def _huber_root_weights(r: np.ndarray, c: float) -> np.ndarray:
+    """Residual weights ``w = sqrt(min(1, c / |r|))`` of iteratively reweighted least squares for
+    Huber's loss: with ``w`` held, ``(w r)^2`` has the gradient of Huber's ``rho(r)`` at ``r``
+    (``2 r`` within ``c``, ``2 c sign(r)`` outside), so the fixed point is the Huber estimate."""
+    a = np.abs(r)
+    return np.sqrt(np.where(a > c, c / np.maximum(a, c), 1.0))
 
 
 class _Buffered:
@@ -154,11 +260,14 @@ class MovingHorizonEstimator:
     process_std : float or array_like
         Standard deviation of the process noise per state; 0 makes the dynamics exact.
     prior_state_std, prior_param_std : float or array_like
-        Standard deviations of the arrival cost on the first state and the parameters.
+        Standard deviations of the arrival cost on the first state and the parameters (and of
+        the initial covariance of the estimate).
     p_bounds : dict name -> (lo, hi), optional
-        Bounds of the estimated parameters (default ``(0, inf)``: frictions and masses are >= 0).
+        Bounds of the estimated parameters. Default: the System's declared bounds
+        (:meth:`ocrl.models.System.param_bounds`, e.g. the cart-pendulum's ``mu >= 0``); the
+        entries given here win.
     p_init : array_like, optional
-        Initial parameter guess (default: ``system.p0``).
+        Initial parameter guess (default: ``system.p0``), inside the bounds.
     substeps : int, optional
         RK4 substeps per sample of the prediction model (default: the system's resolution,
         ``ceil(dt / system.substep)``). A prediction coarser than the controller's or the
@@ -171,20 +280,48 @@ class MovingHorizonEstimator:
         IPOPT iteration cap of ``mode="ideal"``.
     param_walk_std : float or array_like
         Random-walk standard deviation of the parameters per sample in the arrival-cost update
-        (how fast old information about ``p`` is forgotten).
+        and the covariance of the estimate (how fast old information about ``p`` is forgotten).
     codegen : bool or "auto"
         Compile the full-window NLP (``"ideal"``; the shorter windows of the first samples use
         CasADi's virtual machine) or the Gauss-Newton linearisation (``"rti"``) to C, cached on
         disk (see :mod:`ocrl.models.codegen`).
     qp_max_iter : int
         ProxSuite iteration cap of one RTI step; a QP that needs more is a failure.
+    loss : {"l2", "huber"}
+        The measurement loss: least squares (default; the estimator of the thesis) or Huber's,
+        quadratic within ``huber_threshold`` standard deviations and linear outside, which
+        bounds the pull of a single bad entry.
+    huber_threshold : float
+        Huber's threshold in units of ``meas_std`` (default 3: a Gaussian residual is beyond it
+        0.3 % of the time, so clean data are weighted as by least squares).
+    gate : bool
+        Chi-square gating of each new sample against the prediction from the previous estimate
+        (default on; see Notes).
+    gate_probability : float
+        The gate's quantile (default 0.999: one consistent sample in a thousand is rejected; a
+        rejected sample only costs its information).
+    gate_reopen : int
+        After this many consecutive rejections the next sample is accepted whatever its
+        innovation, and the covariances inflated (default 5 samples).
+    param_rate_max : float or array_like, optional
+        Largest change of each estimated parameter per sample (a hard bound on the step, the
+        random-walk prior taken as a limit); default None: unlimited.
+
+    Attributes
+    ----------
+    covariance : numpy.ndarray or None
+        Covariance of ``[x_hat; p_hat]`` (see Notes); None before the first estimate.
+    failures : int
+        Updates whose solve failed (the previous estimate kept).
+    rejections, gate_reopenings : int
+        Samples the gate rejected, and times it re-opened after ``gate_reopen`` rejections.
 
     Notes
     -----
     ``mode="rti"`` (Kuehl, Diehl et al. 2011): the decision variables ``w = [x_0..x_N; p]``
     are linearised at the previous sample's solution shifted by one node, whose new last node
     is the model simulated from the previous last estimate with the applied control. The same
-    residuals as the ideal mode (measurements weighted by ``1/meas_std``, the arrival cost
+    residuals as the ideal mode (measurements weighted by ``W``, the arrival cost
     ``Lz (z_0 - zbar)`` with ``Lz' Lz = P^-1``, the defects weighted by ``1/process_std``
     where it is positive) and the hard defects (where it is zero) define one QP for the full
     step ``d``: ``min 1/2 ||r + J d||^2  s.t.  g + G d = 0,  lb <= w + d <= ub``. It is solved
@@ -203,7 +340,30 @@ class MovingHorizonEstimator:
     A failed QP (or a non-finite linearisation or step) keeps the previous estimate, counts in
     ``failures`` and returns ``success=False`` with the status; the shifted linearisation
     point is kept as the next guess and, once the window is full, the arrival cost is moved
-    forward at it so that the prior stays one sample behind the window.
+    forward at it so that the prior stays one sample behind the window (a failed IPOPT solve
+    of ``mode="ideal"`` likewise).
+
+    **The covariance of the estimate** is an EKF covariance carried along the MHE's estimates:
+    ``P_pred = A P A' + Q`` with ``A`` the interval's sensitivities at the previous estimate
+    (``Q``: the arrival cost's process noise, at least ``1e-6``, and parameter random walk),
+    then Joseph's correction with the entries the update used (with Huber's loss their variance
+    divided by the final weight squared). It is chosen over the Laplace covariance of the
+    Gauss-Newton QP because it is the same in both modes (the ideal mode has no Gauss-Newton
+    Hessian), is the prediction covariance a gate needs before the solve, and is what the
+    arrival cost already assumes one window earlier; in the linear-Gaussian case the two agree
+    (the MHE with this arrival cost is the Kalman filter). Where the MHE's estimate moves in a
+    way the linearisation does not see (a parameter bound active, data far from the model) it
+    is optimistic or pessimistic; a caller who knows the truth can measure that with NEES
+    (``ocrl.benchmarks.perf_mhe_consistency``).
+
+    **The gate** tests ``nis`` of the valid entries against ``chi2.ppf(gate_probability,
+    dof)``; a rejected sample enters the window with zero weights (status ``"rejected"``)
+    and its values kept. A model error (e.g. a prediction coarser than the plant) makes
+    consistent data look like outliers: an estimator whose ``nis`` is far above its degrees of
+    freedom on clean data should run with ``gate=False``. After ``gate_reopen`` consecutive
+    rejections the estimator assumes the plant, not the sensor, changed: the next sample is
+    accepted and the prior covariance ``diag(prior_state_std, prior_param_std)^2`` is added
+    to the covariance of the estimate and to the arrival cost.
     """
 
     def __init__(
@@ -225,6 +385,12 @@ class MovingHorizonEstimator:
         param_walk_std=1e-3,
         codegen: bool | str = "auto",
         qp_max_iter: int = 200,
+        loss: str = "l2",
+        huber_threshold: float = 3.0,
+        gate: bool = True,
+        gate_probability: float = 0.999,
+        gate_reopen: int = 5,
+        param_rate_max=None,
     ) -> None:
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number, got {dt!r}")
@@ -234,6 +400,14 @@ class MovingHorizonEstimator:
             raise ValueError(f"measure must be 'state' or 'positions', got {measure!r}")
         if mode not in ("ideal", "rti"):
             raise ValueError(f"mode must be 'ideal' or 'rti', got {mode!r}")
+        if loss not in ("l2", "huber"):
+            raise ValueError(f"loss must be 'l2' or 'huber', got {loss!r}")
+        if not (np.isfinite(huber_threshold) and huber_threshold > 0):
+            raise ValueError(f"huber_threshold must be a positive number (of meas_std), got {huber_threshold!r}")
+        if not 0.0 < float(gate_probability) < 1.0:
+            raise ValueError(f"gate_probability must be in (0, 1), got {gate_probability!r}")
+        if int(gate_reopen) != gate_reopen or int(gate_reopen) < 1:
+            raise ValueError(f"gate_reopen must be a whole number of samples >= 1, got {gate_reopen!r}")
         estimate = check_estimate(system, estimate)
         substeps = default_substeps(system, dt, substeps)
         self.substeps = substeps
@@ -244,58 +418,94 @@ class MovingHorizonEstimator:
         self.idx = [system.param_names.index(n) for n in estimate]
         self.measure = measure
         nx, nq = system.nx, system.nq
+        npe = len(self.idx)
         self.ny = nx if measure == "state" else nq
         self.meas_std = _diag(meas_std, self.ny, "meas_std")
         if np.any(self.meas_std <= 0):
             raise ValueError("meas_std must be positive")
         self.process_std = _diag(process_std, nx, "process_std")
         self.prior_state_std = _diag(prior_state_std, nx, "prior_state_std")
-        self.prior_param_std = _diag(prior_param_std, len(self.idx), "prior_param_std")
-        bounds = p_bounds or {}
-        self.p_lo = np.array([bounds.get(n, (0.0, np.inf))[0] for n in estimate], float)
-        self.p_hi = np.array([bounds.get(n, (0.0, np.inf))[1] for n in estimate], float)
+        self.prior_param_std = _diag(prior_param_std, npe, "prior_param_std")
+        bounds = system.param_bounds(estimate)
+        extra = sorted(set(p_bounds or {}) - set(estimate))
+        if extra:
+            raise ValueError(f"p_bounds names {extra}, which are not estimated (estimate={list(estimate)})")
+        bounds.update({k: tuple(v) for k, v in (p_bounds or {}).items()})
+        self.p_lo = np.array([float(bounds[n][0]) for n in estimate])
+        self.p_hi = np.array([float(bounds[n][1]) for n in estimate])
+        if np.any(np.isnan(self.p_lo) | np.isnan(self.p_hi)) or np.any(self.p_lo > self.p_hi):
+            raise ValueError(f"p_bounds must be (lo, hi) with lo <= hi, got {bounds}")
         self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
+        pe0 = self.p_full[self.idx]
+        if np.any(pe0 < self.p_lo) or np.any(pe0 > self.p_hi):
+            raise ValueError(f"p_init {dict(zip(estimate, pe0.tolist(), strict=True))} is outside the bounds {bounds}")
         self._p_init = self.p_full.copy()
         self.mode = mode
         self.max_iter = int(max_iter)
         self.qp_max_iter = int(qp_max_iter)
-        self.param_walk_std = _diag(param_walk_std, len(self.idx), "param_walk_std")
+        self.param_walk_std = _diag(param_walk_std, npe, "param_walk_std")
+        self.loss, self.huber_threshold = loss, float(huber_threshold)
+        self.gate, self.gate_probability, self.gate_reopen = bool(gate), float(gate_probability), int(gate_reopen)
+        if param_rate_max is None:
+            self.param_rate_max = np.full(npe, np.inf)
+        else:
+            rate = np.asarray(param_rate_max, float).reshape(-1)
+            rate = np.full(npe, rate.item()) if rate.size == 1 else rate
+            if rate.shape != (npe,) or np.any(np.isnan(rate)) or np.any(rate <= 0):
+                raise ValueError(f"param_rate_max must be {npe} positive numbers (inf: no limit), got "
+                                 f"{param_rate_max!r}")
+            self.param_rate_max = rate
         from ocrl.models.codegen import codegen_enabled
 
         self.codegen = codegen_enabled(codegen)
         self._F = system.rk4(self.dt, substeps)
         self._step = self._step_sensitivities()
-        npe = len(self.idx)
         self._H = np.eye(nx + npe)[: self.ny]
         self._Qz = np.diag(np.concatenate([np.maximum(self.process_std, 1e-6), self.param_walk_std]) ** 2)
         self._R = np.diag(self.meas_std**2)
+        self._P0 = np.diag(np.concatenate([self.prior_state_std, np.maximum(self.prior_param_std, 1e-12)]) ** 2)
         # the arrival cost's EKF update and its weight Lz (Lz' Lz = P^-1) as one function: the
         # update in SX on the augmented map's Jacobian dz+/dz (z = [x; p_est]), which the
-        # interval's sensitivities give
+        # interval's sensitivities give. The measurement of node 1 enters with its valid entries
+        # m (0 or 1) and their variances r: S = M (H Pm H' + R) M + (I - M) keeps the missing
+        # entries out of the gain exactly (for m = 1 it is the plain update, bit for bit).
         nz = nx + npe
         Ps, A = ca.SX.sym("P", nz, nz), ca.SX.sym("A", nz, nz)
+        ms, rs = ca.SX.sym("m", self.ny), ca.SX.sym("r", self.ny)
+        M = ca.diag(ms)
         Pm = A @ Ps @ A.T + self._Qz
-        S = self._H @ Pm @ self._H.T + self._R
-        K = ca.solve(S, self._H @ Pm).T
+        S = M @ (self._H @ Pm @ self._H.T + ca.diag(rs)) @ M + ca.diag(1 - ms)
+        K = ca.solve(S, M @ self._H @ Pm).T
         # Joseph's form: symmetric and positive by construction, and it does not lose the small
         # updated covariance to the cancellation of (I - K H) Pm (measured: 5 % on the acrobot)
         IKH = ca.DM.eye(nz) - K @ self._H
-        Pn = IKH @ Pm @ IKH.T + K @ self._R @ K.T
+        Pn = IKH @ Pm @ IKH.T + K @ ca.diag(rs) @ K.T
         Pn = 0.5 * (Pn + Pn.T) + 1e-15 * ca.DM.eye(nz)
         Pinv = ca.inv(Pn)
         Lz = ca.chol(0.5 * (Pinv + Pinv.T))  # upper triangular
         out = ca.vertcat(ca.vec(ca.densify(Pn)), ca.vec(ca.densify(Lz)))
-        update = ca.Function("mhe_ekf_update", [A, Ps], [out])
+        update = ca.Function("mhe_ekf_update", [A, Ps, ms, rs], [out])
         z, u = ca.MX.sym("z", nz), ca.MX.sym("u", system.nu)
         pf, Pm_ = ca.MX.sym("pf", system.np), ca.MX.sym("P", nz, nz)
+        mm, rm = ca.MX.sym("m", self.ny), ca.MX.sym("r", self.ny)
         _, Ax, Ap = self._step(z[:nx], u, z[nx:], pf)
         Az = ca.vertcat(ca.horzcat(Ax, Ap), ca.horzcat(ca.DM.zeros(npe, nx), ca.DM.eye(npe)))
-        self._arrival_fn = ca.Function("mhe_arrival", [z, u, pf, Pm_], [update(Az, Pm_)])
+        self._arrival_fn = ca.Function("mhe_arrival", [z, u, pf, Pm_, mm, rm], [update(Az, Pm_, mm, rm)])
         self._arrival = _Buffered(self._arrival_fn)
+        # one interval's prediction and its sensitivities, flat: (x+, vec(dx+/dx), vec(dx+/dp_est))
+        xm, pem = ca.MX.sym("x", nx), ca.MX.sym("pe", npe)
+        xn, Axm, Bpm = self._step(xm, u, pem, pf)
+        self._predict_fn = ca.Function("mhe_predict", [xm, u, pem, pf], [ca.vertcat(xn, ca.vec(Axm), ca.vec(Bpm))])
         self._Lz_of: np.ndarray | None = None  # the P_arrival whose weight _Lz is
         self._solvers: dict[int, ca.Function] = {}
         if mode == "rti":
-            self._build_gn()
+            self._build_gn()  # compiles the arrival update and the prediction with the window
+        else:
+            if self.codegen:
+                from ocrl.models.codegen import compile_functions
+
+                self._predict_fn = compile_functions([self._predict_fn], tag="mhe_predict")[0]
+            self._pred = _Buffered(self._predict_fn)
         self.reset()
 
     def _step_sensitivities(self) -> ca.Function:
@@ -335,15 +545,24 @@ class MovingHorizonEstimator:
         """Forget the data; set the arrival-cost prior (``x0``: first measured state by default)."""
         self.ys: deque = deque(maxlen=self.N + 1)
         self.us: deque = deque(maxlen=self.N)
+        self.ms: deque = deque(maxlen=self.N + 1)  # per node: the entries used (valid and accepted)
+        self.vs: deque = deque(maxlen=self.N + 1)  # per node: the valid entries
+        self.rs: deque = deque(maxlen=self.N + 1)  # per node: rejected by the gate
         if p0 is not None:
             self.p_full = self.system.check_params(p0).copy()
         self.p_hat = self.p_full[self.idx].copy()
         self.p_prior = self.p_hat.copy()
         self.x_prior = None if x0 is None else self.system.check_state(x0).copy()
         self.x_hat = self.x_prior
-        self.P_arrival = np.diag(np.concatenate([self.prior_state_std, np.maximum(self.prior_param_std, 1e-12)]) ** 2)
+        self.P_arrival = self._P0.copy()
+        self._cov: np.ndarray | None = None
+        self._x_now: np.ndarray | None = None  # the state at the last sample the next is predicted from
         self._w = None
+        self._w_n = -1
         self.failures = 0
+        self.rejections = 0
+        self.gate_reopenings = 0
+        self._rejected_run = 0  # consecutive rejections (gate_reopen + 1: re-opened, until a sample passes)
         # RTI: linearisation point (nodes, parameters), its window and the QP multipliers
         self._X: np.ndarray | None = None
         self._pe = self.p_hat.copy()
@@ -352,13 +571,18 @@ class MovingHorizonEstimator:
         if self.mode == "rti":
             self._qp.reset()
 
-    def _check_y(self, y) -> np.ndarray:
-        arr = np.asarray(y, float).reshape(-1)
-        if arr.shape != (self.ny,):
-            raise ValueError(f"measurement y must have {self.ny} entries ({self.measure}), got shape {np.shape(y)}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"measurement y contains NaN or inf: {arr}")
-        return arr
+    @property
+    def covariance(self) -> np.ndarray | None:
+        """Covariance of the current estimate ``[x_hat; p_hat]`` (a copy; None before the first).
+
+        An EKF covariance along the MHE's estimates (see the class Notes). With the truth
+        ``[x; p]`` a caller gets the normalised estimation error squared
+        ``e' covariance^-1 e`` (NEES), ``e = [x_hat - x; p_hat - p]``.
+        """
+        return None if self._cov is None else self._cov.copy()
+
+    def _check_y(self, y, mask=None) -> tuple[np.ndarray, np.ndarray]:
+        return check_measurement(y, mask, self.ny, self.measure)
 
     def _arrival_weight(self) -> np.ndarray:
         """Upper-triangular ``Lz`` with ``Lz' Lz = P_arrival^-1`` (kept with the update that made it)."""
@@ -368,19 +592,76 @@ class MovingHorizonEstimator:
             self._Lz_of = self.P_arrival
         return self._Lz
 
+    def _node_weights(self, j: int, x: np.ndarray) -> np.ndarray:
+        """Residual weights of node ``j`` (deque index) at the state ``x``: 0 for an entry not
+        used, else 1, or Huber's ``sqrt(min(1, c / |r|))`` of its normalised residual ``r``."""
+        m = self.ms[j].astype(float)
+        if self.loss == "huber":
+            m = m * _huber_root_weights((self.ys[j] - x[: self.ny]) / self.meas_std, self.huber_threshold)
+        return m
+
     def _move_arrival_cost(self, x0: np.ndarray, x1: np.ndarray) -> None:
-        """Slide the prior to node 1: EKF prediction from node 0 and correction with ``y_1`` (one
-        compiled call: the covariance and the new weight ``Lz``)."""
+        """Slide the prior to node 1: EKF prediction from node 0 and correction with the used
+        entries of ``y_1`` (one compiled call: the covariance and the new weight ``Lz``)."""
         pf = self.p_full.copy()
         pf[self.idx] = self.p_hat
         nz = len(self.P_arrival)
-        out = self._arrival(np.concatenate([x0, self.p_hat]), self.us[0], pf, self.P_arrival.ravel())
+        w1 = self._node_weights(1, x1)
+        used = w1 > 0
+        r1 = np.where(used, self.meas_std**2 / np.where(used, w1, 1.0) ** 2, 1.0)
+        out = self._arrival(np.concatenate([x0, self.p_hat]), self.us[0], pf, self.P_arrival.ravel(),
+                            used.astype(float), r1)
         self.P_arrival = out[: nz * nz].reshape(nz, nz)  # symmetric: column-major is row-major
         self._Lz = out[nz * nz :].reshape(nz, nz).T  # column-major
         self._Lz_of = self.P_arrival
         self.x_prior, self.p_prior = x1.copy(), self.p_hat.copy()
 
+    # ------------------------------------------------------------------ covariance of the estimate
+    def _predict_covariance(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The model's prediction from ``(x, p_hat)`` over one interval and the covariance of
+        ``[x+; p]``: ``A P A' + Q`` with the interval's sensitivities."""
+        nx, npe = self.system.nx, len(self.idx)
+        out = self._pred(x, u, self.p_hat, self.p_full)
+        x_pred = out[:nx]
+        Az = np.eye(nx + npe)
+        Az[:nx, :nx] = out[nx : nx + nx * nx].reshape(nx, nx, order="F")
+        Az[:nx, nx:] = out[nx + nx * nx :].reshape(nx, npe, order="F")
+        P = self._P0 if self._cov is None else self._cov
+        return x_pred, Az @ P @ Az.T + self._Qz
+
+    def _correct_covariance(self, P_pred: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Joseph's correction of ``P_pred`` with the entries of weight ``w > 0`` (variance
+        ``meas_std^2 / w^2``); ``P_pred`` itself when none."""
+        idx = np.flatnonzero(w > 0)
+        if idx.size == 0:
+            return P_pred
+        H = self._H[idx]
+        R = np.diag(self.meas_std[idx] ** 2 / w[idx] ** 2)
+        S = H @ P_pred @ H.T + R
+        K = np.linalg.solve(S, H @ P_pred).T
+        IKH = np.eye(len(P_pred)) - K @ H
+        P = IKH @ P_pred @ IKH.T + K @ R @ K.T
+        return 0.5 * (P + P.T)
+
+    def _innovation(self, y: np.ndarray, valid: np.ndarray, x_pred: np.ndarray,
+                    P_pred: np.ndarray) -> tuple[float, int]:
+        """NIS ``nu' S^-1 nu`` of the valid entries of ``y`` against ``x_pred`` and their number."""
+        idx = np.flatnonzero(valid)
+        if idx.size == 0:
+            return float("nan"), 0
+        nu = y[idx] - x_pred[idx]  # h(x) = the first ny entries of x
+        S = P_pred[np.ix_(idx, idx)] + np.diag(self.meas_std[idx] ** 2)
+        return float(nu @ np.linalg.solve(S, nu)), int(idx.size)
+
     # ------------------------------------------------------------------ ideal: IPOPT per window length
+    def _measurement_loss(self, r):
+        """The loss of the weighted residuals ``r`` (CasADi): least squares or Huber's."""
+        if self.loss == "l2":
+            return ca.sumsqr(r)
+        c = self.huber_threshold
+        a = ca.fabs(r)
+        return ca.sum1(ca.vec(ca.if_else(a <= c, r * r, 2 * c * a - c * c)))
+
     def _solver(self, n: int) -> ca.Function:
         if n in self._solvers:
             return self._solvers[n]
@@ -389,14 +670,14 @@ class MovingHorizonEstimator:
         X = ca.MX.sym("X", nx, n + 1)
         pe = ca.MX.sym("pe", npe)
         Y = ca.MX.sym("Y", self.ny, n + 1)
+        Wy = ca.MX.sym("Wy", self.ny, n + 1)  # 1 / meas_std, 0 for an entry not used
         U = ca.MX.sym("U", sys_.nu, max(n, 1))
         xbar, pbar = ca.MX.sym("xbar", nx), ca.MX.sym("pbar", npe)
         Lz = ca.MX.sym("Lz", nx + npe, nx + npe)  # arrival cost ||Lz (z0 - zbar)||^2, Lz'Lz = P^-1
         pfix = ca.MX.sym("pfix", npf)
         p = self._with_estimates(pfix, pe)
         h = X if self.measure == "state" else X[: sys_.nq, :]
-        r_y = (Y - h) / ca.DM(self.meas_std)
-        J = ca.sumsqr(r_y)
+        J = self._measurement_loss(Wy * (Y - h))
         J += ca.sumsqr(ca.mtimes(Lz, ca.vertcat(X[:, 0], pe) - ca.vertcat(xbar, pbar)))
         g = []
         if n > 0:
@@ -409,7 +690,7 @@ class MovingHorizonEstimator:
             if hard:
                 g.append(ca.vec(defect[hard, :]))
         w = ca.vertcat(ca.vec(X), pe)
-        prm = ca.vertcat(ca.vec(Y), ca.vec(U), xbar, pbar, ca.vec(Lz), pfix)
+        prm = ca.vertcat(ca.vec(Y), ca.vec(U), ca.vec(Wy), xbar, pbar, ca.vec(Lz), pfix)
         nlp = {"x": w, "f": J, "g": ca.vertcat(*g) if g else ca.MX(0, 1), "p": prm}
         opts = {
             "ipopt.print_level": 0,
@@ -427,23 +708,54 @@ class MovingHorizonEstimator:
             self._solvers[n] = ca.nlpsol(f"mhe_{n}", "ipopt", nlp, opts)
         return self._solvers[n]
 
-    def _update_ideal(self, n: int) -> MHEResult:
+    def _param_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of this sample's parameter estimate: the bounds, and ``param_rate_max`` about the
+        previous estimate."""
+        lo = np.maximum(self.p_lo, self.p_hat - self.param_rate_max)
+        hi = np.minimum(self.p_hi, self.p_hat + self.param_rate_max)
+        return lo, hi
+
+    def _filled_measurements(self) -> np.ndarray:
+        """The window's measurements ``(n+1, ny)`` with the unused entries taken from the prior."""
+        Y, M = np.array(self.ys), np.array(self.ms)
+        return np.where(M, Y, self.x_prior[: self.ny])
+
+    def _shift_ideal(self, n: int, x_pred: np.ndarray) -> np.ndarray | None:
+        """The previous window's solution moved to window ``n`` with ``x_pred`` as its new last
+        node (the guess of an update without a solve, or after a failed one); None without one."""
+        nx = self.system.nx
+        if self._w is None:
+            return None
+        X = self._w[: nx * (self._w_n + 1)].reshape(self._w_n + 1, nx)
+        if n == self._w_n == self.N:  # sliding
+            X = np.vstack([X[1:], x_pred])
+        elif n == self._w_n + 1:  # growing
+            X = np.vstack([X, x_pred])
+        else:
+            return None
+        self._w, self._w_n = np.concatenate([X.ravel(), self.p_hat]), n
+        return X
+
+    def _update_ideal(self, n: int, x_pred: np.ndarray | None) -> MHEResult:
         solver = self._solver(n)
         nx = self.system.nx
         Y = np.array(self.ys).T
         U = np.array(self.us).T if n > 0 else np.zeros((self.system.nu, 1))
+        W = np.array(self.ms) / self.meas_std
         Lz = self._arrival_weight()
-        prm = np.concatenate([Y.T.ravel(), U.T.ravel(), self.x_prior, self.p_prior, Lz.ravel(order="F"), self.p_full])
+        prm = np.concatenate([Y.T.ravel(), U.T.ravel(), W.ravel(), self.x_prior, self.p_prior, Lz.ravel(order="F"),
+                              self.p_full])
         # initial guess: the previous window's estimate shifted, else the prior propagated
         if self._w is not None and self._w_n == n:
             Xg = self._w[: nx * (n + 1)].reshape(n + 1, nx)
             Xg = np.vstack([Xg[1:], Xg[-1:]]) if len(self.ys) == self.N + 1 else Xg
         else:
             Xg = np.tile(self.x_prior, (n + 1, 1))
-            Xg[:, : self.ny] = Y.T
+            Xg[:, : self.ny] = self._filled_measurements()
         w0 = np.concatenate([Xg.ravel(), self.p_hat])
-        lbw = np.concatenate([np.full(nx * (n + 1), -np.inf), self.p_lo])
-        ubw = np.concatenate([np.full(nx * (n + 1), np.inf), self.p_hi])
+        p_lo, p_hi = self._param_box()
+        lbw = np.concatenate([np.full(nx * (n + 1), -np.inf), p_lo])
+        ubw = np.concatenate([np.full(nx * (n + 1), np.inf), p_hi])
         ng = solver.size_in("lbg")[0]
         t0 = time.perf_counter()
         r = solver(x0=w0, p=prm, lbx=lbw, ubx=ubw, lbg=np.zeros(ng), ubg=np.zeros(ng))
@@ -452,13 +764,15 @@ class MovingHorizonEstimator:
         w = np.array(r["x"]).ravel()
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
         if ok:
+            w[nx * (n + 1) :] = np.clip(w[nx * (n + 1) :], p_lo, p_hi)  # IPOPT may leave a bound by its tolerance
             X = w[: nx * (n + 1)].reshape(n + 1, nx)
             self.x_hat, self.p_hat = X[-1].copy(), w[nx * (n + 1) :].copy()
             self._w, self._w_n = w, n
-            if len(self.ys) == self.N + 1:
-                self._move_arrival_cost(X[0], X[1])
         else:
-            self.failures += 1  # keep the previous estimate, counted
+            self.failures += 1  # keep the previous estimate, counted; its prediction is the next guess
+            X = None if x_pred is None else self._shift_ideal(n, x_pred)
+        if len(self.ys) == self.N + 1 and X is not None:
+            self._move_arrival_cost(X[0], X[1])
         return MHEResult(
             x_hat=None if self.x_hat is None else self.x_hat.copy(),
             p_hat=self.p_hat.copy(),
@@ -467,6 +781,7 @@ class MovingHorizonEstimator:
             iterations=int(st.get("iter_count", -1)),
             time_ms=dt_ms,
             window=n,
+            info={"solve_ms": dt_ms},
         )
 
     # ------------------------------------------------------------------ rti: one Gauss-Newton step
@@ -480,7 +795,8 @@ class MovingHorizonEstimator:
         that satisfies them as ``d = t + T v`` with ``v = [dx_0; dp; dx_1..N[soft]]``; the
         function returns the condensed ``Hc = (JT)'(JT)``, ``fc = (JT)'(r + Jt)`` and ``T``,
         ``t``. The inputs ``prm = [vec(Y); vec(U); vec(Wy); ws; zbar; vec(Lz); p_full]`` hold
-        the measurement weights ``Wy`` (``1/meas_std``, zero on padded nodes) and soft-defect
+        the measurement weights ``Wy`` (``1/meas_std``, zero on padded nodes and for entries not
+        used, Huber's reweighting applied) and soft-defect
         weights ``ws`` (``1/process_std``), so one compiled library serves all noise levels.
         """
         sys_, N, ny = self.system, self.N, self.ny
@@ -535,9 +851,12 @@ class MovingHorizonEstimator:
         if self.codegen:
             from ocrl.models.codegen import compile_functions
 
-            fn, sim, arrival = compile_functions([fn, sim, self._arrival_fn], tag="mhe_gn")
+            fn, sim, arrival, self._predict_fn = compile_functions(
+                [fn, sim, self._arrival_fn, self._predict_fn], tag="mhe_gn"
+            )
             self._arrival = _Buffered(arrival)
         self._gn, self._sim = _Buffered(fn), _Buffered(sim)
+        self._pred = _Buffered(self._predict_fn)
         # the parameter vector, filled in place through views of its parts
         self._prm = np.zeros(sum(a.numel() for a in parts))
         cuts = np.cumsum([a.numel() for a in parts])[:-1]
@@ -566,7 +885,7 @@ class MovingHorizonEstimator:
         """
         if self._X is None:  # first sample (or lost): the measurements, the prior elsewhere
             X = np.tile(self.x_prior, (self.N + 1, 1))
-            X[: n + 1, : self.ny] = self.ys
+            X[: n + 1, : self.ny] = self._filled_measurements()
             X[n + 1 :] = X[n]
         elif self._X_n == self.N:  # sliding window
             X = np.vstack([self._X[1:], self._predict(self._X[-1], u_prev)])
@@ -577,13 +896,18 @@ class MovingHorizonEstimator:
         self._X, self._X_n = X, n
 
     def _gn_parameters(self, n: int) -> np.ndarray:
-        """The function's parameters for window ``n`` (zero data and weights on padded nodes)."""
+        """The function's parameters for window ``n`` (zero data and weights on padded nodes and
+        unused entries; with Huber's loss the weights reweighted at the linearisation point)."""
         self._prm_Y[: n + 1] = self.ys
         self._prm_Y[n + 1 :] = 0.0
         if n > 0:
             self._prm_U[:n] = self.us
         self._prm_U[n:] = 0.0
-        self._prm_W[: n + 1] = 1.0 / self.meas_std
+        W = np.array(self.ms) / self.meas_std
+        if self.loss == "huber":
+            W *= _huber_root_weights((np.array(self.ys) - self._X[: n + 1, : self.ny]) / self.meas_std,
+                                     self.huber_threshold)
+        self._prm_W[: n + 1] = W
         self._prm_W[n + 1 :] = 0.0
         self._prm_LzT[:] = self._arrival_weight().T
         self._prm_zbar[: self.system.nx] = self.x_prior
@@ -601,8 +925,9 @@ class MovingHorizonEstimator:
         Hc, fc, T, t = np.split(flat, self._gn_sizes)
         nv, s = self._nv, self._qp_scale
         pe = w[-len(self.idx) :]
-        lo = np.clip(self.p_lo - pe, -_BIG, _BIG)
-        hi = np.clip(self.p_hi - pe, -_BIG, _BIG)
+        p_lo, p_hi = self._param_box()
+        lo = np.clip(p_lo - pe, -_BIG, _BIG)
+        hi = np.clip(p_hi - pe, -_BIG, _BIG)
         x0 = None if self._z_qp is None else np.zeros(nv)
         res = self._qp.solve(s * Hc.reshape(nv, nv), s * fc, self._C, lo, hi, x0, self._z_qp)
         if not res.success:
@@ -622,7 +947,8 @@ class MovingHorizonEstimator:
         if ok:
             w = w + d
             self._X = w[: -len(self.idx)].reshape(self.N + 1, nx)
-            self._pe = w[-len(self.idx) :].copy()
+            # the QP keeps the bounds to its tolerance; the estimate keeps them exactly
+            self._pe = np.clip(w[-len(self.idx) :], *self._param_box())
             self._z_qp = res.y
             self.x_hat, self.p_hat = self._X[n].copy(), self._pe.copy()
         else:
@@ -649,36 +975,147 @@ class MovingHorizonEstimator:
             },
         )
 
+    def _update_without_data(self, n: int, u_prev: np.ndarray | None, x_pred: np.ndarray | None) -> MHEResult:
+        """A sample without a used entry: the estimate is the prediction, the window's guess moves."""
+        if self.mode == "rti":
+            self._shift(n, u_prev)
+            self.x_hat = self._X[n].copy()
+            X = self._X
+        else:
+            X = None if x_pred is None else self._shift_ideal(n, x_pred)
+            self.x_hat = self.x_prior.copy() if x_pred is None else x_pred.copy()
+        if len(self.ys) == self.N + 1 and X is not None:
+            self._move_arrival_cost(X[0], X[1])
+        return MHEResult(x_hat=None if self.x_hat is None else self.x_hat.copy(), p_hat=self.p_hat.copy(),
+                         success=True, status="predicted", iterations=0, time_ms=0.0, window=n)
+
     # ------------------------------------------------------------------ update
-    def update(self, y, u_prev=None) -> MHEResult:
+    def update(self, y, u_prev=None, mask=None) -> MHEResult:
         """Add the measurement ``y`` (taken after ``u_prev`` was applied) and re-estimate.
 
-        The first call needs no control; every later call needs the control applied since the
-        previous measurement.
+        Parameters
+        ----------
+        y : array_like, shape (ny,)
+            The measurement; NaN or inf entries are missing.
+        u_prev : array_like, shape (nu,), optional
+            The control applied since the previous measurement (not needed for the first).
+        mask : array_like of bool, shape (ny,), optional
+            Which entries are valid (True); an entry is used when it is valid and finite.
+
+        Returns
+        -------
+        MHEResult
+            The estimate; ``measurement`` says what was done with ``y`` (:data:`MEASUREMENT_STATUS`),
+            ``nis`` / ``nis_dof`` its innovation. Before any valid entry has arrived (and without a
+            prior ``x0``) there is nothing to estimate from: ``x_hat`` is None, ``window`` -1,
+            ``status`` ``"not_started"``.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``y`` or ``mask`` of the wrong type or shape; a missing ``u_prev`` after the first sample.
         """
-        y = self._check_y(y)
-        if self.ys:
+        t0 = time.perf_counter()
+        y, valid = self._check_y(y, mask)
+        started = bool(self.ys)
+        if started:
             if u_prev is None:
                 raise ValueError("update() needs u_prev, the control applied since the previous measurement")
             u_prev = self.system.check_control(u_prev)
+        elif not valid.any() and self.x_prior is None:
+            return MHEResult(x_hat=None, p_hat=self.p_hat.copy(), success=True, status="not_started", iterations=0,
+                             time_ms=1e3 * (time.perf_counter() - t0), window=-1, measurement="missing")
+        # the prediction from the previous estimate and its covariance
+        if started and self._x_now is not None:
+            x_pred, P_pred = self._predict_covariance(self._x_now, u_prev)
+            nis, dof = self._innovation(y, valid, x_pred, P_pred)
+        elif started:  # no estimate yet (every solve so far failed): nothing to predict from
+            x_pred, P_pred = None, self._P0.copy()
+            nis, dof = float("nan"), 0
+        else:
+            x_pred, P_pred = None, self._P0.copy()
+            if self.x_prior is None:  # the prior is the measurement itself: no innovation
+                x0 = np.zeros(self.system.nx)
+                x0[: self.ny] = y
+                self.x_prior = x0
+                nis, dof = float("nan"), 0
+            else:
+                nis, dof = self._innovation(y, valid, self.x_prior, P_pred)
+        accepted, gate_info = self._gate(valid, nis, dof, x_pred is not None)
+        if gate_info.get("gate_reopened"):
+            P_pred = self._reopen(P_pred)
+        if started:
             self.us.append(u_prev)
         self.ys.append(y)
+        self.ms.append(accepted)
+        self.vs.append(valid)
+        self.rs.append(bool(valid.any() and not accepted.any()))
         n = len(self.ys) - 1
-        if self.x_prior is None:
-            x0 = np.zeros(self.system.nx)
-            x0[: self.ny] = y
-            self.x_prior = x0
-        result = self._update_ideal(n) if self.mode == "ideal" else self._update_rti(n, u_prev)
+        if not accepted.any():
+            result = self._update_without_data(n, u_prev, x_pred)
+        elif self.mode == "ideal":
+            result = self._update_ideal(n, x_pred)
+        else:
+            result = self._update_rti(n, u_prev)
         self.p_full[self.idx] = self.p_hat
+        # the state now: the estimate, or after a failed solve (which keeps the previous estimate)
+        # its prediction; the next sample is predicted from it
+        self._x_now = self.x_hat if result.success or x_pred is None else x_pred
+        if self.x_hat is not None:  # a failed solve used nothing: the prediction's covariance
+            used = result.success and accepted.any()
+            self._cov = self._correct_covariance(P_pred, self._node_weights(n, self.x_hat)) if used else P_pred
+        result.measurement = measurement_status(valid, accepted)
+        result.nis, result.nis_dof = (nis, dof) if accepted.any() else (float("nan"), 0)
+        result.info.update(gate_info)
+        result.time_ms = 1e3 * (time.perf_counter() - t0)
         return result
 
-    def estimate_batch(self, ys, us, x0=None, p0=None) -> MHETrajectory:
+    def _reopen(self, P_pred: np.ndarray) -> np.ndarray:
+        """The gate re-opens after ``gate_reopen`` rejections: the plant changed, not the sensor.
+
+        The rejected samples are taken back (their valid entries used again) and the window's
+        older data, which the change made wrong, are forgotten (weight zero); the arrival cost
+        and the covariance of the estimate get the initial prior covariance added. Returns the
+        inflated prediction covariance. (Inflating alone left the old data in the window: the
+        estimate settled between the old and the new plant and the gate rejected again, a
+        cycle of reopenings measured in ``perf_mhe_consistency``.)
+        """
+        start = len(self.ms) - self.gate_reopen
+        for j in range(len(self.ms)):
+            self.ms[j] = self.vs[j].copy() if (j >= start and self.rs[j]) else np.zeros_like(self.vs[j])
+        self.P_arrival = self.P_arrival + self._P0
+        return P_pred + self._P0
+
+    def _gate(self, valid: np.ndarray, nis: float, dof: int, predicted: bool) -> tuple[np.ndarray, dict]:
+        """The entries to use and the gate's record: all valid ones unless the chi-square test
+        rejects the sample (never the first, which has no prediction). After ``gate_reopen``
+        consecutive rejections the gate re-opens (see :meth:`_reopen`) and stays open, accepting
+        every sample, until one passes the test again."""
+        if not (self.gate and predicted and dof > 0):
+            return valid.copy(), {}
+        threshold = chi2_quantile(self.gate_probability, dof)
+        info = {"gate_nis": nis, "gate_threshold": threshold, "gate_reopened": False}
+        if not nis > threshold:
+            self._rejected_run = 0
+            return valid.copy(), info
+        if self._rejected_run >= self.gate_reopen:  # open: re-opened now, or still catching up
+            if self._rejected_run == self.gate_reopen:
+                self.gate_reopenings += 1
+                info["gate_reopened"] = True
+                self._rejected_run += 1
+            return valid.copy(), info
+        self._rejected_run += 1
+        self.rejections += 1
+        return np.zeros_like(valid), info
+
+    def estimate_batch(self, ys, us, x0=None, p0=None, masks=None) -> MHETrajectory:
         """Run the estimator afresh over a recorded sequence.
 
         Parameters
         ----------
         ys : array_like, shape (K+1, ny)
-            The measurements; ``ys[k+1]`` was taken after ``us[k]`` was applied.
+            The measurements; ``ys[k+1]`` was taken after ``us[k]`` was applied. NaN or inf
+            entries are missing.
         us : array_like, shape (K, nu)
             The applied controls (shape ``(K,)`` is accepted for one input).
         x0 : array_like, optional
@@ -686,6 +1123,8 @@ class MovingHorizonEstimator:
         p0 : array_like, optional
             Full parameter vector to start from (default: the constructor's ``p_init``, not the
             current estimate, so that every call gives the same result on the same data).
+        masks : array_like of bool, shape (K+1, ny), optional
+            Which entries are valid (see :meth:`update`).
 
         Returns
         -------
@@ -698,10 +1137,14 @@ class MovingHorizonEstimator:
             When the shapes do not match or the window is longer than the data.
         """
         ys, us = self._check_batch(ys, us)
+        if masks is not None:
+            masks = np.asarray(masks)
+            if masks.shape != ys.shape:
+                raise ValueError(f"masks must have the shape of ys {ys.shape}, got {masks.shape}")
         self.reset(x0, self._p_init if p0 is None else p0)
-        results = [self.update(ys[0])]
+        results = [self.update(ys[0], mask=None if masks is None else masks[0])]
         for k in range(len(us)):
-            results.append(self.update(ys[k + 1], us[k]))
+            results.append(self.update(ys[k + 1], us[k], mask=None if masks is None else masks[k + 1]))
         nan = np.full(self.system.nx, np.nan)
         return MHETrajectory(
             x_hat=np.array([nan if r.x_hat is None else r.x_hat for r in results]),
@@ -711,6 +1154,9 @@ class MovingHorizonEstimator:
             window=np.array([r.window for r in results]),
             failures=self.failures,
             results=results,
+            measurement=np.array([r.measurement for r in results], dtype=object),
+            nis=np.array([r.nis for r in results]),
+            nis_dof=np.array([r.nis_dof for r in results]),
         )
 
     def _check_batch(self, ys, us) -> tuple[np.ndarray, np.ndarray]:

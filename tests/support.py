@@ -46,6 +46,34 @@ def double_pendulum(actuated=("joint1", "joint2"), u_max: float = 2.0, damping: 
     return System(
         name="double_pendulum", pin_model=pm, actuation=actuation,
         state_names=("q1", "q2", "v1", "v2"), control_names=tuple(f"tau_{a}" for a in actuated),
-        param_names=("damping",), p0=np.array([damping]), p_min=np.array([0.0]), u_min=-u_max * np.ones(n), u_max=u_max * np.ones(n),
+        param_names=("damping",), p0=np.array([damping]), p_min=np.array([0.0]),
+        u_min=-u_max * np.ones(n), u_max=u_max * np.ones(n),
         x_min=np.full(4, -np.inf), x_max=np.full(4, np.inf),
     )
+
+
+_OC_CONTROLS: dict = {}
+
+
+def swingup_data(cart, mu: float, steps: int = 30, seed: int = 0, noise: float = 1e-3, measure: str = "state",
+                 mu_after: float | None = None, k_jump: int | None = None):
+    """The cart-pendulum plant driven by the OC swing-up controls of friction ``mu`` (rich
+    excitation), measured with Gaussian noise. With ``mu_after`` the plant's friction jumps to it
+    from interval ``k_jump`` on. Returns the measurements ``(steps+1, ny)``, the controls
+    ``(steps, 1)`` and the true states ``(steps+1, 4)``."""
+    import numpy as np
+
+    from ocrl.ocp.problems.swingup import solve_swingup
+
+    if mu not in _OC_CONTROLS:
+        oc = solve_swingup(mu)
+        _OC_CONTROLS[mu] = (oc.x[0].copy(), np.asarray(oc.u))
+    x0, u = _OC_CONTROLS[mu]
+    rng = np.random.default_rng(seed)
+    ny = 4 if measure == "state" else 2
+    xs = [x0.copy()]
+    for k in range(steps):
+        m = mu if mu_after is None or k < k_jump else mu_after
+        xs.append(cart.simulate(xs[-1], u[k], 0.05, p=[m]))
+    xs = np.array(xs)
+    return xs[:, :ny] + rng.normal(0, noise, (steps + 1, ny)), u[:steps].copy(), xs

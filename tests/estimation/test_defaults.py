@@ -82,7 +82,8 @@ def test_a_large_models_sensitivities_chained_per_substep_equal_the_whole_steps(
         z = np.r_[x, pe]
         # the updated covariance agrees; its inverse's Cholesky factor is checked by what it is,
         # Lz' Lz = P^-1
-        out_c, out_w = (np.array(f(z, u, pf, P)).ravel() for f in (chained._arrival_fn, whole._arrival_fn))
+        m, r = np.ones(4), np.full(4, 1e-6)  # node 1's four entries measured, variance meas_std^2
+        out_c, out_w = (np.array(f(z, u, pf, P, m, r)).ravel() for f in (chained._arrival_fn, whole._arrival_fn))
         Pc, Lc = out_c[:25].reshape(5, 5, order="F"), out_c[25:].reshape(5, 5, order="F")
         Pw = out_w[:25].reshape(5, 5, order="F")
         np.testing.assert_allclose(Pc, Pw, rtol=1e-6, atol=1e-6 * np.abs(Pw).max())

@@ -95,8 +95,17 @@ def test_bad_input_is_named(cart):
     est = MovingHorizonEstimator(cart, 0.05, estimate=("mu",), measure="positions")
     with pytest.raises(ValueError, match=r"measurement y must have 2 entries \(positions\)"):
         est.update(np.zeros(4))
-    with pytest.raises(ValueError, match="NaN"):
-        est.update([0.0, np.nan])
+    with pytest.raises(TypeError, match=r"measurement y must be 2 numbers \(positions\), got None"):
+        est.update(None)
+    with pytest.raises(TypeError, match="must be 2 numbers"):
+        est.update(["a", "b"])
+    with pytest.raises(TypeError, match=r"mask must be 2 booleans \(True = valid\)"):
+        est.update([0.0, 3.0], mask=[1, 0])
+    with pytest.raises(ValueError, match="mask must have 2 entries"):
+        est.update([0.0, 3.0], mask=[True, False, True])
+    # nothing was measured yet: a sample without a valid entry has nothing to start from
+    r = est.update([np.nan, np.inf])
+    assert r.x_hat is None and r.measurement == "missing" and r.window == -1 and not est.ys
     est.update([0.0, 3.0])
     with pytest.raises(ValueError, match="needs u_prev"):
         est.update([0.0, 3.0])

@@ -1,0 +1,166 @@
+"""The robust MHE: chi-square gating with a lockout guard, Huber's loss, the parameter bounds the
+System declares, a bounded change per sample, and the NIS / covariance it reports."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.stats import chi2
+from support import swingup_data
+
+from ocrl.estimation import MovingHorizonEstimator
+
+DT = 0.05
+MHE = dict(horizon=20, estimate=("mu",), meas_std=1e-3, prior_param_std=1.0)
+
+
+def _mhe(cart, mode="rti", **kw):
+    return MovingHorizonEstimator(cart, DT, mode=mode, **{**MHE, "p_init": [0.1], **kw})
+
+
+def _run(est, ys, us):
+    return est.estimate_batch(ys, us)
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_the_gate_rejects_a_hundred_sigma_outlier_as_missing_and_accepts_a_one_sigma_one(cart, mode):
+    ys, us, _ = swingup_data(cart, 0.1, steps=45)
+    out = {}
+    for name, offset in (("100 sigma", 100e-3), ("1 sigma", 1e-3), ("missing", np.nan)):
+        y = ys.copy()
+        y[40, 1] += offset
+        if name == "missing":
+            y[40] = np.nan  # the whole sample
+        est = _mhe(cart, mode)
+        out[name] = (_run(est, y, us), est)
+    bad, fine, missing = out["100 sigma"][0], out["1 sigma"][0], out["missing"][0]
+    threshold = chi2.ppf(0.999, 4)
+    assert bad.measurement[40] == "rejected" and bad.results[40].info["gate_nis"] > threshold
+    assert np.isnan(bad.nis[40]) and out["100 sigma"][1].rejections == 1
+    assert fine.measurement[40] == "ok" and fine.nis[40] < threshold and out["1 sigma"][1].rejections == 0
+    # a rejected sample is a missing one: the same estimates, then and after
+    np.testing.assert_array_equal(bad.p_hat, missing.p_hat)
+    np.testing.assert_array_equal(bad.x_hat, missing.x_hat)
+    # without the gate the outlier is fitted
+    ungated = _run(_mhe(cart, mode, gate=False), np.where(np.arange(46)[:, None] == 40, ys + [0, 0.1, 0, 0], ys), us)
+    assert np.max(np.abs(ungated.p_hat[40:] - bad.p_hat[40:])) > 1e-3
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_a_real_parameter_jump_reopens_the_gate_and_is_tracked_where_without_the_guard_it_is_rejected_forever(
+    cart, mode
+):
+    """The plant's friction jumps 0.05 -> 0.2 at sample 16, mid swing-up."""
+    ys, us, _ = swingup_data(cart, 0.05, steps=60, mu_after=0.2, k_jump=15)
+    locked = _mhe(cart, mode, p_init=[0.05], gate_reopen=10**6)
+    t_locked = _run(locked, ys, us)
+    assert set(t_locked.measurement[16:]) == {"rejected"} and abs(t_locked.p_hat[-1, 0] - 0.05) < 1e-3
+    guarded = _mhe(cart, mode, p_init=[0.05])
+    t = _run(guarded, ys, us)
+    assert list(t.measurement[16:21]) == ["rejected"] * 5 and guarded.gate_reopenings == 1
+    assert t.results[21].info["gate_reopened"] and t.measurement[21] == "ok"
+    assert np.max(np.abs(t.p_hat[26:, 0] - 0.2)) < 0.01  # within 5 % half a second after the re-opening
+    # the gate re-opened with the rejected samples taken back: faster than no gate at all, whose
+    # window mixes the old friction with the new for a window's length
+    ungated = _run(_mhe(cart, mode, p_init=[0.05], gate=False), ys, us)
+    assert abs(ungated.p_hat[26, 0] - 0.2) > 0.03
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_hubers_loss_bounds_the_pull_of_one_bad_entry(cart, mode):
+    """An outlier of 30 or of 3000 standard deviations on one entry (gate off): least squares
+    follows its size, Huber's estimate hardly differs between the two (bounded influence)."""
+    ys, us, _ = swingup_data(cart, 0.1, steps=45)
+    est = {}
+    for loss in ("l2", "huber"):
+        for size in (30e-3, 3.0):
+            y = ys.copy()
+            y[35, 1] += size
+            est[loss, size] = _run(_mhe(cart, mode, gate=False, loss=loss), y, us).p_hat[:, 0]
+    l2_spread = np.max(np.abs(est["l2", 3.0][35:] - est["l2", 30e-3][35:]))
+    huber_spread = np.max(np.abs(est["huber", 3.0][35:] - est["huber", 30e-3][35:]))
+    assert l2_spread > 0.05 and huber_spread < 0.01 * l2_spread
+    assert np.max(np.abs(est["huber", 3.0][36:] - 0.1)) < 0.01
+    # on clean data Huber's estimate is least squares' (threshold 3 sigma)
+    clean = {loss: _run(_mhe(cart, mode, loss=loss), ys, us).p_hat[:, 0] for loss in ("l2", "huber")}
+    assert np.max(np.abs(clean["huber"][20:] - clean["l2"][20:])) < 1e-3
+
+
+def test_the_real_time_hubers_mhe_converges_to_the_ideal_one(cart):
+    """One reweighting and one Gauss-Newton step per sample (RTI) against IPOPT on the exact Huber
+    loss, with an outlier in the data."""
+    ys, us, _ = swingup_data(cart, 0.1, steps=60)
+    ys[35, 1] += 0.05
+    ideal = _run(_mhe(cart, "ideal", gate=False, loss="huber"), ys, us)
+    rti = _run(_mhe(cart, "rti", gate=False, loss="huber"), ys, us)
+    assert np.max(np.abs(rti.p_hat[40:] - ideal.p_hat[40:])) < 5e-4
+    assert np.max(np.abs(rti.x_hat[40:] - ideal.x_hat[40:])) < 2e-4
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_parameter_bounds_come_from_the_system_and_explicit_ones_win(cart, mode):
+    """Frictionless plant, noisy data: an estimator of a System without declared bounds goes
+    below zero; the cart-pendulum's mu >= 0 holds exactly; explicit bounds win."""
+    ys, us, _ = swingup_data(cart, 0.0, steps=40, noise=3e-3, seed=2)
+    kw = dict(p_init=[0.0], meas_std=3e-3)
+    free = _run(_mhe(replace(cart, p_min=None), mode, **kw), ys, us).p_hat[:, 0]
+    bounded = _run(_mhe(cart, mode, **kw), ys, us).p_hat[:, 0]
+    assert free.min() < 0 and bounded.min() == 0.0
+    y1, u1, _ = swingup_data(cart, 0.1, steps=40)
+    box = _run(_mhe(cart, mode, p_bounds={"mu": (0.0, 0.08)}, p_init=[0.0]), y1, u1).p_hat[:, 0]
+    assert box.max() == 0.08 and box.min() >= 0.0
+    with pytest.raises(ValueError, match="outside the bounds"):
+        _mhe(cart, mode, p_bounds={"mu": (0.2, 1.0)})
+    with pytest.raises(ValueError, match=r"p_bounds names \['kappa'\], which are not estimated"):
+        _mhe(cart, mode, p_bounds={"kappa": (0, 1)})
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_param_rate_max_bounds_every_step_of_the_estimate(cart, mode):
+    ys, us, _ = swingup_data(cart, 0.1, steps=40)
+    ys[30] = ys[29]  # a stale sample (gate off: it is fitted)
+    rate = 0.005
+    p = _run(_mhe(cart, mode, p_init=[0.0], gate=False, param_rate_max=rate), ys, us).p_hat[:, 0]
+    free = _run(_mhe(cart, mode, p_init=[0.0], gate=False), ys, us).p_hat[:, 0]
+    assert np.max(np.abs(np.diff(p))) <= rate * (1 + 1e-9)
+    assert np.max(np.abs(np.diff(free))) > 10 * rate  # without the limit it jumps
+    with pytest.raises(ValueError, match="param_rate_max must be 1 positive"):
+        _mhe(cart, mode, param_rate_max=0.0)
+
+
+def test_nis_and_the_covariance_are_the_ekf_recursion_along_the_estimates(cart):
+    """Checked against the model's own prediction and Jacobian (CasADi's, of ``System.rk4``):
+    ``P_pred = A P A' + Q``, ``S = H P_pred H' + R``, ``nis = nu' S^-1 nu``, then Joseph's update."""
+    ys, us, _ = swingup_data(cart, 0.1, steps=30)
+    est = _mhe(cart, substeps=2)
+    r = est.update(ys[0])
+    for k in range(25):
+        r = est.update(ys[k + 1], us[k])
+    P, x, p = est.covariance, r.x_hat, r.p_hat
+    z, u = ca.SX.sym("z", 5), ca.SX.sym("u", 1)
+    f = ca.vertcat(cart.rk4(DT, 2)(z[:4], u, z[4]), z[4])
+    fz = ca.Function("f", [z, u], [f, ca.jacobian(f, z)])
+    zp, A = (np.array(v) for v in fz(np.r_[x, p], us[25]))
+    Q = np.diag([1e-12] * 4 + [1e-6])  # process noise floor 1e-6 and param_walk_std 1e-3, squared
+    P_pred = A @ P @ A.T + Q
+    S = P_pred[:4, :4] + 1e-6 * np.eye(4)
+    nu = ys[26] - zp.ravel()[:4]
+    r = est.update(ys[26], us[25])
+    assert r.nis == pytest.approx(float(nu @ np.linalg.solve(S, nu)), rel=1e-6) and r.nis_dof == 4
+    K = np.linalg.solve(S, P_pred[:4]).T
+    IKH = np.eye(5) - K @ np.eye(5)[:4]
+    np.testing.assert_allclose(est.covariance, IKH @ P_pred @ IKH.T + 1e-6 * K @ K.T, rtol=1e-6, atol=1e-18)
+
+
+def test_bad_robustness_options_are_named(cart):
+    with pytest.raises(ValueError, match="loss must be 'l2' or 'huber'"):
+        _mhe(cart, loss="l1")
+    with pytest.raises(ValueError, match="huber_threshold must be a positive number"):
+        _mhe(cart, loss="huber", huber_threshold=0.0)
+    with pytest.raises(ValueError, match=r"gate_probability must be in \(0, 1\)"):
+        _mhe(cart, gate_probability=1.0)
+    with pytest.raises(ValueError, match="gate_reopen must be a whole number"):
+        _mhe(cart, gate_reopen=0)

@@ -67,6 +67,11 @@ def run_nmpc_swingup(
 
         std = max(noise, 1e-3)
         if estimator == "mhe":
+            # the thesis's MHE: plain least squares on every sample, no gate, no Huber loss, no
+            # limit on the step. The library's gate rejects one consistent sample in a thousand
+            # (gate_probability 0.999; measured NIS mean 4.0 on 4 entries, max 17.5 against the
+            # gate's 18.5 in one noisy run), which would change recorded results that were
+            # computed without it; said here, not in the cell's key, which stays as recorded.
             est = MovingHorizonEstimator(
                 system,
                 task.dt,
@@ -77,6 +82,9 @@ def run_nmpc_swingup(
                 prior_param_std=1.0,
                 p_init=[model_mu],
                 mode=mhe_mode,
+                gate=False,
+                loss="l2",
+                param_rate_max=None,
             )
         elif estimator in ("ekf", "ukf"):
             cls = ExtendedKalmanEstimator if estimator == "ekf" else UnscentedKalmanEstimator

@@ -302,10 +302,20 @@ class MovingHorizonEstimator:
         rejected sample only costs its information).
     gate_reopen : int
         After this many consecutive rejections the next sample is accepted whatever its
-        innovation, and the covariances inflated (default 5 samples).
+        innovation, and the covariances inflated. Default 3: the longest sensor fault (a run of
+        repeated or wrong samples) the gate rides through; a real change of the plant waits that
+        long (see Notes).
     param_rate_max : float or array_like, optional
         Largest change of each estimated parameter per sample (a hard bound on the step, the
         random-walk prior taken as a limit); default None: unlimited.
+    arrival_update : {"smoothed", "filtered"}
+        The mean of the arrival cost once the window slides: this window's estimate of its
+        second node (``"smoothed"``, default: Kuehl et al.'s real-time MHE and the thesis's), or
+        the estimate made when that node was the newest (``"filtered"``: the filtering update of
+        Rao, Rawlings & Lee 2003). The covariance is the EKF step either way, a filtering
+        covariance; with the smoothed mean it counts the window's later data twice, and the
+        estimate is overconfident (its NEES above the chi-square band) while the system rests
+        (see Notes).
 
     Attributes
     ----------
@@ -361,9 +371,23 @@ class MovingHorizonEstimator:
     and its values kept. A model error (e.g. a prediction coarser than the plant) makes
     consistent data look like outliers: an estimator whose ``nis`` is far above its degrees of
     freedom on clean data should run with ``gate=False``. After ``gate_reopen`` consecutive
-    rejections the estimator assumes the plant, not the sensor, changed: the next sample is
-    accepted and the prior covariance ``diag(prior_state_std, prior_param_std)^2`` is added
-    to the covariance of the estimate and to the arrival cost.
+    rejections the estimator assumes the plant, not the sensor, changed (:meth:`_reopen`): it
+    takes the rejected samples back, forgets the window's older data, adds the prior covariance
+    ``diag(prior_state_std, prior_param_std)^2`` to the covariance of the estimate and to the
+    arrival cost, and accepts samples until one passes the test again. So ``gate_reopen`` is a
+    trade: a sensor fault of up to that many samples is ridden through, a longer one is taken
+    for a change (and fitted, worse than without a gate), and a real change waits that long.
+    Measured on the swing-up (``ocrl.benchmarks.perf_mhe_consistency``, friction jump
+    0 -> 0.2 and a sensor frozen for 3 to 6 samples, at 0.5 s and 1 s, 4 seeds): median cost
+    23.1 for the jump with 2 or 3, 27.3 with 5, 31.7 with 8 (no gate 23.4); a frozen sensor is
+    harmless exactly when it lasts at most ``gate_reopen`` samples.
+
+    **Consistency.** With the default ``arrival_update="smoothed"`` the arrival cost's mean is
+    the window's estimate of its second node, which already used the window's later data, and
+    its covariance a filtering one: those data count twice. The innovations stay consistent
+    (NIS at its degrees of freedom) but the estimate is overconfident once the window slides
+    and the system rests (NEES well above its band); ``arrival_update="filtered"`` removes it.
+    The numbers are in the benchmark's record.
     """
 
     def __init__(
@@ -389,8 +413,9 @@ class MovingHorizonEstimator:
         huber_threshold: float = 3.0,
         gate: bool = True,
         gate_probability: float = 0.999,
-        gate_reopen: int = 5,
+        gate_reopen: int = 3,
         param_rate_max=None,
+        arrival_update: str = "smoothed",
     ) -> None:
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number, got {dt!r}")
@@ -400,6 +425,9 @@ class MovingHorizonEstimator:
             raise ValueError(f"measure must be 'state' or 'positions', got {measure!r}")
         if mode not in ("ideal", "rti"):
             raise ValueError(f"mode must be 'ideal' or 'rti', got {mode!r}")
+        if arrival_update not in ("smoothed", "filtered"):
+            raise ValueError(f"arrival_update must be 'smoothed' or 'filtered', got {arrival_update!r}")
+        self.arrival_update = arrival_update
         if loss not in ("l2", "huber"):
             raise ValueError(f"loss must be 'l2' or 'huber', got {loss!r}")
         if not (np.isfinite(huber_threshold) and huber_threshold > 0):
@@ -557,6 +585,7 @@ class MovingHorizonEstimator:
         self.P_arrival = self._P0.copy()
         self._cov: np.ndarray | None = None
         self._x_now: np.ndarray | None = None  # the state at the last sample the next is predicted from
+        self._filtered: deque = deque(maxlen=self.N + 1)  # per sample: (x, p) as estimated then
         self._w = None
         self._w_n = -1
         self.failures = 0
@@ -615,6 +644,12 @@ class MovingHorizonEstimator:
         self._Lz = out[nz * nz :].reshape(nz, nz).T  # column-major
         self._Lz_of = self.P_arrival
         self.x_prior, self.p_prior = x1.copy(), self.p_hat.copy()
+        # node 1 is N - 1 samples before the newest; its estimate from when it was the newest
+        back = self.N - 1
+        if self.arrival_update == "filtered" and 1 <= back <= len(self._filtered):
+            x_f, p_f = self._filtered[-back]
+            if x_f is not None:
+                self.x_prior, self.p_prior = x_f.copy(), p_f.copy()
 
     # ------------------------------------------------------------------ covariance of the estimate
     def _predict_covariance(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -1061,6 +1096,7 @@ class MovingHorizonEstimator:
         # the state now: the estimate, or after a failed solve (which keeps the previous estimate)
         # its prediction; the next sample is predicted from it
         self._x_now = self.x_hat if result.success or x_pred is None else x_pred
+        self._filtered.append((None if self._x_now is None else self._x_now.copy(), self.p_hat.copy()))
         if self.x_hat is not None:  # a failed solve used nothing: the prediction's covariance
             used = result.success and accepted.any()
             self._cov = self._correct_covariance(P_pred, self._node_weights(n, self.x_hat)) if used else P_pred

@@ -59,14 +59,15 @@ def test_a_real_parameter_jump_reopens_the_gate_and_is_tracked_where_without_the
     t_locked = _run(locked, ys, us)
     assert set(t_locked.measurement[16:]) == {"rejected"} and abs(t_locked.p_hat[-1, 0] - 0.05) < 1e-3
     guarded = _mhe(cart, mode, p_init=[0.05])
+    K = guarded.gate_reopen
     t = _run(guarded, ys, us)
-    assert list(t.measurement[16:21]) == ["rejected"] * 5 and guarded.gate_reopenings == 1
-    assert t.results[21].info["gate_reopened"] and t.measurement[21] == "ok"
-    assert np.max(np.abs(t.p_hat[26:, 0] - 0.2)) < 0.01  # within 5 % half a second after the re-opening
+    assert list(t.measurement[16 : 16 + K]) == ["rejected"] * K and guarded.gate_reopenings == 1
+    assert t.results[16 + K].info["gate_reopened"] and t.measurement[16 + K] == "ok"
+    assert np.max(np.abs(t.p_hat[21 + K :, 0] - 0.2)) < 0.01  # within 5 % a quarter second after re-opening
     # the gate re-opened with the rejected samples taken back: faster than no gate at all, whose
     # window mixes the old friction with the new for a window's length
     ungated = _run(_mhe(cart, mode, p_init=[0.05], gate=False), ys, us)
-    assert abs(ungated.p_hat[26, 0] - 0.2) > 0.03
+    assert abs(ungated.p_hat[21 + K, 0] - 0.2) > 0.03
 
 
 @pytest.mark.parametrize("mode", ["rti", "ideal"])
@@ -155,6 +156,22 @@ def test_nis_and_the_covariance_are_the_ekf_recursion_along_the_estimates(cart):
     np.testing.assert_allclose(est.covariance, IKH @ P_pred @ IKH.T + 1e-6 * K @ K.T, rtol=1e-6, atol=1e-18)
 
 
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_the_filtered_arrival_update_takes_the_estimate_made_when_the_node_was_the_newest(cart, mode):
+    ys, us, _ = swingup_data(cart, 0.1, steps=30)
+    N = 5
+    est = _mhe(cart, mode, horizon=N, arrival_update="filtered")
+    smoothed = _mhe(cart, mode, horizon=N)
+    made = [est.update(ys[0]).x_hat]
+    smoothed.update(ys[0])
+    for k in range(30):
+        made.append(est.update(ys[k + 1], us[k]).x_hat)
+        smoothed.update(ys[k + 1], us[k])
+        if k + 1 >= N:  # the window [k+1-N, k+1] slid: its prior is at node k+2-N, as estimated then
+            np.testing.assert_array_equal(est.x_prior, made[k + 2 - N])
+    assert np.max(np.abs(smoothed.x_prior - est.x_prior)) > 1e-6  # the default's prior is the smoothed one
+
+
 def test_bad_robustness_options_are_named(cart):
     with pytest.raises(ValueError, match="loss must be 'l2' or 'huber'"):
         _mhe(cart, loss="l1")
@@ -164,3 +181,5 @@ def test_bad_robustness_options_are_named(cart):
         _mhe(cart, gate_probability=1.0)
     with pytest.raises(ValueError, match="gate_reopen must be a whole number"):
         _mhe(cart, gate_reopen=0)
+    with pytest.raises(ValueError, match="arrival_update must be 'smoothed' or 'filtered'"):
+        _mhe(cart, arrival_update="smooth")

@@ -378,7 +378,7 @@ class MovingHorizonEstimator:
     trade: a sensor fault of up to that many samples is ridden through, a longer one is taken
     for a change (and fitted, worse than without a gate), and a real change waits that long.
     Measured on the swing-up (``ocrl.benchmarks.perf_mhe_consistency``, friction jump
-    0 -> 0.2 and a sensor frozen for 3 to 6 samples, at 0.5 s and 1 s, 4 seeds): median cost
+    0 -> 0.2 and a sensor frozen for 3 or 6 samples, at 0.5 s and 1 s, 4 seeds): median cost
     23.1 for the jump with 2 or 3, 27.3 with 5, 31.7 with 8 (no gate 23.4); a frozen sensor is
     harmless exactly when it lasts at most ``gate_reopen`` samples.
 

@@ -47,9 +47,10 @@ Measurements as data, and robustness to bad ones (see :class:`MovingHorizonEstim
   ``S = H P_pred H' + R``.
 * **gating** (``gate=True``): a sample whose ``nis`` exceeds the ``gate_probability`` quantile of
   the chi-square distribution with as many degrees of freedom as valid entries is *rejected*
-  (treated as missing). After ``gate_reopen`` consecutive rejections the next sample is
-  accepted whatever its innovation, and the covariances (the current estimate's and the
-  arrival cost's) are inflated by the initial prior, so that a real change of the plant (a
+  (treated as missing), once the gate is armed: the window's recent innovations together
+  consistent, so that a model error is not taken for outliers. After ``gate_reopen``
+  consecutive rejections the plant is taken to have changed: the rejected samples are taken
+  back, the older ones forgotten and the covariances inflated, so that a real change (a
   parameter jump) is not rejected forever.
 * **Huber's loss** (``loss="huber"``): quadratic within ``huber_threshold`` standard deviations,
   linear outside (``mode="ideal"`` in the NLP; ``mode="rti"`` by reweighting ``W`` from the
@@ -78,6 +79,9 @@ _BIG = 1e20  # ProxSuite's infinity
 #: Interval maps longer than this (in CasADi instructions) are differentiated one RK4 substep at a
 #: time (see :meth:`MovingHorizonEstimator._step_sensitivities`).
 CHAIN_INSTRUCTIONS = 10_000
+#: The gate is armed once the window holds this many innovations of used samples, together
+#: consistent (see :meth:`MovingHorizonEstimator._gate_armed`).
+GATE_MIN_SAMPLES = 3
 
 #: The values of ``MHEResult.measurement``: what an update (of the MHE, the EKF or the UKF) did with
 #: its measurement. Defined here once.
@@ -368,9 +372,13 @@ class MovingHorizonEstimator:
 
     **The gate** tests ``nis`` of the valid entries against ``chi2.ppf(gate_probability,
     dof)``; a rejected sample enters the window with zero weights (status ``"rejected"``)
-    and its values kept. A model error (e.g. a prediction coarser than the plant) makes
-    consistent data look like outliers: an estimator whose ``nis`` is far above its degrees of
-    freedom on clean data should run with ``gate=False``. After ``gate_reopen`` consecutive
+    and its values kept. A model error (a parameter still far off, a prediction coarser than
+    the plant) makes consistent data look like outliers, so the gate is only *armed* while the
+    prediction has been right: at least :data:`GATE_MIN_SAMPLES` innovations of used samples in
+    the window and their NIS sum within its ``gate_probability`` chi-square quantile
+    (``info["gate_armed"]``). Until then, and for good when the model stays inconsistent, the
+    estimator is plain least squares; after a start from a wrong parameter the gate arms once
+    those first innovations have left the window. After ``gate_reopen`` consecutive
     rejections the estimator assumes the plant, not the sensor, changed (:meth:`_reopen`): it
     takes the rejected samples back, forgets the window's older data, adds the prior covariance
     ``diag(prior_state_std, prior_param_std)^2`` to the covariance of the estimate and to the
@@ -576,6 +584,7 @@ class MovingHorizonEstimator:
         self.ms: deque = deque(maxlen=self.N + 1)  # per node: the entries used (valid and accepted)
         self.vs: deque = deque(maxlen=self.N + 1)  # per node: the valid entries
         self.rs: deque = deque(maxlen=self.N + 1)  # per node: rejected by the gate
+        self.ns: deque = deque(maxlen=self.N + 1)  # per node: (nis, dof) of its innovation, (nan, 0) if none
         if p0 is not None:
             self.p_full = self.system.check_params(p0).copy()
         self.p_hat = self.p_full[self.idx].copy()
@@ -1085,6 +1094,7 @@ class MovingHorizonEstimator:
         self.ms.append(accepted)
         self.vs.append(valid)
         self.rs.append(bool(valid.any() and not accepted.any()))
+        self.ns.append((nis, dof))
         n = len(self.ys) - 1
         if not accepted.any():
             result = self._update_without_data(n, u_prev, x_pred)
@@ -1113,14 +1123,28 @@ class MovingHorizonEstimator:
         older data, which the change made wrong, are forgotten (weight zero); the arrival cost
         and the covariance of the estimate get the initial prior covariance added. Returns the
         inflated prediction covariance. (Inflating alone left the old data in the window: the
-        estimate settled between the old and the new plant and the gate rejected again, a
-        cycle of reopenings measured in ``perf_mhe_consistency``.)
+        estimate settled between the old and the new plant and the gate rejected again; on a
+        friction jump 0 -> 0.2 mid swing-up that was 11 rejections in cycles instead of 5.)
         """
         start = len(self.ms) - self.gate_reopen
         for j in range(len(self.ms)):
-            self.ms[j] = self.vs[j].copy() if (j >= start and self.rs[j]) else np.zeros_like(self.vs[j])
+            back = j >= start and self.rs[j]
+            self.ms[j] = self.vs[j].copy() if back else np.zeros_like(self.vs[j])
+            if not back:
+                self.ns[j] = (float("nan"), 0)
         self.P_arrival = self.P_arrival + self._P0
         return P_pred + self._P0
+
+    def _gate_armed(self) -> bool:
+        """Whether the prediction has earned the gate's trust: at least :data:`GATE_MIN_SAMPLES`
+        innovations of used samples in the window, and together consistent (their NIS sum within
+        the ``gate_probability`` quantile of its chi-square distribution). A model error (a
+        wrong parameter at the start, a coarse prediction in fast motion) makes consistent data
+        look like outliers; then the gate waits, and the estimator is least squares."""
+        used = [(v, d) for (v, d), m in zip(self.ns, self.ms, strict=True) if d > 0 and m.any() and np.isfinite(v)]
+        if len(used) < GATE_MIN_SAMPLES:
+            return False
+        return sum(v for v, _ in used) <= chi2_quantile(self.gate_probability, sum(d for _, d in used))
 
     def _gate(self, valid: np.ndarray, nis: float, dof: int, predicted: bool) -> tuple[np.ndarray, dict]:
         """The entries to use and the gate's record: all valid ones unless the chi-square test
@@ -1130,7 +1154,10 @@ class MovingHorizonEstimator:
         if not (self.gate and predicted and dof > 0):
             return valid.copy(), {}
         threshold = chi2_quantile(self.gate_probability, dof)
-        info = {"gate_nis": nis, "gate_threshold": threshold, "gate_reopened": False}
+        info = {"gate_nis": nis, "gate_threshold": threshold, "gate_reopened": False, "gate_armed": True}
+        if self._rejected_run == 0 and not self._gate_armed():
+            info["gate_armed"] = False
+            return valid.copy(), info
         if not nis > threshold:
             self._rejected_run = 0
             return valid.copy(), info

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.stats import chi2
-from support import swingup_data
+from support import double_pendulum, swingup_data
 
 from ocrl.estimation import MovingHorizonEstimator
 
@@ -68,6 +68,36 @@ def test_a_real_parameter_jump_reopens_the_gate_and_is_tracked_where_without_the
     # window mixes the old friction with the new for a window's length
     ungated = _run(_mhe(cart, mode, p_init=[0.05], gate=False), ys, us)
     assert abs(ungated.p_hat[21 + K, 0] - 0.2) > 0.03
+
+
+def test_the_gate_waits_while_the_prediction_is_inconsistent_and_then_rejects_outliers():
+    """The double pendulum driven at both joints (damping-dominated, up to 14 rad/s here), its
+    damping estimated from half the true value. Predicted with a coarse RK4 (5 substeps against
+    the plant's 10) every innovation is tens to thousands of times its variance: the gate is
+    never armed and the estimator is least squares, outlier included. With the plant's own RK4
+    only the first innovations are (the damping still wrong); once they have left the window the
+    gate is armed and rejects a 100-sigma outlier."""
+    s = double_pendulum(actuated=("joint1", "joint2"), u_max=2.0, damping=0.05)
+    rng = np.random.default_rng(0)
+    x, xs, us = np.array([np.pi, 0.0, 0.0, 0.0]), [], []
+    for k in range(80):
+        xs.append(x)
+        us.append(np.array([1.5 * np.sin(0.3 * k), np.cos(0.2 * k)]))
+        x = s.simulate(x, us[-1], DT, p=[0.1])
+    ys = np.array(xs) + rng.normal(0, 1e-3, (80, 4))
+    ys[70, 0] += 0.1
+    us = np.array(us[:-1])
+    kw = dict(horizon=20, estimate=("damping",), meas_std=1e-3, prior_param_std=1.0, mode="rti")
+    coarse = MovingHorizonEstimator(s, DT, substeps=5, **kw).estimate_batch(ys, us)
+    plain = MovingHorizonEstimator(s, DT, substeps=5, gate=False, **kw).estimate_batch(ys, us)
+    assert not any(r.info["gate_armed"] for r in coarse.results[1:])
+    assert max(r.info["gate_nis"] for r in coarse.results[1:]) > 1e3
+    np.testing.assert_array_equal(coarse.p_hat, plain.p_hat)
+    exact = MovingHorizonEstimator(s, DT, **kw).estimate_batch(ys, us)  # 10 substeps: the plant's
+    armed = [r.info["gate_armed"] for r in exact.results[1:]]
+    assert not any(armed[:20]) and all(armed[25:])
+    assert exact.measurement[70] == "rejected" and set(exact.measurement[1:70]) == {"ok"}
+    assert abs(exact.p_hat[-1, 0] - 0.1) < 0.005
 
 
 @pytest.mark.parametrize("mode", ["rti", "ideal"])

@@ -584,7 +584,7 @@ class MovingHorizonEstimator:
         self.ms: deque = deque(maxlen=self.N + 1)  # per node: the entries used (valid and accepted)
         self.vs: deque = deque(maxlen=self.N + 1)  # per node: the valid entries
         self.rs: deque = deque(maxlen=self.N + 1)  # per node: rejected by the gate
-        self.ns: deque = deque(maxlen=self.N + 1)  # per node: (nis, dof) of its innovation, (nan, 0) if none
+        self.ns: deque = deque(maxlen=self.N + 1)  # per node: (nis, dof, used) of its innovation, dof 0 if none
         if p0 is not None:
             self.p_full = self.system.check_params(p0).copy()
         self.p_hat = self.p_full[self.idx].copy()
@@ -1094,7 +1094,7 @@ class MovingHorizonEstimator:
         self.ms.append(accepted)
         self.vs.append(valid)
         self.rs.append(bool(valid.any() and not accepted.any()))
-        self.ns.append((nis, dof))
+        self.ns.append((nis, dof, bool(accepted.any())))
         n = len(self.ys) - 1
         if not accepted.any():
             result = self._update_without_data(n, u_prev, x_pred)
@@ -1130,8 +1130,7 @@ class MovingHorizonEstimator:
         for j in range(len(self.ms)):
             back = j >= start and self.rs[j]
             self.ms[j] = self.vs[j].copy() if back else np.zeros_like(self.vs[j])
-            if not back:
-                self.ns[j] = (float("nan"), 0)
+            self.ns[j] = (self.ns[j][0], self.ns[j][1], True) if back else (float("nan"), 0, False)
         self.P_arrival = self.P_arrival + self._P0
         return P_pred + self._P0
 
@@ -1141,10 +1140,11 @@ class MovingHorizonEstimator:
         the ``gate_probability`` quantile of its chi-square distribution). A model error (a
         wrong parameter at the start, a coarse prediction in fast motion) makes consistent data
         look like outliers; then the gate waits, and the estimator is least squares."""
-        used = [(v, d) for (v, d), m in zip(self.ns, self.ms, strict=True) if d > 0 and m.any() and np.isfinite(v)]
-        if len(used) < GATE_MIN_SAMPLES:
-            return False
-        return sum(v for v, _ in used) <= chi2_quantile(self.gate_probability, sum(d for _, d in used))
+        n, total, dofs = 0, 0.0, 0
+        for v, d, used in self.ns:
+            if used and d > 0 and v == v:  # v == v: not NaN
+                n, total, dofs = n + 1, total + v, dofs + d
+        return n >= GATE_MIN_SAMPLES and total <= chi2_quantile(self.gate_probability, dofs)
 
     def _gate(self, valid: np.ndarray, nis: float, dof: int, predicted: bool) -> tuple[np.ndarray, dict]:
         """The entries to use and the gate's record: all valid ones unless the chi-square test

@@ -57,6 +57,9 @@ Measurements as data, and robustness to bad ones (see :class:`MovingHorizonEstim
   residuals at the linearisation point, one reweighting per sample).
 * **bounded change** (``param_rate_max``): ``|p_k - p_{k-1}| <= param_rate_max`` per sample, a
   hard limit on the estimate's step (off by default).
+* **the arrival cost's mean** (``arrival_update``): the window's smoothed estimate of its second
+  node (default, the thesis's) or the estimate made when that node was the newest
+  (``"filtered"``), which keeps the estimate consistent (see the class Notes).
 """
 
 from __future__ import annotations
@@ -305,10 +308,9 @@ class MovingHorizonEstimator:
         The gate's quantile (default 0.999: one consistent sample in a thousand is rejected; a
         rejected sample only costs its information).
     gate_reopen : int
-        After this many consecutive rejections the next sample is accepted whatever its
-        innovation, and the covariances inflated. Default 3: the longest sensor fault (a run of
-        repeated or wrong samples) the gate rides through; a real change of the plant waits that
-        long (see Notes).
+        After this many consecutive rejections the gate re-opens: the plant is taken to have
+        changed (see Notes). Default 3: the longest sensor fault (a run of repeated or wrong
+        samples) the gate rides through; a real change of the plant waits that long.
     param_rate_max : float or array_like, optional
         Largest change of each estimated parameter per sample (a hard bound on the step, the
         random-walk prior taken as a limit); default None: unlimited.
@@ -364,11 +366,12 @@ class MovingHorizonEstimator:
     divided by the final weight squared). It is chosen over the Laplace covariance of the
     Gauss-Newton QP because it is the same in both modes (the ideal mode has no Gauss-Newton
     Hessian), is the prediction covariance a gate needs before the solve, and is what the
-    arrival cost already assumes one window earlier; in the linear-Gaussian case the two agree
-    (the MHE with this arrival cost is the Kalman filter). Where the MHE's estimate moves in a
-    way the linearisation does not see (a parameter bound active, data far from the model) it
-    is optimistic or pessimistic; a caller who knows the truth can measure that with NEES
-    (``ocrl.benchmarks.perf_mhe_consistency``).
+    arrival cost already assumes one window earlier; for a linear-Gaussian system with
+    ``arrival_update="filtered"`` the MHE is the Kalman filter and the two agree. Where the
+    MHE's estimate differs from what the recursion assumes (the default smoothed arrival cost,
+    an active parameter bound, data far from the model) it is optimistic or pessimistic; a
+    caller who knows the truth measures that with NEES (``ocrl.benchmarks.perf_mhe_consistency``:
+    optimistic while the swing-up's pendulum balances, see below).
 
     **The gate** tests ``nis`` of the valid entries against ``chi2.ppf(gate_probability,
     dof)``; a rejected sample enters the window with zero weights (status ``"rejected"``)
@@ -392,10 +395,12 @@ class MovingHorizonEstimator:
 
     **Consistency.** With the default ``arrival_update="smoothed"`` the arrival cost's mean is
     the window's estimate of its second node, which already used the window's later data, and
-    its covariance a filtering one: those data count twice. The innovations stay consistent
-    (NIS at its degrees of freedom) but the estimate is overconfident once the window slides
-    and the system rests (NEES well above its band); ``arrival_update="filtered"`` removes it.
-    The numbers are in the benchmark's record.
+    its covariance a filtering one: those data count twice. The innovations stay near
+    consistent (time-averaged NIS 3.83 on 4 degrees of freedom over 50 closed swing-ups) but the
+    estimate is overconfident once the window slides and the system rests (run-averaged NEES
+    9.3 on 5 while balancing, the band 4.2-5.9); ``arrival_update="filtered"`` gives 3.1
+    (conservative, like the EKF's 3.3) and a sixth of the final friction error. The default
+    stays the thesis's estimator; the record is in ``benchmarks/records/perf_mhe_consistency``.
     """
 
     def __init__(

@@ -202,6 +202,16 @@ def test_a_kalman_filter_predicts_through_a_missing_sample(cart, cls):
 
 
 @pytest.mark.parametrize("cls", [ExtendedKalmanEstimator, UnscentedKalmanEstimator])
+def test_a_kalman_filter_starts_at_its_first_valid_entry(cart, cls):
+    est = _ekf(cart, cls)
+    r = est.update(np.full(4, np.nan))
+    assert r.x_hat is None and r.status == "not_started" and r.measurement == "missing"
+    r = est.update([0.0, np.pi, np.nan, np.nan])  # no u_prev needed: this is the first sample
+    assert r.measurement == "partial" and np.isnan(r.nis) and r.nis_dof == 0
+    np.testing.assert_allclose(r.x_hat[:2], [0.0, np.pi], atol=1e-12)
+
+
+@pytest.mark.parametrize("cls", [ExtendedKalmanEstimator, UnscentedKalmanEstimator])
 def test_kalman_filters_keep_the_estimate_inside_the_bounds(cart, cls):
     """Frictionless plant, noisy data: the unbounded filter's estimate goes below zero; the
     default one (the System's mu >= 0) stays at or above it; explicit bounds win."""

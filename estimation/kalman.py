@@ -74,6 +74,7 @@ class ExtendedKalmanEstimator:
         nx, npe = system.nx, len(self.idx)
         self.ny = nx if measure == "state" else system.nq
         self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
+        self._p_init = self.p_full.copy()
         bounds = system.param_bounds(estimate)
         extra = sorted(set(p_bounds or {}) - set(estimate))
         if extra:
@@ -119,14 +120,14 @@ class ExtendedKalmanEstimator:
         self.kf.update(y[idx], HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=R)
 
     def reset(self, x0=None, p0=None) -> None:
-        """Start again from the prior (state ``x0``: the first measurement by default)."""
+        """Start again from the prior (state ``x0``: the first measurement by default; parameters
+        ``p0``: by default the constructor's ``p_init``, not the last run's estimate)."""
         self.kf = self._make_filter()
         self.kf.P = self.P0.copy()
         self.kf.Q, self.kf.R = self.Q, self.R
         self._x0 = None if x0 is None else self.system.check_state(x0)
         self._started = False
-        if p0 is not None:
-            self.p_full = self.system.check_params(p0).copy()
+        self.p_full = (self._p_init if p0 is None else self.system.check_params(p0)).copy()
         self.p_hat = self.p_full[self.idx].copy()
         self.failures = 0
 

@@ -49,17 +49,23 @@ Measurements as data, and robustness to bad ones (see :class:`MovingHorizonEstim
   the chi-square distribution with as many degrees of freedom as valid entries is *rejected*
   (treated as missing), once the gate is armed: the window's recent innovations together
   consistent, so that a model error is not taken for outliers. After ``gate_reopen``
-  consecutive rejections the plant is taken to have changed: the rejected samples are taken
-  back, the older ones forgotten and the covariances inflated, so that a real change (a
-  parameter jump) is not rejected forever.
+  consecutive rejections the plant is taken to have changed (a push, a parameter jump): the
+  window restarts at the first rejected sample, with a fresh state prior there and the
+  parameters' covariance inflated, so that a real change is not rejected forever. A rejected
+  sample that repeats the previous one exactly (a frozen sensor) does not count towards that.
+* **recovery**: an estimate at which the model itself gives non-finite numbers (a damping its
+  integrator cannot resolve) fails every later update; after :data:`LOST_AFTER` such failures
+  in a row the estimator starts again from the next measurement with its initial parameters
+  (``restarts``).
 * **Huber's loss** (``loss="huber"``): quadratic within ``huber_threshold`` standard deviations,
   linear outside (``mode="ideal"`` in the NLP; ``mode="rti"`` by reweighting ``W`` from the
   residuals at the linearisation point, one reweighting per sample).
 * **bounded change** (``param_rate_max``): ``|p_k - p_{k-1}| <= param_rate_max`` per sample, a
   hard limit on the estimate's step (off by default).
-* **the arrival cost's mean** (``arrival_update``): the window's smoothed estimate of its second
-  node (default, the thesis's) or the estimate made when that node was the newest
-  (``"filtered"``), which keeps the estimate consistent (see the class Notes).
+* **the arrival cost's mean** (``arrival_update``): the estimate made when the window's second
+  node was the newest (``"filtered"``, default), which keeps the estimate consistent with its
+  covariance, or the window's smoothed estimate of that node (``"smoothed"``, the thesis's and
+  Kuehl et al.'s), which counts the window's later data twice (see the class Notes).
 """
 
 from __future__ import annotations
@@ -79,6 +85,9 @@ from ocrl.ocp.qp import DenseProxQP, QPResult
 __all__ = ["MovingHorizonEstimator", "MHEResult", "MHETrajectory", "MEASUREMENT_STATUS"]
 
 _BIG = 1e20  # ProxSuite's infinity
+#: Failed updates in a row on non-finite numbers after which the estimator starts again (see
+#: :meth:`MovingHorizonEstimator._recover`).
+LOST_AFTER = 2
 #: Interval maps longer than this (in CasADi instructions) are differentiated one RK4 substep at a
 #: time (see :meth:`MovingHorizonEstimator._step_sensitivities`).
 CHAIN_INSTRUCTIONS = 10_000
@@ -314,11 +323,11 @@ class MovingHorizonEstimator:
     param_rate_max : float or array_like, optional
         Largest change of each estimated parameter per sample (a hard bound on the step, the
         random-walk prior taken as a limit); default None: unlimited.
-    arrival_update : {"smoothed", "filtered"}
-        The mean of the arrival cost once the window slides: this window's estimate of its
-        second node (``"smoothed"``, default: Kuehl et al.'s real-time MHE and the thesis's), or
-        the estimate made when that node was the newest (``"filtered"``: the filtering update of
-        Rao, Rawlings & Lee 2003). The covariance is the EKF step either way, a filtering
+    arrival_update : {"filtered", "smoothed"}
+        The mean of the arrival cost once the window slides: the estimate made when the window's
+        second node was the newest (``"filtered"``, default: the filtering update of Rao, Rawlings
+        & Lee 2003), or this window's estimate of that node (``"smoothed"``: Kuehl et al.'s
+        real-time MHE and the thesis's). The covariance is the EKF step either way, a filtering
         covariance; with the smoothed mean it counts the window's later data twice, and the
         estimate is overconfident (its NEES above the chi-square band) while the system rests
         (see Notes).
@@ -368,10 +377,9 @@ class MovingHorizonEstimator:
     Hessian), is the prediction covariance a gate needs before the solve, and is what the
     arrival cost already assumes one window earlier; for a linear-Gaussian system with
     ``arrival_update="filtered"`` the MHE is the Kalman filter and the two agree. Where the
-    MHE's estimate differs from what the recursion assumes (the default smoothed arrival cost,
-    an active parameter bound, data far from the model) it is optimistic or pessimistic; a
-    caller who knows the truth measures that with NEES (``ocrl.benchmarks.perf_mhe_consistency``:
-    optimistic while the swing-up's pendulum balances, see below).
+    MHE's estimate differs from what the recursion assumes (the smoothed arrival cost, an active
+    parameter bound, data far from the model) it is optimistic or pessimistic; a caller who knows
+    the truth measures that with NEES (``ocrl.benchmarks.perf_mhe_consistency``, below).
 
     **The gate** tests ``nis`` of the valid entries against ``chi2.ppf(gate_probability,
     dof)``; a rejected sample enters the window with zero weights (status ``"rejected"``)
@@ -382,12 +390,15 @@ class MovingHorizonEstimator:
     (``info["gate_armed"]``). Until then, and for good when the model stays inconsistent, the
     estimator is plain least squares; after a start from a wrong parameter the gate arms once
     those first innovations have left the window. After ``gate_reopen`` consecutive
-    rejections the estimator assumes the plant, not the sensor, changed (:meth:`_reopen`): it
-    takes the rejected samples back, forgets the window's older data, adds the prior covariance
-    ``diag(prior_state_std, prior_param_std)^2`` to the covariance of the estimate and to the
-    arrival cost, and accepts samples until one passes the test again. So ``gate_reopen`` is a
-    trade: a sensor fault of up to that many samples is ridden through, a longer one is taken
-    for a change (and fitted, worse than without a gate), and a real change waits that long.
+    rejections the estimator assumes the plant, not the sensor, changed (:meth:`_reopen`): the
+    window restarts at the first rejected sample (the older data leave it), the arrival cost
+    sits there with the initial state prior and the parameters' covariance plus the initial
+    prior's, the covariance of the estimate gets the prior covariance added, and samples are
+    accepted until one passes the test again. So ``gate_reopen`` is a trade: an outlier of up
+    to that many samples is ridden through, a longer one is taken for a change, and a real
+    change (a push, a parameter jump) waits that long. A rejected sample equal to the previous
+    one in every valid entry (a frozen sensor: a noisy one never repeats exactly) is rejected
+    without counting towards re-opening, however long the sensor stays frozen.
     Measured on the swing-up (``ocrl.benchmarks.perf_mhe_consistency``, friction jump
     0 -> 0.2 and a sensor frozen for 3 or 6 samples, at 0.5 s and 1 s, 4 seeds): median cost
     23.1 for the jump with 2 or 3, 27.3 with 5, 31.7 with 8 (no gate 23.4); a frozen sensor is
@@ -428,7 +439,7 @@ class MovingHorizonEstimator:
         gate_probability: float = 0.999,
         gate_reopen: int = 3,
         param_rate_max=None,
-        arrival_update: str = "smoothed",
+        arrival_update: str = "filtered",
     ) -> None:
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"dt must be a positive number, got {dt!r}")
@@ -583,15 +594,16 @@ class MovingHorizonEstimator:
 
     # ------------------------------------------------------------------ data
     def reset(self, x0=None, p0=None) -> None:
-        """Forget the data; set the arrival-cost prior (``x0``: first measured state by default)."""
+        """Forget the data; set the arrival-cost prior (``x0``: first measured state by default) and
+        the parameters to start from (``p0``: by default the constructor's ``p_init``, so that a new
+        run does not start from the last run's estimate)."""
         self.ys: deque = deque(maxlen=self.N + 1)
         self.us: deque = deque(maxlen=self.N)
         self.ms: deque = deque(maxlen=self.N + 1)  # per node: the entries used (valid and accepted)
         self.vs: deque = deque(maxlen=self.N + 1)  # per node: the valid entries
         self.rs: deque = deque(maxlen=self.N + 1)  # per node: rejected by the gate
         self.ns: deque = deque(maxlen=self.N + 1)  # per node: (nis, dof, used) of its innovation, dof 0 if none
-        if p0 is not None:
-            self.p_full = self.system.check_params(p0).copy()
+        self.p_full = (self._p_init if p0 is None else self.system.check_params(p0)).copy()
         self.p_hat = self.p_full[self.idx].copy()
         self.p_prior = self.p_hat.copy()
         self.x_prior = None if x0 is None else self.system.check_state(x0).copy()
@@ -605,6 +617,8 @@ class MovingHorizonEstimator:
         self.failures = 0
         self.rejections = 0
         self.gate_reopenings = 0
+        self.restarts = 0
+        self._lost_run = 0  # consecutive failed updates on non-finite numbers
         self._rejected_run = 0  # consecutive rejections (gate_reopen + 1: re-opened, until a sample passes)
         # RTI: linearisation point (nodes, parameters), its window and the QP multipliers
         self._X: np.ndarray | None = None
@@ -687,7 +701,10 @@ class MovingHorizonEstimator:
         H = self._H[idx]
         R = np.diag(self.meas_std[idx] ** 2 / w[idx] ** 2)
         S = H @ P_pred @ H.T + R
-        K = np.linalg.solve(S, H @ P_pred).T
+        try:
+            K = np.linalg.solve(S, H @ P_pred).T
+        except np.linalg.LinAlgError:
+            return P_pred
         IKH = np.eye(len(P_pred)) - K @ H
         P = IKH @ P_pred @ IKH.T + K @ R @ K.T
         return 0.5 * (P + P.T)
@@ -700,7 +717,10 @@ class MovingHorizonEstimator:
             return float("nan"), 0
         nu = y[idx] - x_pred[idx]  # h(x) = the first ny entries of x
         S = P_pred[np.ix_(idx, idx)] + np.diag(self.meas_std[idx] ** 2)
-        return float(nu @ np.linalg.solve(S, nu)), int(idx.size)
+        try:
+            return float(nu @ np.linalg.solve(S, nu)), int(idx.size)
+        except np.linalg.LinAlgError:  # a covariance that lost its meaning: no test
+            return float("nan"), 0
 
     # ------------------------------------------------------------------ ideal: IPOPT per window length
     def _measurement_loss(self, r):
@@ -1077,7 +1097,11 @@ class MovingHorizonEstimator:
         # the prediction from the previous estimate and its covariance
         if started and self._x_now is not None:
             x_pred, P_pred = self._predict_covariance(self._x_now, u_prev)
-            nis, dof = self._innovation(y, valid, x_pred, P_pred)
+            if np.all(np.isfinite(x_pred)) and np.all(np.isfinite(P_pred)):
+                nis, dof = self._innovation(y, valid, x_pred, P_pred)
+            else:  # the model blows up at the estimate: no prediction to test against
+                x_pred, P_pred = None, self._P0.copy()
+                nis, dof = float("nan"), 0
         elif started:  # no estimate yet (every solve so far failed): nothing to predict from
             x_pred, P_pred = None, self._P0.copy()
             nis, dof = float("nan"), 0
@@ -1090,7 +1114,11 @@ class MovingHorizonEstimator:
                 nis, dof = float("nan"), 0
             else:
                 nis, dof = self._innovation(y, valid, self.x_prior, P_pred)
-        accepted, gate_info = self._gate(valid, nis, dof, x_pred is not None)
+        # a sample equal to the last one in every valid entry: a frozen sensor (a noisy one never
+        # repeats exactly), which no change of the plant explains while the gate finds it far off
+        repeated = bool(started and valid.any() and np.array_equal(valid, self.vs[-1])
+                        and np.array_equal(y[valid], self.ys[-1][valid]))
+        accepted, gate_info = self._gate(valid, nis, dof, x_pred is not None, repeated)
         if gate_info.get("gate_reopened"):
             P_pred = self._reopen(P_pred)
         if started:
@@ -1118,26 +1146,77 @@ class MovingHorizonEstimator:
         result.measurement = measurement_status(valid, accepted)
         result.nis, result.nis_dof = (nis, dof) if accepted.any() else (float("nan"), 0)
         result.info.update(gate_info)
+        nonfinite = not result.success and ("nonfinite" in result.status or "Invalid_Number" in result.status)
+        self._lost_run = self._lost_run + 1 if nonfinite else 0
+        if self._lost_run >= LOST_AFTER:
+            self._recover()
+            self._lost_run = 0
+            result.info["restarted"] = True
         result.time_ms = 1e3 * (time.perf_counter() - t0)
         return result
 
     def _reopen(self, P_pred: np.ndarray) -> np.ndarray:
         """The gate re-opens after ``gate_reopen`` rejections: the plant changed, not the sensor.
 
-        The rejected samples are taken back (their valid entries used again) and the window's
-        older data, which the change made wrong, are forgotten (weight zero); the arrival cost
-        and the covariance of the estimate get the initial prior covariance added. Returns the
-        inflated prediction covariance. (Inflating alone left the old data in the window: the
-        estimate settled between the old and the new plant and the gate rejected again; on a
-        friction jump 0 -> 0.2 mid swing-up that was 11 rejections in cycles instead of 5.)
+        The window restarts at the first rejected sample (:meth:`_restart_window`): the rejected
+        samples are used again, the older data, which the change made wrong, leave the window, and
+        the arrival cost sits on that first sample with a fresh state prior (its measurement) and
+        the parameters as estimated with the prior's spread added. A state jump (a push) can then
+        be followed by exact dynamics from there, and a parameter jump is fitted on the new data
+        alone. Returns the prediction covariance with the prior added. (Keeping the window and
+        inflating its arrival cost made a push at one sample look like a damping 30 times the
+        plant's: exact dynamics from before the push cannot reach the data after it.)
         """
-        start = len(self.ms) - self.gate_reopen
-        for j in range(len(self.ms)):
-            back = j >= start and self.rs[j]
-            self.ms[j] = self.vs[j].copy() if back else np.zeros_like(self.vs[j])
-            self.ns[j] = (self.ns[j][0], self.ns[j][1], True) if back else (float("nan"), 0, False)
-        self.P_arrival = self.P_arrival + self._P0
+        P_param = (self._cov if self._cov is not None else self._P0)[self.system.nx :, self.system.nx :]
+        self._restart_window(self.gate_reopen, self.p_hat, P_param + self._P0[self.system.nx :, self.system.nx :])
         return P_pred + self._P0
+
+    def _restart_window(self, keep: int, p: np.ndarray, P_param: np.ndarray) -> None:
+        """Keep the last ``keep`` samples as a new, growing window (0: none; the next measurement
+        starts it, as after :meth:`reset`), their valid entries all used; the arrival prior on its
+        first sample: the measured entries there (the estimate of the others), the state
+        covariance of the initial prior, the parameters ``p`` with covariance ``P_param``. The
+        linearisation point is rebuilt from the measurements at the next update."""
+        nx = self.system.nx
+        keep = max(0, min(int(keep), len(self.ys)))
+        first = None
+        if keep:
+            x_then = self._filtered[-keep][0] if len(self._filtered) >= keep else None
+            first = np.array(self.x_hat if x_then is None else x_then, float)
+            y0, v0 = self.ys[-keep], self.vs[-keep]
+            first[: self.ny] = np.where(v0, y0, first[: self.ny])
+        for dq in (self.ys, self.ms, self.vs, self.rs, self.ns):
+            while len(dq) > keep:
+                dq.popleft()
+        while len(self.us) > max(keep - 1, 0):
+            self.us.popleft()
+        for j in range(len(self.ms)):
+            self.ms[j] = self.vs[j].copy()
+            self.rs[j] = False
+            self.ns[j] = (float("nan"), 0, True)  # their innovations were against the old estimate
+        self.x_prior = first
+        self.p_hat = np.asarray(p, float).copy()
+        self.p_prior = self.p_hat.copy()
+        self._pe = self.p_hat.copy()
+        self.p_full[self.idx] = self.p_hat
+        P = np.zeros_like(self._P0)
+        P[:nx, :nx] = self._P0[:nx, :nx]
+        P[nx:, nx:] = P_param
+        self.P_arrival = P
+        self._X, self._X_n, self._w, self._w_n, self._z_qp = None, -1, None, -1, None
+        if self.mode == "rti":
+            self._qp.reset()
+
+    def _recover(self) -> None:
+        """After :data:`LOST_AFTER` failed updates in a row on non-finite numbers (an estimate at
+        which the model itself blows up, e.g. a damping its integrator cannot resolve): start
+        again from the next measurement with the initial parameters and prior (counted in
+        ``restarts``): keeping the estimate would fail at every sample from then on."""
+        self.restarts += 1
+        self._restart_window(0, self._p_init[self.idx], self._P0[self.system.nx :, self.system.nx :])
+        self._x_now = None
+        self._cov = None
+        self._rejected_run = 0
 
     def _gate_armed(self) -> bool:
         """Whether the prediction has earned the gate's trust: at least :data:`GATE_MIN_SAMPLES`
@@ -1151,11 +1230,14 @@ class MovingHorizonEstimator:
                 n, total, dofs = n + 1, total + v, dofs + d
         return n >= GATE_MIN_SAMPLES and total <= chi2_quantile(self.gate_probability, dofs)
 
-    def _gate(self, valid: np.ndarray, nis: float, dof: int, predicted: bool) -> tuple[np.ndarray, dict]:
+    def _gate(self, valid: np.ndarray, nis: float, dof: int, predicted: bool,
+              repeated: bool = False) -> tuple[np.ndarray, dict]:
         """The entries to use and the gate's record: all valid ones unless the chi-square test
         rejects the sample (never the first, which has no prediction). After ``gate_reopen``
         consecutive rejections the gate re-opens (see :meth:`_reopen`) and stays open, accepting
-        every sample, until one passes the test again."""
+        every sample, until one passes the test again. A rejected sample that repeats the last one
+        exactly (``repeated``: a frozen sensor) is rejected without counting towards re-opening:
+        re-opening assumes the plant changed, and no plant change freezes the measurement."""
         if not (self.gate and predicted and dof > 0):
             return valid.copy(), {}
         threshold = chi2_quantile(self.gate_probability, dof)
@@ -1166,6 +1248,10 @@ class MovingHorizonEstimator:
         if not nis > threshold:
             self._rejected_run = 0
             return valid.copy(), info
+        if repeated:
+            info["repeated"] = True
+            self.rejections += 1
+            return np.zeros_like(valid), info
         if self._rejected_run >= self.gate_reopen:  # open: re-opened now, or still catching up
             if self._rejected_run == self.gate_reopen:
                 self.gate_reopenings += 1

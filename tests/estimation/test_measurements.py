@@ -33,7 +33,7 @@ def test_with_every_measurement_valid_the_mhe_is_the_one_before_missing_data_and
     ref = json.loads((Path(__file__).parent / "data" / "mhe_reference.json").read_text())
     ys, us = np.array(ref["ys"]), np.array(ref["us"])
     for gate in (True, False):  # clean data: the gate rejects nothing and changes nothing
-        est = _mhe(cart, mode, gate=gate)
+        est = _mhe(cart, mode, gate=gate, arrival_update="smoothed")  # the one before had only this
         traj = est.estimate_batch(ys, us)
         tol = 1e-12 if mode == "rti" else 1e-9
         np.testing.assert_allclose(traj.p_hat[:, 0], ref[mode]["p_hat"], rtol=0, atol=tol)

@@ -190,8 +190,8 @@ def test_nis_and_the_covariance_are_the_ekf_recursion_along_the_estimates(cart):
 def test_the_filtered_arrival_update_takes_the_estimate_made_when_the_node_was_the_newest(cart, mode):
     ys, us, _ = swingup_data(cart, 0.1, steps=30)
     N = 5
-    est = _mhe(cart, mode, horizon=N, arrival_update="filtered")
-    smoothed = _mhe(cart, mode, horizon=N)
+    est = _mhe(cart, mode, horizon=N)  # the default: filtered
+    smoothed = _mhe(cart, mode, horizon=N, arrival_update="smoothed")
     made = [est.update(ys[0]).x_hat]
     smoothed.update(ys[0])
     for k in range(30):
@@ -199,7 +199,7 @@ def test_the_filtered_arrival_update_takes_the_estimate_made_when_the_node_was_t
         smoothed.update(ys[k + 1], us[k])
         if k + 1 >= N:  # the window [k+1-N, k+1] slid: its prior is at node k+2-N, as estimated then
             np.testing.assert_array_equal(est.x_prior, made[k + 2 - N])
-    assert np.max(np.abs(smoothed.x_prior - est.x_prior)) > 1e-6  # the default's prior is the smoothed one
+    assert np.max(np.abs(smoothed.x_prior - est.x_prior)) > 1e-6  # the smoothed prior is another one
 
 
 def test_bad_robustness_options_are_named(cart):
@@ -213,3 +213,74 @@ def test_bad_robustness_options_are_named(cart):
         _mhe(cart, gate_reopen=0)
     with pytest.raises(ValueError, match="arrival_update must be 'smoothed' or 'filtered'"):
         _mhe(cart, arrival_update="smooth")
+
+
+def _pushed_data(cart, k_push: int, kick: float, steps: int = 50, seed: int = 3):
+    """The swing-up data with the pendulum's velocity kicked by ``kick`` rad/s at sample ``k_push``
+    (a push: the plant's state jumps, which exact dynamics from before it cannot follow)."""
+    from ocrl.ocp.problems.swingup import solve_swingup
+
+    u = np.asarray(solve_swingup(0.1).u)
+    rng = np.random.default_rng(seed)
+    xs = [np.array([0.0, np.pi, 0.0, 0.0])]
+    for k in range(steps):
+        xs.append(cart.simulate(xs[-1], u[k], DT, p=[0.1]))
+        if k + 1 == k_push:  # the state at sample k_push is the pushed one (and so its measurement)
+            xs[-1] = xs[-1] + [0.0, 0.0, 0.0, kick]
+    xs = np.array(xs)
+    return xs + rng.normal(0, 1e-3, xs.shape), u[:steps], xs
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_after_a_push_the_window_restarts_instead_of_fitting_the_jump_with_the_parameter(cart, mode):
+    """A push of 2 rad/s mid swing-up: the gate rejects gate_reopen samples, then re-opens with the
+    window restarted at the first of them, so the friction estimate stays near the plant's and the
+    state estimate follows the measurements (an arrival cost kept from before the push made a
+    damping of 30 times the plant's out of it)."""
+    ys, us, xs = _pushed_data(cart, k_push=30, kick=2.0)
+    est = _mhe(cart, mode)
+    traj = est.estimate_batch(ys, us)
+    assert est.gate_reopenings == 1 and est.rejections == est.gate_reopen
+    assert list(traj.measurement[30 : 30 + est.gate_reopen]) == ["rejected"] * est.gate_reopen
+    after = slice(30 + est.gate_reopen, None)
+    assert np.max(np.abs(traj.p_hat[after, 0] - 0.1)) < 0.02
+    assert np.max(np.abs(traj.x_hat[after] - xs[after])) < 0.05  # the measurements' noise is 1e-3
+    assert est.restarts == 0
+
+
+@pytest.mark.parametrize("mode", ["rti", "ideal"])
+def test_a_frozen_sensor_is_rejected_however_long_it_stays_frozen(cart, mode):
+    """Ten samples equal to the last good one while the pendulum swings: a frozen sensor, not a
+    changed plant, so the gate never re-opens on them; the estimator predicts through and takes
+    the sensor back when it moves again."""
+    ys, us, xs = swingup_data(cart, 0.1, steps=45)
+    frozen = ys.copy()
+    frozen[20:30] = ys[19]
+    est = _mhe(cart, mode)
+    traj = est.estimate_batch(frozen, us)
+    assert list(traj.measurement[20:30]) == ["rejected"] * 10
+    assert est.gate_reopenings == 0 and est.rejections == 10
+    assert all(r.info.get("repeated") for r in traj.results[20:30])
+    assert set(traj.measurement[30:]) == {"ok"}
+    assert abs(traj.p_hat[-1, 0] - 0.1) < 0.01
+
+
+def test_an_estimate_at_which_the_model_blows_up_is_given_up_for_the_initial_one(cart):
+    """Started (reset) at a friction the model cannot integrate (RK4 at 0.05 s with mu = 1e4 is
+    unstable: non-finite numbers), every Gauss-Newton step would fail; after LOST_AFTER of them the
+    real-time MHE starts again from the constructor's parameters and estimates the plant's
+    friction. (The ideal mode's IPOPT walks out of it by itself: 1e4 -> 2.7 -> 0.37 ... -> 0.1.)"""
+    from ocrl.estimation.mhe import LOST_AFTER
+
+    ys, us, _ = swingup_data(cart, 0.1, steps=45)
+    est = _mhe(cart, "rti", substeps=1)
+    est.reset(p0=[1e4])
+    results = [est.update(ys[0])]
+    results += [est.update(ys[k + 1], us[k]) for k in range(45)]
+    assert est.restarts == 1
+    k = next(i for i, r in enumerate(results) if r.info.get("restarted"))
+    assert not any(r.success for r in results[k - LOST_AFTER + 1 : k + 1])  # the failures that gave it up
+    assert all(r.success for r in results[k + 1 :])
+    assert abs(results[-1].p_hat[0] - 0.1) < 0.01
+    est.reset()  # a new run starts from the constructor's parameters, not from the last estimate
+    assert est.p_hat.tolist() == [0.1] and est.restarts == 0

@@ -241,3 +241,21 @@ def test_a_missing_measurement_makes_the_rti_act_on_its_own_prediction(cart):
         np.testing.assert_array_equal(ua, ub)
         assert a.stats["success"]
         x = cart.simulate(x, ua, DT)
+
+
+def test_a_reused_adaptive_controller_starts_every_run_afresh(cart):
+    """reset() of the wrapper resets the estimator to its initial parameters, not the last run's
+    estimate: after a run whose plant friction jumped to 0.3, a clean run equals a fresh
+    controller's (before, the inner RTI's initial solve took the old estimate)."""
+    def make():
+        mhe = MovingHorizonEstimator(cart, DT, horizon=20, estimate=("mu",), mode="rti", substeps=5, p_init=[0.0])
+        return AdaptiveController(RealTimeIteration(swingup_ocp(0.0, horizon=3.0)), mhe)
+
+    reused = make()
+    first = simulate_closed_loop(cart, reused, SWINGUP.x0, 3.0, DT, p_true=[0.1],
+                                 faults=[Fault("parameter", t=1.0, value=[0.3])])
+    assert first.stats[-1]["p_hat"][0] > 0.2
+    again = simulate_closed_loop(cart, reused, SWINGUP.x0, 2.0, DT, p_true=[0.1], cost=SWINGUP.cost)
+    fresh = simulate_closed_loop(cart, make(), SWINGUP.x0, 2.0, DT, p_true=[0.1], cost=SWINGUP.cost)
+    np.testing.assert_array_equal(again.x, fresh.x)
+    assert again.stats[0]["p_hat"] == fresh.stats[0]["p_hat"] == [0.0]

@@ -86,15 +86,20 @@ def test_double_pendulum_swings_up_and_holds_with_twice_the_models_damping(doubl
     s, ocp = double_pendulum_ocp
     ctrl = RealTimeIteration(ocp, qp_tol=1e-6)
     if adaptive:
+        # the estimator predicts at the plant's resolution (10 RK4 steps per sample; the controller
+        # takes 5): at the controller's, the damping absorbs the integration error (measured 0.088
+        # for the plant's 0.1 with the filtered arrival update, 0.093 with the smoothed one)
         mhe = MovingHorizonEstimator(s, DT, horizon=20, estimate=("damping",), meas_std=1e-3, prior_param_std=1.0,
-                                     mode="rti", substeps=ocp.substeps)
-        ctrl = AdaptiveController(ctrl, mhe)
+                                     mode="rti")
+        with pytest.warns(UserWarning, match="integrates with RK4 steps"):
+            ctrl = AdaptiveController(ctrl, mhe)
     res = simulate_closed_loop(s, ctrl, ocp.x0, 6.0, DT, p_true=[0.1], cost=ocp.cost)
     x = np.asarray(res.x)
     assert _late_failures(res) < 0.05
     assert np.all(np.abs(_wrap(x[-20:, :2])) < 0.1)  # upright and held for the last second
+    assert res.outcome["settled"]
     if adaptive:
-        assert abs(res.stats[-1]["p_hat"][0] - 0.1) < 0.01
+        assert abs(res.stats[-1]["p_hat"][0] - 0.1) < 1e-3
 
 
 def test_nonfinite_qp_data_is_a_counted_failure_and_the_controller_recovers():

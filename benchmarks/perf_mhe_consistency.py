@@ -14,23 +14,23 @@ degrees of freedom). Reported against two-sided 95 % chi-square bands:
 * the run-averaged NEES at every time step, band ``chi2(5 M) / M`` for ``M`` runs (the
   averaged-NEES test), as the share of time steps below, inside and above it, per phase.
 
-Variants: ``mhe_exact`` (the MHE predicting with the plant's own RK4 resolution: the model is
-exact), ``mhe_study`` (2 RK4 substeps, as the swing-up study configures it),
-``mhe_filtered_arrival`` (``arrival_update="filtered"``: the arrival cost's mean is the estimate
-made when its node was the newest, not the window's smoothed one; the diagnosis of the default's
-NEES) and ``ekf`` (the filterpy EKF on the same loop).
+Variants: ``mhe_default`` (the library's defaults, predicting with the plant's own RK4
+resolution: the model is exact but for the parameter's random walk ``param_walk_std = 1e-3`` per
+sample, which the constant plant friction does not have), ``mhe_constant_parameter`` (the same
+with ``param_walk_std = 1e-6``: the estimator's model is the truth's, the case a consistency test
+asks for), ``mhe_smoothed_arrival`` (``arrival_update="smoothed"``, the thesis's and Kuehl et
+al.'s: the arrival cost's mean is the window's smoothed estimate of its second node),
+``mhe_study`` (as the swing-up study configures it: 2 RK4 substeps, no gate, the smoothed arrival)
+and ``ekf`` (the filterpy EKF on the same loop).
 
 **Faults** (the same noise; each case at t = 0.5 s and 1 s, for ``--fault-seeds`` seeds): a stale
 sample (the previous measurement handed over again), a sensor frozen for 3 and 6 samples, a
-dropout (NaN for 3 samples; the controller then acts on the estimator's state,
-``use_state_estimate``) and a real friction jump 0 -> 0.2 of the plant, each for the thesis's
-plain MHE (no gate), the library default (gate), Huber's loss alone, a step limit alone and no
-estimator (the frozen RTI); and the gate's re-opening ``K`` = 1, 2, 3, 5, 8 on the jump and the
-frozen sensor. Per case: the closed-loop cost (median, max), failed controller steps,
-rejections, re-openings and the friction estimate's error after the fault (medians).
-
-Faults are injected by wrappers around ``simulate_closed_loop``'s inputs: a controller that
-changes the measurement the adaptive controller sees, a plant whose friction jumps.
+dropout (NaN for 3 samples) and a real friction jump 0 -> 0.2 of the plant, each for the
+thesis's plain MHE (no gate, smoothed arrival), the library default (gate), Huber's loss alone, a
+step limit alone and no estimator (the frozen RTI); and the gate's re-opening ``K`` = 1, 2, 3, 5,
+8 on the jump and the frozen sensor. Per case: the closed-loop cost (median, max), failed
+controller steps, rejections, re-openings and the friction estimate's error after the fault
+(medians). The faults are :class:`ocrl.ocp.Fault` s injected by ``simulate_closed_loop``.
 
 Usage: ``python -m ocrl.benchmarks.perf_mhe_consistency [--runs 50] [--out FILE]``; writes
 ``benchmarks/records/perf_mhe_consistency/perf_mhe_consistency.json`` by default.
@@ -50,7 +50,7 @@ from scipy.stats import chi2
 from ocrl import models
 from ocrl.estimation import AdaptiveController, ExtendedKalmanEstimator, MovingHorizonEstimator
 from ocrl.io import emit_json, jsonable, provenance
-from ocrl.ocp import RealTimeIteration, simulate_closed_loop
+from ocrl.ocp import Fault, RealTimeIteration, simulate_closed_loop
 from ocrl.ocp.problems.swingup import SWINGUP, swingup_ocp
 
 RECORD = Path(__file__).parent / "records" / "perf_mhe_consistency" / "perf_mhe_consistency.json"
@@ -59,7 +59,7 @@ K_FAULT = 10  # t = 0.5 s: mid swing-up, the pendulum fast (and 2 K_FAULT: 1 s, 
 #: the MHE of the brief: real-time mode, 1 s window, the friction from a wide prior
 MHE = dict(horizon=20, estimate=("mu",), meas_std=1e-3, prior_param_std=1.0, mode="rti", p_init=[0.0])
 ESTIMATORS = {
-    "plain": dict(gate=False),  # the thesis's least squares
+    "plain": dict(gate=False, arrival_update="smoothed"),  # the thesis's least squares
     "gate": {},  # the library's defaults
     "huber": dict(gate=False, loss="huber"),
     "rate_limit": dict(gate=False, param_rate_max=0.01),
@@ -89,48 +89,6 @@ class Recording:
         return r
 
 
-class Faulty:
-    """A controller wrapper handing the inner (adaptive) controller a faulty measurement at steps
-    ``k0 .. k0 + length - 1``: ``"frozen"`` (the last good measurement again) or ``"dropout"`` (NaN)."""
-
-    def __init__(self, inner, kind: str, k0: int = K_FAULT, length: int = 1) -> None:
-        self.inner, self.kind, self.k0, self.length = inner, kind, k0, length
-        self._k, self._last = 0, None
-
-    def reset(self, x0) -> None:
-        self._k, self._last = 0, None
-        self.inner.reset(x0)
-
-    def __call__(self, y, t):
-        faulty = self.k0 <= self._k < self.k0 + self.length
-        if faulty:
-            y = self._last.copy() if self.kind == "frozen" else np.full_like(y, np.nan)
-        else:
-            self._last = np.array(y, float)
-        self._k += 1
-        return self.inner(y, t)
-
-    @property
-    def stats(self):
-        return self.inner.stats
-
-
-class JumpingPlant:
-    """The System with its friction switched to ``mu_after`` from step ``k_jump`` on (the plant only)."""
-
-    def __init__(self, system, mu_after: float, k_jump: int) -> None:
-        self._system, self.mu_after, self.k_jump, self._k = system, float(mu_after), int(k_jump), 0
-
-    def __getattr__(self, name):
-        return getattr(self._system, name)
-
-    def simulate(self, x, u, dt, p=None, options=None, u_prev=None):
-        if self._k >= self.k_jump:
-            p = [self.mu_after]
-        self._k += 1
-        return self._system.simulate(x, u, dt, p=p, options=options, u_prev=u_prev)
-
-
 def _controller(estimator, use_state_estimate: bool = False):
     ctrl = RealTimeIteration(swingup_ocp(0.0, horizon=3.0))
     if estimator is None:
@@ -140,9 +98,9 @@ def _controller(estimator, use_state_estimate: bool = False):
         return AdaptiveController(ctrl, estimator, use_state_estimate=use_state_estimate)
 
 
-def _closed_loop(cart, controller, mu: float, noise: float, seed: int, plant=None):
-    return simulate_closed_loop(plant or cart, controller, SWINGUP.x0, SWINGUP.horizon, DT, p_true=[mu],
-                                cost=SWINGUP.cost, gamma=SWINGUP.gamma, noise_std=noise, seed=seed)
+def _closed_loop(cart, controller, mu: float, noise: float, seed: int, faults=()):
+    return simulate_closed_loop(cart, controller, SWINGUP.x0, SWINGUP.horizon, DT, p_true=[mu],
+                                cost=SWINGUP.cost, gamma=SWINGUP.gamma, noise_std=noise, seed=seed, faults=faults)
 
 
 # ------------------------------------------------------------------ consistency
@@ -222,12 +180,12 @@ def _consistency(cart, make, runs: int, mu: float, noise: float) -> dict:
 
 
 # ------------------------------------------------------------------ faults
-FAULT_CASES = {  # name: (kind, samples)
-    "stale": ("frozen", 1),
-    "frozen_3": ("frozen", 3),
-    "frozen_6": ("frozen", 6),
-    "dropout_3": ("dropout", 3),
-    "mu_jump": ("mu_jump", 1),
+FAULT_CASES = {  # name: (kind of ocrl.ocp.Fault, samples)
+    "stale": ("stale", 1),
+    "frozen_3": ("stale", 3),
+    "frozen_6": ("stale", 6),
+    "dropout_3": ("missing", 3),
+    "mu_jump": ("parameter", 1),
 }
 
 
@@ -235,14 +193,13 @@ def _fault_run(cart, kind: str, options: dict | None, mu: float, noise: float, l
                seed: int) -> dict:
     """One closed loop with a fault at step ``k0``; ``options`` None: no estimator (the frozen RTI)."""
     est = None if options is None else Recording(MovingHorizonEstimator(cart, DT, **{**MHE, **options}))
-    plant, mu_plant, mu_true = None, mu, mu
-    if kind == "mu_jump":
+    mu_plant, mu_true, faults = mu, mu, []
+    if kind == "parameter":
         mu_plant, mu_true = 0.0, 0.2
-        plant = JumpingPlant(cart, mu_true, k0)
-    ctrl = _controller(est, use_state_estimate=kind == "dropout")
-    if kind in ("frozen", "dropout"):
-        ctrl = Faulty(ctrl, kind, k0, length)
-    res = _closed_loop(cart, ctrl, mu_plant, noise, seed=seed, plant=plant)
+        faults = [Fault("parameter", t=k0 * DT, value=[mu_true])]
+    elif kind != "none":
+        faults = [Fault(kind, t=k0 * DT, samples=length)]
+    res = _closed_loop(cart, _controller(est), mu_plant, noise, seed=seed, faults=faults)
     out = {"cost": float(res.cost), "controller_failures": int(res.failures)}
     if est is not None:
         err = np.abs(np.array([r.p_hat[0] for r in est.results])[k0:] - mu_true)
@@ -274,8 +231,7 @@ def _faults(cart, mu: float, noise: float, starts, seeds) -> dict:
     out: dict = {}
     for case in ("no_fault", *FAULT_CASES):
         rows = {name: _fault_case(cart, case, opts, mu, noise, starts, seeds) for name, opts in ESTIMATORS.items()}
-        if case != "dropout_3":  # the frozen RTI cannot take a NaN measurement
-            rows["no_estimator"] = _fault_case(cart, case, None, mu, noise, starts, seeds)
+        rows["no_estimator"] = _fault_case(cart, case, None, mu, noise, starts, seeds)
         out[case] = rows
     # the gate's re-opening: a real jump wants it early, a sensor fault later than it lasts
     out["gate_reopen_sweep"] = {
@@ -299,10 +255,12 @@ def main(argv: list[str] | None = None) -> int:
     cart = models.get_system("cart_pendulum")
     noise = MHE["meas_std"]
     variants = {
-        "mhe_exact": lambda: MovingHorizonEstimator(cart, DT, **MHE),
-        "mhe_study": lambda: MovingHorizonEstimator(cart, DT, **MHE, substeps=2),
-        # the arrival cost's mean the filtered estimate: the diagnosis of mhe_exact's NEES
-        "mhe_filtered_arrival": lambda: MovingHorizonEstimator(cart, DT, **MHE, arrival_update="filtered"),
+        "mhe_default": lambda: MovingHorizonEstimator(cart, DT, **MHE),
+        # the estimator's model is the truth's: a constant parameter
+        "mhe_constant_parameter": lambda: MovingHorizonEstimator(cart, DT, **MHE, param_walk_std=1e-6),
+        "mhe_smoothed_arrival": lambda: MovingHorizonEstimator(cart, DT, **MHE, arrival_update="smoothed"),
+        "mhe_study": lambda: MovingHorizonEstimator(cart, DT, **MHE, substeps=2, gate=False, loss="l2",
+                                                    param_rate_max=None, arrival_update="smoothed"),
         "ekf": lambda: ExtendedKalmanEstimator(cart, DT, estimate=("mu",), meas_std=noise, process_std=1e-6,
                                                param_std=1e-3, prior_param_std=1.0, p_init=[0.0]),
     }

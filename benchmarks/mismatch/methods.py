@@ -173,8 +173,9 @@ def make_controller(method: str, system, ocp, settings: StudySettings, knob: Kno
         raise ValueError(f"the knob {knob.name!r} is not a model parameter: say which parameters the adaptive "
                          "methods estimate (estimate=..., --estimate)")
     # the thesis's MHE: plain least squares on every sample (no gate, no Huber loss, no step limit,
-    # the smoothed arrival update), as the study's recorded cells were computed; the library's robust defaults are left out on
-    # purpose (the gate rejects about one consistent sample in a thousand), not in the cell's key
+    # the smoothed arrival update), as the study's recorded cells were computed; the library's
+    # robust defaults are left out on purpose (the gate rejects about one consistent sample in a
+    # thousand), not in the cell's key
     mhe = MovingHorizonEstimator(system, ocp.dt, horizon=settings.mhe_window, estimate=tuple(estimate),
                                  meas_std=settings.meas_std, prior_param_std=settings.prior_param_std,
                                  p_init=ocp.p, substeps=ocp.substeps, mode="ideal" if base == "iNMPC" else "rti",

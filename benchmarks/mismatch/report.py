@@ -61,8 +61,9 @@ def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | No
             ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), color="0.85", lw=0)
     unreached = [x for x, ok in zip(v, summary.get("oc_reached", [None] * len(v)), strict=True) if ok is False]
     for i, x in enumerate(unreached):
-        ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), facecolor="none", edgecolor=(0.84, 0.15, 0.16, 0.35), hatch="//",
-                   lw=0, label="OC does not reach the goal: regret not meaningful" if i == 0 else None)
+        ax.axvspan(x - 0.5 * _spacing(v), x + 0.5 * _spacing(v), facecolor="none",
+                   edgecolor=(0.84, 0.15, 0.16, 0.35), hatch="//", lw=0,
+                   label="OC does not reach the goal: regret not meaningful" if i == 0 else None)
     if missed:
         ax.plot([], [], ls="none", marker="o", mfc="white", color="0.3", label="hollow: did not reach the goal")
     if summary.get("nominal") is not None:

@@ -69,10 +69,11 @@ def run_nmpc_swingup(
         if estimator == "mhe":
             # the thesis's MHE: plain least squares on every sample, no gate, no Huber loss, no
             # limit on the step, the arrival cost's mean the window's smoothed estimate (the
-            # library's default is now the filtered one, which is consistent with its covariance). The library's gate rejects one consistent sample in a thousand
-            # (gate_probability 0.999; measured NIS mean 4.0 on 4 entries, max 17.5 against the
-            # gate's 18.5 in one noisy run), which would change recorded results that were
-            # computed without it; said here, not in the cell's key, which stays as recorded.
+            # library's default is the filtered one, consistent with its covariance). The library's
+            # gate rejects one consistent sample in a thousand (gate_probability 0.999; measured
+            # NIS mean 4.0 on 4 entries, max 17.5 against the gate's 18.5 in one noisy run), which
+            # would change recorded results that were computed without it; said here, not in the
+            # cell's key, which stays as recorded.
             est = MovingHorizonEstimator(
                 system,
                 task.dt,

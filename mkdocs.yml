@@ -16,6 +16,7 @@ nav:
       - Models: guide/models.md
       - Optimal control and NMPC: guide/ocp.md
       - Estimation: guide/estimation.md
+      - Reliability on real data: guide/reliability.md
       - Learning beside the controller: guide/learning.md
       - Studies and the study engine: guide/studies.md
       - Command line: guide/cli.md

@@ -37,7 +37,7 @@ import traceback
 import warnings
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -66,14 +66,17 @@ class Scenario:
     fault_times: tuple[float, ...]
     noise_std: float = 1e-3
     x0: tuple[float, ...] = ()
-    extra: dict = field(default_factory=dict)
+    settle_tol: tuple[float, ...] | float = 0.1
 
 
 SCENARIOS: dict[str, Scenario] = {
     "cart_swingup": Scenario("cart_swingup", duration=8.0, dt=0.05, p_true=(0.1,), estimate_index=0, angles=(1,),
                              fault_times=(0.3, 0.5, 0.8, 1.1, 1.4, 2.0, 3.0, 5.0), x0=(0.0, math.pi, 0.0, 0.0)),
+    # settled: the angles within 0.05 rad; the velocities within 0.5 rad/s (the measurement noise
+    # drives a jitter of about 0.1 rad/s through this stiff loop, so 0.1 would fail the clean run)
     "pendubot_balance": Scenario("pendubot_balance", duration=6.0, dt=0.02, p_true=(0.1, 0.05), estimate_index=0,
-                                 angles=(0, 1), fault_times=(0.2, 0.5, 1.5, 3.0), x0=(0.3, -0.6, 0.0, 0.0)),
+                                 angles=(0, 1), fault_times=(0.2, 0.5, 1.5, 3.0), x0=(0.3, -0.6, 0.0, 0.0),
+                                 settle_tol=(0.05, 0.05, 0.5, 0.5)),
 }
 
 
@@ -165,7 +168,7 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     try:
         res = simulate_closed_loop(system, ctrl, case["x0"], sc.duration, sc.dt, p_true=list(sc.p_true),
                                    noise_std=sc.noise_std, seed=case["seed"], cost=ocp.cost, gamma=ocp.gamma,
-                                   faults=faults)
+                                   faults=faults, settle_tol=sc.settle_tol)
     except Exception as exc:  # noqa: BLE001 - the benchmark counts what escapes the loop
         out.update(raised=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
         return out
@@ -272,8 +275,9 @@ def plot(summary: dict[str, Any], runs: list[dict[str, Any]], folder: Path) -> l
         ax.set_xlabel("% of the runs (raised: " + str(sum(classes[c]["raised"] for c in names)) + ")")
         ax.set_title(name, fontsize=10)
         ax.invert_yaxis()
-        ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="upper center", ncol=2, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     paths.append(save_figure(fig, folder / "faults_upright.png", metadata={"Software": "ocrl perf_faults"}))
     plt.close(fig)
     fig, axes = plt.subplots(1, len(summary), figsize=(6.0 * len(summary), 4.2), squeeze=False)
@@ -305,7 +309,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="folder for perf_faults.json (default: print only)")
     ap.add_argument("--figures", help="folder for the figures")
     ap.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
+    ap.add_argument("--plot-only", metavar="RECORD", help="redraw the figures of a record (perf_faults.json)")
     args = ap.parse_args(argv)
+    if args.plot_only:
+        import json
+
+        rec = json.loads(Path(args.plot_only).read_text())
+        plot(rec["summary"], rec["runs"], Path(args.figures or "."))
+        return 0
     todo = [c for c in cases(args.quick) if c["scenario"] in args.scenarios]
     t0 = time.perf_counter()
     if args.workers > 1:

@@ -399,19 +399,20 @@ class MovingHorizonEstimator:
     change (a push, a parameter jump) waits that long. A rejected sample equal to the previous
     one in every valid entry (a frozen sensor: a noisy one never repeats exactly) is rejected
     without counting towards re-opening, however long the sensor stays frozen.
-    Measured on the swing-up (``ocrl.benchmarks.perf_mhe_consistency``, friction jump
-    0 -> 0.2 and a sensor frozen for 3 or 6 samples, at 0.5 s and 1 s, 4 seeds): median cost
-    23.1 for the jump with 2 or 3, 27.3 with 5, 31.7 with 8 (no gate 23.4); a frozen sensor is
-    harmless exactly when it lasts at most ``gate_reopen`` samples.
+    Measured on the swing-up (``ocrl.benchmarks.perf_mhe_consistency``, a friction jump 0 -> 0.2
+    and a sensor frozen for 3 or 6 samples, at 0.5 s and 1 s, 4 seeds): median cost 23.3-23.5 for
+    the jump with ``gate_reopen`` 1 to 3, 33.1 with 5, 33.4 with 8 (no gate 23.4); the frozen
+    sensor costs nothing at any ``gate_reopen`` (20.9, as without a fault).
 
-    **Consistency.** With the default ``arrival_update="smoothed"`` the arrival cost's mean is
-    the window's estimate of its second node, which already used the window's later data, and
-    its covariance a filtering one: those data count twice. The innovations stay near
-    consistent (time-averaged NIS 3.83 on 4 degrees of freedom over 50 closed swing-ups) but the
-    estimate is overconfident once the window slides and the system rests (run-averaged NEES
-    9.3 on 5 while balancing, the band 4.2-5.9); ``arrival_update="filtered"`` gives 3.1
-    (conservative, like the EKF's 3.3) and a sixth of the final friction error. The default
-    stays the thesis's estimator; the record is in ``benchmarks/records/perf_mhe_consistency``.
+    **Consistency** (the same benchmark, 50 closed swing-ups, Bar-Shalom's averaged tests). The
+    smoothed arrival cost's mean already used the window's later data while its covariance is a
+    filtering one: those data count twice, and the estimate is overconfident once the window
+    slides and the system rests (run-averaged NEES 9.3 on 5 degrees of freedom while balancing,
+    the band 4.2-5.9). With the default filtered update and a constant-parameter model (the
+    truth's: ``param_walk_std=1e-6``) the NIS is in its band (3.92 on 4) and the NEES during the
+    swing-up too (4.7); while balancing the estimate is conservative (state part 3.1 on 4, as the
+    EKF's). The default random walk 1e-3 per sample, which a constant plant lacks, makes it
+    conservative throughout (NEES 3.1). The record is in ``benchmarks/records/perf_mhe_consistency``.
     """
 
     def __init__(

@@ -146,6 +146,18 @@ def _positive(name: str, value) -> float:
     return value
 
 
+def _plant_params(system: System, p, what: str) -> np.ndarray:
+    """Plant parameters, checked against the bounds the System declares (a negative friction or
+    mass is not a plant)."""
+    p = system.check_params(p)
+    bad = np.nonzero((p < system.p_min) | (p > system.p_max))[0]
+    if bad.size:
+        names = [system.param_names[i] for i in bad]
+        raise ValueError(f"{what}: {names} = {p[bad].tolist()} outside the bounds {system.name} declares "
+                         f"[{system.p_min[bad].tolist()}, {system.p_max[bad].tolist()}]")
+    return p
+
+
 def _per_state(name: str, value, nx: int) -> np.ndarray:
     """A number or one per state, finite and >= 0."""
     arr = np.asarray(value, dtype=float)
@@ -401,7 +413,8 @@ def simulate_closed_loop(
         or ``iterations``.
     ValueError
         For a bad ``x0`` (shape, NaN), non-positive ``dt``/``duration``, ``duration < dt``, bad
-        ``noise_std``, ``faults``, ``target`` or ``settle_tol``, or a control of the wrong shape.
+        ``noise_std``, ``faults``, ``target`` or ``settle_tol``, plant parameters outside the
+        bounds the System declares (``p_min``, ``p_max``), or a control of the wrong shape.
     """
     check_controller(controller)
     x0 = system.check_state(x0)
@@ -410,11 +423,14 @@ def simulate_closed_loop(
     n_steps = int(math.floor(duration / dt + 1e-9))
     if n_steps < 1:
         raise ValueError(f"duration ({duration}) must be at least one sampling time dt ({dt})")
-    p_true = system.check_params(p_true)
+    p_true = _plant_params(system, p_true, "p_true")
     sigma = _per_state("noise_std", noise_std, system.nx)
     if not math.isfinite(gamma) or gamma <= 0:
         raise ValueError(f"gamma must be a positive number, got {gamma!r}")
     schedule = FaultSchedule(faults or (), dt, system.nx, system.np)
+    for f in schedule.faults:
+        if f.kind == "parameter":
+            _plant_params(system, f.value, f"the parameters of the fault at t = {f.t:g} s")
     tol = _per_state("settle_tol", settle_tol, system.nx)
     if np.any(tol <= 0):
         raise ValueError(f"settle_tol must be positive, got {settle_tol!r}")

@@ -259,3 +259,12 @@ def test_a_reused_adaptive_controller_starts_every_run_afresh(cart):
     fresh = simulate_closed_loop(cart, make(), SWINGUP.x0, 2.0, DT, p_true=[0.1], cost=SWINGUP.cost)
     np.testing.assert_array_equal(again.x, fresh.x)
     assert again.stats[0]["p_hat"] == fresh.stats[0]["p_hat"] == [0.0]
+
+
+def test_plant_parameters_outside_the_declared_bounds_are_refused(cart):
+    """The cart-pendulum declares mu >= 0: a plant with mu = -5 drove the cart to s = 8289 m."""
+    with pytest.raises(ValueError, match=r"p_true: \['mu'\] = \[-5.0\] outside the bounds cart_pendulum declares"):
+        simulate_closed_loop(cart, ConstantController([0.0]), SWINGUP.x0, 0.2, DT, p_true=[-5.0])
+    with pytest.raises(ValueError, match="the parameters of the fault at t = 0.1 s"):
+        simulate_closed_loop(cart, ConstantController([0.0]), SWINGUP.x0, 0.2, DT,
+                             faults=[Fault("parameter", t=0.1, value=[-0.1])])

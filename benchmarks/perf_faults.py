@@ -19,7 +19,8 @@ starts outside the controller's state bounds (cart) and parameter jumps of the p
 Per class: runs, runs that raised out of the loop (must be 0), upright at the end (every angle
 within ``UPRIGHT_TOL`` of upright, wrapped), settled (:attr:`ClosedLoopResult.outcome`), the
 estimate back within 10 % of the plant's value at the end, failed steps, cost ratio to the clean
-run (median, max) and the slowest feedback and preparation (wall and CPU ms). The JSON record
+run (median, max), the median feedback (the median over the runs of each run's median) and the
+slowest feedback and preparation (wall and CPU ms). The JSON record
 (configuration, versions, every run) goes to ``--out``; ``--figures`` writes the reliability
 page's figures.
 
@@ -199,6 +200,7 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
         violations_ocp=None if res.violations["ocp"] is None else res.violations["ocp"]["any_samples"],
         measurements=res.measurements,
         nis_max=max((st["nis"] for st in res.stats if st.get("nis") is not None), default=None),
+        feedback_ms_median=float(np.median(fb)),
         feedback_ms_max=float(np.max(fb)),
         feedback_cpu_ms_max=float(np.max(fbc)),
         preparation_ms_max=float(np.max(prep)),
@@ -220,7 +222,8 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     for r in runs:
         sc = out.setdefault(r["scenario"], {})
         c = sc.setdefault(r["fault_class"], {"runs": 0, "raised": 0, "upright": 0, "settled": 0, "estimate_back": 0,
-                                             "failed_steps": 0, "cost_ratio": [], "feedback_ms_max": 0.0,
+                                             "failed_steps": 0, "cost_ratio": [], "feedback_ms_median": [],
+                                             "feedback_ms_max": 0.0,
                                              "feedback_cpu_ms_max": 0.0, "preparation_ms_max": 0.0,
                                              "preparation_cpu_ms_max": 0.0, "not_upright": []})
         c["runs"] += 1
@@ -236,11 +239,14 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             c["cost_ratio"].append(r["cost"] / base)
         for k in ("feedback_ms_max", "feedback_cpu_ms_max", "preparation_ms_max", "preparation_cpu_ms_max"):
             c[k] = max(c[k], r[k])
+        c["feedback_ms_median"].append(r["feedback_ms_median"])
         if not r["upright"]:
             c["not_upright"].append(r["label"])
     for sc in out.values():
         for c in sc.values():
             ratios = c.pop("cost_ratio")
+            medians = c.pop("feedback_ms_median")
+            c["feedback_ms_median"] = float(np.median(medians)) if medians else None
             c["cost_ratio_median"] = float(np.median(ratios)) if ratios else None
             c["cost_ratio_max"] = float(np.max(ratios)) if ratios else None
             ok = c["runs"] - c["raised"]

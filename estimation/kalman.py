@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from ocrl.estimation.defaults import check_estimate, default_substeps
+from ocrl.estimation.defaults import check_estimate, default_substeps, estimate_bounds
 from ocrl.estimation.mhe import MHEResult, _diag, check_measurement, measurement_status
 from ocrl.models.system import System
 
@@ -75,18 +75,7 @@ class ExtendedKalmanEstimator:
         self.ny = nx if measure == "state" else system.nq
         self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
         self._p_init = self.p_full.copy()
-        bounds = system.param_bounds(estimate)
-        extra = sorted(set(p_bounds or {}) - set(estimate))
-        if extra:
-            raise ValueError(f"p_bounds names {extra}, which are not estimated (estimate={list(estimate)})")
-        bounds.update({k: tuple(v) for k, v in (p_bounds or {}).items()})
-        self.p_lo = np.array([float(bounds[n][0]) for n in estimate])
-        self.p_hi = np.array([float(bounds[n][1]) for n in estimate])
-        if np.any(np.isnan(self.p_lo) | np.isnan(self.p_hi)) or np.any(self.p_lo > self.p_hi):
-            raise ValueError(f"p_bounds must be (lo, hi) with lo <= hi, got {bounds}")
-        pe0 = self.p_full[self.idx]
-        if np.any(pe0 < self.p_lo) or np.any(pe0 > self.p_hi):
-            raise ValueError(f"p_init {dict(zip(estimate, pe0.tolist(), strict=True))} is outside the bounds {bounds}")
+        self.p_lo, self.p_hi = estimate_bounds(system, estimate, p_bounds, self.p_full, self.idx)
         F = system.rk4(self.dt, substeps)
         z, u = ca.SX.sym("z", nx + npe), ca.SX.sym("u", system.nu)
         entries = [ca.SX(v) for v in self.p_full]

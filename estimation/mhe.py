@@ -78,7 +78,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ocrl.estimation.defaults import check_estimate, default_substeps
+from ocrl.estimation.defaults import check_estimate, default_substeps, estimate_bounds
 from ocrl.models.system import System
 from ocrl.ocp.qp import DenseProxQP, QPResult
 
@@ -479,19 +479,8 @@ class MovingHorizonEstimator:
         self.process_std = _diag(process_std, nx, "process_std")
         self.prior_state_std = _diag(prior_state_std, nx, "prior_state_std")
         self.prior_param_std = _diag(prior_param_std, npe, "prior_param_std")
-        bounds = system.param_bounds(estimate)
-        extra = sorted(set(p_bounds or {}) - set(estimate))
-        if extra:
-            raise ValueError(f"p_bounds names {extra}, which are not estimated (estimate={list(estimate)})")
-        bounds.update({k: tuple(v) for k, v in (p_bounds or {}).items()})
-        self.p_lo = np.array([float(bounds[n][0]) for n in estimate])
-        self.p_hi = np.array([float(bounds[n][1]) for n in estimate])
-        if np.any(np.isnan(self.p_lo) | np.isnan(self.p_hi)) or np.any(self.p_lo > self.p_hi):
-            raise ValueError(f"p_bounds must be (lo, hi) with lo <= hi, got {bounds}")
         self.p_full = system.p0.copy() if p_init is None else system.check_params(p_init).copy()
-        pe0 = self.p_full[self.idx]
-        if np.any(pe0 < self.p_lo) or np.any(pe0 > self.p_hi):
-            raise ValueError(f"p_init {dict(zip(estimate, pe0.tolist(), strict=True))} is outside the bounds {bounds}")
+        self.p_lo, self.p_hi = estimate_bounds(system, estimate, p_bounds, self.p_full, self.idx)
         self._p_init = self.p_full.copy()
         self.mode = mode
         self.max_iter = int(max_iter)

@@ -61,8 +61,13 @@ def test_bad_nmpc_input():
     with pytest.raises(ValueError, match="duration"):
         run_nmpc_swingup("rti", duration=-1)
     ctrl = IdealNMPC(swingup_ocp(0.0))
-    with pytest.raises(ValueError, match="NaN"):
-        ctrl([0, np.nan, 0, 0], 0.0)
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):  # a wrong shape is refused
+        ctrl([0.0, 0.0], 0.0)
+    # a NaN entry is data: before any state is known there is nothing to fill it with, so the
+    # control is held (none applied yet: zero) and the call reports it, without an NLP solve
+    assert ctrl([0, np.nan, 0, 0], 0.0).tolist() == [0.0]
+    assert ctrl.stats["status"] == "measurement_missing" and ctrl.stats["success"] is False
+    assert ctrl.stats["measurement"] == "partial" and ctrl.solution is None
 
 
 def test_cli_nmpc_json_contract(capsys):

@@ -166,3 +166,41 @@ def test_heating_plant_puts_the_knee_temperature_into_the_rl_state():
         obs, *_, info = env.step(np.zeros(3))
     assert obs[-1] == pytest.approx((info["temperature"][1] - 25.0) / 20.0, rel=1e-6)
     assert LeoSquatCompensationEnv(mode="mpml", plant="coulomb").observation_space.shape == (9,)
+
+
+def test_a_compensated_controller_takes_missing_measurements_and_reports_the_loops_phases():
+    """A NaN entry is filled before the policy sees its observation (the nominal LQR has no model:
+    the entry's last value is held); the stats are the one vocabulary, with the nominal's feedback
+    and preparation as the loop's."""
+    from ocrl.ocp import STANDARD_STATS, LinearFeedback
+
+    nominal = LinearFeedback([[1.0, 2.0]], u_min=[-5.0], u_max=[5.0])
+    seen = []
+    ctrl = CompensatedController(nominal, lambda obs: (seen.append(np.array(obs)), np.array([0.5]))[1], mode="cal",
+                                 u_rl_max=1.0)
+    ctrl.reset(np.zeros(2))
+    u_ok = ctrl(np.array([0.2, -0.1]), 0.0)
+    u_nan = ctrl(np.array([np.nan, -0.3]), 0.02)
+    assert np.all(np.isfinite(seen[-1])) and seen[-1].tolist() == [0.2, -0.3]  # the held 0.2
+    np.testing.assert_allclose(u_nan, nominal.clip(-np.array([[1.0, 2.0]]) @ [0.2, -0.3]) + 0.5)
+    np.testing.assert_allclose(u_ok, -(0.2 - 0.2) + 0.5)
+    st = ctrl.stats
+    assert set(STANDARD_STATS) <= set(st) and st["measurement"] == "partial"
+    assert st["preparation_ms"] == 0.0 and st["feedback_ms"] >= st["policy_ms"]
+
+
+def test_a_policy_controller_holds_the_last_value_of_a_missing_entry():
+    """A policy has no model to predict with: a missing entry keeps its last finite value."""
+    from ocrl.learning.sb3 import PolicyController
+    from ocrl.ocp import STANDARD_STATS
+
+    class Echo:  # a "policy" acting with its first observation entry
+        def predict(self, obs, deterministic=True):
+            return np.array([obs[0]]), None
+
+    pc = PolicyController(Echo(), observe=lambda x: x, u_scale=2.0)
+    pc.reset([0.25, 0.0])
+    assert pc([np.nan, 1.0], 0.0).tolist() == [0.5] and pc.stats["measurement"] == "partial"  # from reset's x0
+    assert pc([0.4, 1.0], 0.02).tolist() == [0.8] and pc.stats["measurement"] == "ok"
+    assert pc([np.inf, np.nan], 0.04).tolist() == [0.8] and pc.stats["measurement"] == "missing"
+    assert set(STANDARD_STATS) <= set(pc.stats)

@@ -534,20 +534,41 @@ class MovingHorizonEstimator:
         Az = ca.vertcat(ca.horzcat(Ax, Ap), ca.horzcat(ca.DM.zeros(npe, nx), ca.DM.eye(npe)))
         self._arrival_fn = ca.Function("mhe_arrival", [z, u, pf, Pm_, mm, rm], [update(Az, Pm_, mm, rm)])
         self._arrival = _Buffered(self._arrival_fn)
-        # one interval's prediction and its sensitivities, flat: (x+, vec(dx+/dx), vec(dx+/dp_est))
+        # the covariance of the estimate, every sample, compiled (three NumPy linear-algebra calls on
+        # 5x5 matrices cost about as much as the window's whole Gauss-Newton step):
+        # the prediction (x+, vec(A P A' + Q)), flat
         xm, pem = ca.MX.sym("x", nx), ca.MX.sym("pe", npe)
         xn, Axm, Bpm = self._step(xm, u, pem, pf)
-        self._predict_fn = ca.Function("mhe_predict", [xm, u, pem, pf], [ca.vertcat(xn, ca.vec(Axm), ca.vec(Bpm))])
+        Azm = ca.vertcat(ca.horzcat(Axm, Bpm), ca.horzcat(ca.DM.zeros(npe, nx), ca.DM.eye(npe)))
+        self._predict_fn = ca.Function("mhe_predict", [xm, u, pem, pf, Pm_],
+                                       [ca.vertcat(xn, ca.vec(Azm @ Pm_ @ Azm.T + self._Qz))])
+        # the NIS of the valid entries m (the others zeroed in y0) and Joseph's correction with the
+        # used entries m of variances r (the masked S of the arrival update above)
+        y0s, xps = ca.SX.sym("y0", self.ny), ca.SX.sym("xp", nx)
+        Sn = M @ (self._H @ Ps @ self._H.T + ca.diag(self.meas_std**2)) @ M + ca.diag(1 - ms)
+        nu = M @ (y0s - xps[: self.ny])
+        nis = ca.Function("mhe_nis", [Ps, y0s, xps, ms], [ca.dot(nu, ca.solve(Sn, nu))])
+        Sc = M @ (self._H @ Ps @ self._H.T + ca.diag(rs)) @ M + ca.diag(1 - ms)
+        Kc = ca.solve(Sc, M @ self._H @ Ps).T
+        IKc = ca.DM.eye(nz) - Kc @ self._H
+        Pc = IKc @ Ps @ IKc.T + Kc @ ca.diag(rs) @ Kc.T
+        correct = ca.Function("mhe_correct", [Ps, ms, rs], [ca.vec(ca.densify(0.5 * (Pc + Pc.T)))])
         self._Lz_of: np.ndarray | None = None  # the P_arrival whose weight _Lz is
         self._solvers: dict[int, ca.Function] = {}
         if mode == "rti":
             self._build_gn()  # compiles the arrival update and the prediction with the window
+            if self.codegen:
+                from ocrl.models.codegen import compile_functions
+
+                nis, correct = compile_functions([nis, correct], tag="mhe_cov")
         else:
             if self.codegen:
                 from ocrl.models.codegen import compile_functions
 
-                self._predict_fn = compile_functions([self._predict_fn], tag="mhe_predict")[0]
+                self._predict_fn, nis, correct = compile_functions([self._predict_fn, nis, correct],
+                                                                   tag="mhe_predict")
             self._pred = _Buffered(self._predict_fn)
+        self._nis_eval, self._correct_eval = _Buffered(nis), _Buffered(correct)
         self.reset()
 
     def _step_sensitivities(self) -> ca.Function:
@@ -673,44 +694,30 @@ class MovingHorizonEstimator:
     def _predict_covariance(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The model's prediction from ``(x, p_hat)`` over one interval and the covariance of
         ``[x+; p]``: ``A P A' + Q`` with the interval's sensitivities."""
-        nx, npe = self.system.nx, len(self.idx)
-        out = self._pred(x, u, self.p_hat, self.p_full)
-        x_pred = out[:nx]
-        Az = np.eye(nx + npe)
-        Az[:nx, :nx] = out[nx : nx + nx * nx].reshape(nx, nx, order="F")
-        Az[:nx, nx:] = out[nx + nx * nx :].reshape(nx, npe, order="F")
+        nx = self.system.nx
         P = self._P0 if self._cov is None else self._cov
-        return x_pred, Az @ P @ Az.T + self._Qz
+        out = self._pred(x, u, self.p_hat, self.p_full, P.ravel())
+        nz = len(P)
+        return out[:nx], out[nx:].reshape(nz, nz)  # symmetric: column-major is row-major
 
     def _correct_covariance(self, P_pred: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Joseph's correction of ``P_pred`` with the entries of weight ``w > 0`` (variance
         ``meas_std^2 / w^2``); ``P_pred`` itself when none."""
-        idx = np.flatnonzero(w > 0)
-        if idx.size == 0:
+        used = w > 0
+        if not used.any():
             return P_pred
-        H = self._H[idx]
-        R = np.diag(self.meas_std[idx] ** 2 / w[idx] ** 2)
-        S = H @ P_pred @ H.T + R
-        try:
-            K = np.linalg.solve(S, H @ P_pred).T
-        except np.linalg.LinAlgError:
-            return P_pred
-        IKH = np.eye(len(P_pred)) - K @ H
-        P = IKH @ P_pred @ IKH.T + K @ R @ K.T
-        return 0.5 * (P + P.T)
+        r = np.where(used, self.meas_std**2 / np.where(used, w, 1.0) ** 2, 1.0)
+        P = self._correct_eval(P_pred.ravel(), used.astype(float), r).reshape(P_pred.shape)
+        return P if np.all(np.isfinite(P)) else P_pred  # a covariance that lost its meaning: no update
 
     def _innovation(self, y: np.ndarray, valid: np.ndarray, x_pred: np.ndarray,
                     P_pred: np.ndarray) -> tuple[float, int]:
         """NIS ``nu' S^-1 nu`` of the valid entries of ``y`` against ``x_pred`` and their number."""
-        idx = np.flatnonzero(valid)
-        if idx.size == 0:
+        dof = int(valid.sum())
+        if dof == 0:
             return float("nan"), 0
-        nu = y[idx] - x_pred[idx]  # h(x) = the first ny entries of x
-        S = P_pred[np.ix_(idx, idx)] + np.diag(self.meas_std[idx] ** 2)
-        try:
-            return float(nu @ np.linalg.solve(S, nu)), int(idx.size)
-        except np.linalg.LinAlgError:  # a covariance that lost its meaning: no test
-            return float("nan"), 0
+        nis = float(self._nis_eval(P_pred.ravel(), np.where(valid, y, 0.0), x_pred, valid.astype(float))[0])
+        return (nis, dof) if np.isfinite(nis) else (float("nan"), 0)  # a lost covariance: no test
 
     # ------------------------------------------------------------------ ideal: IPOPT per window length
     def _measurement_loss(self, r):

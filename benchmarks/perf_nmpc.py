@@ -1,6 +1,6 @@
 """Speed and closed-loop quality of our real-time-iteration NMPC per QP backend, against do-mpc.
 
-Everything runs in this process on the SPEC swing-up (x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5),
+Everything runs in this process on the thesis's swing-up (x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5),
 V = 0.0005, dt = 0.05 s, |s| <= 2.4 m, |F| <= 150 N), 5 s closed loops on the cart-pendulum plant:
 
 * ``rti`` - :func:`ocrl.ocp.problems.swingup.run_nmpc_swingup` (horizon 3 s = 60 intervals, RK4, Gauss-Newton,

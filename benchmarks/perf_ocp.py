@@ -3,7 +3,7 @@
 The baseline is what a CasADi user writes first: ``Opti`` variables, the RK4 steps of
 ``System.ode`` inlined in MX, IPOPT with default options, started from the best structured
 guess (the straight line to upright in T/2), so it converges to the same optimum. Every variant
-runs in this process on the same problem (SPEC swing-up, mu = 0, RK4 with 5 substeps); the
+runs in this process on the same problem (the thesis's swing-up, mu = 0, RK4 with 5 substeps); the
 figure of merit is ``baseline_time / variant_time`` at equal cost. Build and compile times are
 reported separately (compilation is cached on disk and paid once per machine).
 
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         v["cost_minus_plain"] = v["cost"] - base["cost"]
     result = {
         "benchmark": "perf_ocp",
-        **provenance(vars(args) | {"problem": "SPEC swing-up", "N": ocp.N, "dt": ocp.dt}),
+        **provenance(vars(args) | {"problem": "thesis swing-up", "N": ocp.N, "dt": ocp.dt}),
         "variants": variants,
         "first_call": first_call,
         "target": "default solve >= 3x faster than plain Opti at equal cost (repeated solves)",

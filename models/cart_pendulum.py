@@ -20,7 +20,7 @@ __all__ = ["CartPendulumParams", "build_cart_pendulum", "closed_form_ode"]
 
 @dataclass(frozen=True)
 class CartPendulumParams:
-    """Physical parameters (SPEC.md, App. A.2)."""
+    """Physical parameters (thesis App. A.2: cart 10 kg, point mass 1 kg on a 0.5 m massless rod)."""
 
     m_cart: float = 10.0
     m_pend: float = 1.0

@@ -8,7 +8,7 @@ negative when bent, the hip is positive when the torso leans forward, and
 ``pose = ankle + knee + hip`` is the torso pitch.
 
 Geometry and inertias come from the authors' released RBDL squat model, with the values
-that SPEC.md lists as more exact (torso 0.94226 kg, upper leg 0.19978 kg / 0.116 m, lower
+that are more exact than the thesis's rounded Table A.1 (torso 0.94226 kg, upper leg 0.19978 kg / 0.116 m, lower
 leg 0.13691 kg / 0.1085 m, foot 0.07319 kg / 0.081 m). The boom is lumped into the torso as
 a virtual point mass at the hip, ``(m_b y_b^2 + J_b) / L_b^2``, which reproduces Table A.1's
 "torso + boom" row (1.260 kg, J 8.71 g m^2, y_c 97 mm). Heel and toe lie at
@@ -42,7 +42,7 @@ JOINTS = ("ankle", "knee", "hip", "shoulder")
 
 @dataclass(frozen=True)
 class LeoSquatParams:
-    """Parameters of the squatting Leo (SPEC.md, Table A.1, released RBDL model)."""
+    """Parameters of the squatting Leo (thesis Table A.1, refined by the authors' released RBDL model)."""
 
     # torso
     torso_mass: float = 0.94226

@@ -61,7 +61,7 @@ class LeoWalkParams:
     body : LeoSquatParams
         Masses, inertias and geometry (shared with the squat model; its leg values are one leg's).
     u_max : float
-        Voltage bound of every motor (V), 10.8 for walking (SPEC.md).
+        Voltage bound of every motor (V), 10.8 for walking (thesis App. A.1).
     motors : bool
         ``False`` removes the motors (no torque, no back-EMF): a passive mechanism, for tests.
     viscous : float

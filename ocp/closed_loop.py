@@ -555,9 +555,9 @@ def simulate_closed_loop(
 
 
 def r_squared(traj, ref) -> np.ndarray | float:
-    """Similarity of a trajectory to a reference (SPEC: a method's trajectory vs. the OC one).
+    """Similarity of a trajectory to a reference (the thesis's Ch. 3.4: a method's trajectory vs. the OC one).
 
-    Per column ``R^2 = 1 - sum((traj - ref)^2) / sum((traj - mean(traj))^2)``, following the SPEC
+    Per column ``R^2 = 1 - sum((traj - ref)^2) / sum((traj - mean(traj))^2)``, following the thesis's
     formula literally: the mean in the denominator is that of ``traj`` (the method's trajectory),
     not of ``ref`` as in the usual coefficient of determination. A constant ``traj`` column gives
     1.0 if it equals ``ref`` and ``-inf`` otherwise.

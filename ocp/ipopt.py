@@ -30,7 +30,7 @@ class IpoptSolver:
     ----------
     ocp : OCP or MultipleShooting
     tol : float
-        IPOPT's KKT tolerance (SPEC: 1e-7).
+        IPOPT's KKT tolerance (the thesis's Ch. 3.4: 1e-7).
     max_iter : int
     codegen : bool or "auto"
         Compile the NLP functions to C (cached on disk; see :mod:`ocrl.models.codegen`). ``"auto"``: when

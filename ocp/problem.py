@@ -119,7 +119,7 @@ class OCP:
         Fixed-step RK4 with ``substeps`` steps per interval, or CVODES with ``tol``.
     substeps : int
     tol : float
-        CVODES absolute and relative tolerance (SPEC: 1e-6).
+        CVODES absolute and relative tolerance (the thesis's Ch. 3.4: 1e-6).
     state_names, control_names : tuple of str
     """
 

@@ -1,12 +1,12 @@
 """``ocrl/CartPendulumSwingUp-v0``: the thesis's RL formulation of the cart-pendulum swing-up.
 
-SPEC.md / Ch. 3.4: the plant is :meth:`ocrl.models.System.simulate` (Pinocchio, RK4 at 5 ms) with the
+The thesis's Ch. 3.4: the plant is :meth:`ocrl.models.System.simulate` (Pinocchio, RK4 at 5 ms) with the
 pendulum friction ``mu``; one step is ``T_s = 0.05 s`` of zero-order-hold force; an episode is 5 s
 (100 steps, then ``truncated``). Reward
 
 * ``-1000`` and ``terminated`` when the next state leaves the cart limits ``|s| <= 2.4 m``
   (absorbing);
-* otherwise ``-L(x', u) + Psi(x, x')`` with the stage cost ``L`` of the swing-up (W, V of SPEC) and
+* otherwise ``-L(x', u) + Psi(x, x')`` with the stage cost ``L`` of the swing-up (W, V of the swing-up task) and
   the potential-based shaping ``Psi = gamma P(x') - P(x)``, ``P(x) = -psi ||W x||_1`` (psi = 20,
   App. B.1). Shaping of this form leaves the optimal policy unchanged (Ng et al. 1999); its sign
   rewards approaching the goal.
@@ -118,7 +118,7 @@ class CartPendulumSwingUpEnv(gym.Env):
         of first having to discover the swing-up from the bottom. Assessment always uses the
         fixed start.
     task : SwingUpTask
-        Cost weights, discount, sampling time, horizon and limits (default: SPEC's numbers).
+        Cost weights, discount, sampling time, horizon and limits (default: the thesis's numbers).
     plant_options : PlantOptions, optional
         Further structural plant differences (added masses, Coulomb friction...).
     crash_reward : float

@@ -1,6 +1,6 @@
 """``ocrl/InvertedPendulum-v0``: the motor-driven pendulum swing-up of the thesis's Chapter 5.
 
-SPEC.md / Ch. 5.5.1: state ``[phi, phi_dot]`` (``phi = 0`` upright, start hanging at ``pi``),
+The thesis's Ch. 5.5.1: state ``[phi, phi_dot]`` (``phi = 0`` upright, start hanging at ``pi``),
 voltage ``|U| <= 3 V`` (too weak to swing up in one go), reward
 ``-5 phi^2 - 0.1 phi_dot^2 - 0.01 U^2`` per 0.05 s step on the *next* state, 20 s episodes
 (400 steps, then ``truncated``; there is no terminal failure). Actions are scaled to ``[-1, 1]``

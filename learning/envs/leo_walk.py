@@ -3,7 +3,7 @@
 The plant is :class:`ocrl.models.leo_walk.LeoWalkSimulator` (planar floating base, compliant heel and
 toe contact, XM-430 motor model). Choices, where the thesis leaves them open (see benchmarks/studies/walking/README.md):
 
-* **Reward** (SPEC.md; the thesis states numbers only in Ch. 5.5.2): ``+300`` per metre the hip
+* **Reward** (the thesis states its numbers only in Ch. 5.5.2): ``+300`` per metre the hip
   moves forward, ``-1.5`` per step, ``-2`` per joule of electrical work (each motor's positive
   ``int U I dt`` over the step, summed over the motors), ``-75`` on a fall. All four are
   :class:`WalkReward` fields.
@@ -70,7 +70,7 @@ _SHOULDER_REF = np.deg2rad(-15.0)
 
 @dataclass(frozen=True)
 class WalkReward:
-    """Weights of the walking reward; the defaults are SPEC.md's (thesis Ch. 5.5.2).
+    """Weights of the walking reward; the defaults are the thesis's (Ch. 5.5.2).
 
     ``forward`` pays per metre the hip moves forward; ``footstep`` per metre the swing ankle's
     lead over the stance ankle grows (continuous over a leg swap, where the lead changes sign);

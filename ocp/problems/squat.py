@@ -36,7 +36,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class LeoSquatTask:
-    """Leo's squatting task of Ch. 4.5 (SPEC.md): reach the upper and lower setpoints in turn.
+    """Leo's squatting task of the thesis's Ch. 4.5: reach the upper and lower setpoints in turn.
 
     The NMPC stage cost (Ch. 4.5.2) is the least-squares ``L = |r|^2`` of the residuals ``r = (
     w_height (height - h_bar), w_com (x_c - x_c0), w_pose (pose - pose_ref), w_vel phid_legs)``

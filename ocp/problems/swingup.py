@@ -1,7 +1,9 @@
 """The cart-pendulum swing-up: the task as data and its OCP.
 
-The task of the thesis's Ch. 3.4 / Table 3.1 with the weights of the authors' released code
-(``SPEC.md``): swing the pendulum up from hanging and balance it, with the cart on a 4.8 m track.
+The task of the thesis's Ch. 3.4 / Table 3.1 with the weights of the authors' released benchmark
+code (W = diag(2, 1, 0.2, 0.5); the text prints diag(1, 0.5, 2, 0.2), but only the code's weights
+reproduce the thesis's regret of hanging still, 11.73): swing the pendulum up from hanging and
+balance it, with the cart on a 4.8 m track.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ __all__ = ["SwingUpTask", "SWINGUP", "swingup_ocp", "hanging_cost", "solve_swing
 
 @dataclass(frozen=True)
 class SwingUpTask:
-    """The cart-pendulum swing-up of Ch. 3.4 / Table 3.1 (weights as the released code, SPEC.md)."""
+    """The cart-pendulum swing-up of Ch. 3.4 / Table 3.1 (weights as the authors' released code)."""
 
     x0: np.ndarray = field(default_factory=lambda: np.array([0.0, np.pi, 0.0, 0.0]))
     W: np.ndarray = field(default_factory=lambda: np.diag([2.0, 1.0, 0.2, 0.5]))
@@ -40,7 +42,7 @@ class SwingUpTask:
         return int(round(self.horizon / self.dt))
 
 
-#: The SPEC task with its default numbers.
+#: The thesis's task with its default numbers.
 SWINGUP = SwingUpTask()
 
 
@@ -55,7 +57,7 @@ def swingup_ocp(
     task: SwingUpTask = SWINGUP,
     terminal: str = "stage",
 ) -> OCP:
-    """The SPEC swing-up: x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5), V = 0.0005, gamma = 0.99,
+    """The thesis's swing-up: x0 = [0, pi, 0, 0], W = diag(2, 1, 0.2, 0.5), V = 0.0005, gamma = 0.99,
     T = 5 s, T_s = 0.05 s, |s| <= 2.4 m, |F| <= 150 N, with the friction ``mu`` as parameter ``p``.
 
     ``terminal="stage"`` (default) makes the objective the trajectory cost (3.6) of the discrete

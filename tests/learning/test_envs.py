@@ -1,4 +1,4 @@
-"""The gymnasium environments: SB3's checker, SPEC's reward, shaping, termination and truncation."""
+"""The gymnasium environments: SB3's checker, the thesis's reward, shaping, termination and truncation."""
 
 import gymnasium as gym
 import numpy as np
@@ -31,7 +31,7 @@ def test_cart_step_is_the_plant_and_the_reward_is_spec():
     xn = cart.simulate(x, [60.0], 0.05, p=[mu])
     np.testing.assert_allclose(info["x"][[0, 2, 3]], xn[[0, 2, 3]], rtol=0, atol=1e-12)
     assert np.isclose(np.cos(info["x"][1]), np.cos(xn[1])) and np.isclose(np.sin(info["x"][1]), np.sin(xn[1]))
-    # SPEC: L = x'W x' + V u^2 with W = diag(2, 1, 0.2, 0.5), V = 0.0005; angle wrapped
+    # the thesis (Ch. 3.4): L = x'W x' + V u^2 with W = diag(2, 1, 0.2, 0.5), V = 0.0005; angle wrapped
     xw = info["x"].copy()
     L = 2 * xw[0] ** 2 + xw[1] ** 2 + 0.2 * xw[2] ** 2 + 0.5 * xw[3] ** 2 + 0.0005 * 60.0**2
     assert np.isclose(info["cost"], L)
@@ -107,7 +107,7 @@ def test_bad_input_is_named():
 
 
 def test_inverted_pendulum_reward_and_weak_motor():
-    """Ch. 5 reward on the next state; 3 V held cannot swing the pendulum up in one go (SPEC): with the
+    """Ch. 5 reward on the next state; 3 V held cannot swing the pendulum up in one go (thesis Ch. 5.5.1): with the
     motor's back-EMF damping it stalls well below the top (it does pass the horizontal)."""
     env = InvertedPendulumEnv()
     _, info = env.reset()

@@ -218,7 +218,7 @@ def test_r_squared_hand_computed_cases():
     traj = np.array([0.0, 1.0, 2.0, 3.0])
     # constant offset: sum((traj - ref)^2) = 4, sum((traj - 1.5)^2) = 5
     assert r_squared(traj, traj + 1.0) == pytest.approx(1 - 4 / 5)
-    # the mean is that of traj (SPEC formula), not of ref: ref = 2 traj gives 1 - 14/5, not 1 - 14/20
+    # the mean is that of traj (the thesis's formula), not of ref: ref = 2 traj gives 1 - 14/5, not 1 - 14/20
     assert r_squared(traj, 2 * traj) == pytest.approx(1 - 14 / 5)
     both = r_squared(np.column_stack([traj, traj]), np.column_stack([traj + 1, 2 * traj]))
     np.testing.assert_allclose(both, [0.2, -1.8])

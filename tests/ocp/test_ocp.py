@@ -84,7 +84,7 @@ def test_default_swingup_reaches_upright_rest_and_reports_the_winning_guess(swin
 
 
 def test_swingup_regret_of_hanging_matches_the_thesis(swingup):
-    # SPEC: hanging still has regret 11.73 at mu = 0 (with the released code's weights)
+    # the thesis (Ch. 3.4): hanging still has regret 11.73 at mu = 0 (with the released code's weights)
     assert swingup.info["regret_hanging"] == pytest.approx(11.73, rel=0.03)
     assert swingup.info["hanging_cost"] == pytest.approx(np.pi**2 * 0.05 * (1 - 0.99**101) / 0.01, rel=1e-12)
 
@@ -131,7 +131,7 @@ def test_friction_makes_the_swingup_costlier():
 
 
 def test_cvodes_reference_agrees_with_rk4(swingup):
-    """CVODES (tolerance 1e-6, SPEC) refines the RK4 optimum: nearly the same cost and controls."""
+    """CVODES (tolerance 1e-6, the thesis's) refines the RK4 optimum: nearly the same cost and controls."""
     ocp = swingup_ocp(0.0, integrator="cvodes")
     sol = IpoptSolver(ocp, warm_start=True, max_iter=50).solve(guess=swingup)
     assert sol.success, sol.status

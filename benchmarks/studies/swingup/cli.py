@@ -136,7 +136,7 @@ def add_parsers(sub) -> None:
     p_ocp = sub.add_parser("ocp", help="solve optimal control problems")
     osub = p_ocp.add_subparsers(dest="action", metavar="PROBLEM")
     osub.required = True
-    p_sw = osub.add_parser("swingup", help="the cart-pendulum swing-up OCP of the thesis (SPEC numbers)")
+    p_sw = osub.add_parser("swingup", help="the cart-pendulum swing-up OCP of the thesis (the thesis's numbers)")
     p_sw.add_argument("--mu", type=finite_float, default=0.0, help="pendulum friction (N s m^-2), default 0")
     p_sw.add_argument("--horizon", type=finite_float, default=None, help="horizon T in s (default 5)")
     p_sw.add_argument("--dt", type=finite_float, default=None, help="sampling time in s (default 0.05)")

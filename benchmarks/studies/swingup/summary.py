@@ -29,7 +29,7 @@ __all__ = [
     "build_summary",
 ]
 
-#: The thesis's reference findings (Ch. 3.6, Tables 3.2-3.3, SPEC.md), R^2 in percent.
+#: The thesis's reference findings (Ch. 3.6, Tables 3.2-3.3, Fig. 3.4), R^2 in percent.
 THESIS: dict[str, Any] = {
     "r2": {
         "RL mean trajectory": dict(zip(R2_KEYS, (98.1, 99.8, 96.4, 98.4, 92.9), strict=True)),

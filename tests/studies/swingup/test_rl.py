@@ -134,7 +134,7 @@ class _FixedPolicy:
 def test_keep_best_cost_objective_is_the_task_cost_and_fails_violations():
     """Scored by its cost, an assessment is minus the trajectory cost (3.6) of the episode,
     sum_i gamma^i L(x_i, u_i) T_s with the last state's term and the angle continuous (computed
-    here from SPEC's weights), the cost by which evaluate_swingup measures the regret;
+    here from the task's weights), the cost by which evaluate_swingup measures the regret;
     scored by its return it is the shaped return, which telescopes to minus the sum of
     gamma^k L(x_{k+1}, u_k) plus gamma^K P(x_K) - P(x_0). A run off the track scores -inf."""
     import gymnasium as gym

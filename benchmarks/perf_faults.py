@@ -211,10 +211,6 @@ def run_case(case: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """Per scenario and fault class: counts and rates (see the module docstring)."""
     clean = {r["scenario"]: r for r in runs if r["fault_class"] == "clean"}
@@ -326,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     todo = [c for c in cases(args.quick) if c["scenario"] in args.scenarios]
     t0 = time.perf_counter()
     if args.workers > 1:
-        with ProcessPoolExecutor(args.workers, initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(args.workers) as pool:
             runs = list(pool.map(run_case, todo, chunksize=4))
     else:
         runs = [run_case(c) for c in todo]

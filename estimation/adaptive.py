@@ -97,7 +97,6 @@ class AdaptiveController(ControllerBase):
             feedback_cpu_ms=est_cpu + float(st.get("feedback_cpu_ms", 0.0)),
             preparation_ms=float(st.get("preparation_ms", 0.0)),
             preparation_cpu_ms=float(st.get("preparation_cpu_ms", 0.0)),
-            estimator_ms=est_ms,
         )
         self._u_prev = np.asarray(u, float).copy()
         return u

@@ -504,7 +504,6 @@ class MovingHorizonEstimator:
         self._step = self._step_sensitivities()
         self._H = np.eye(nx + npe)[: self.ny]
         self._Qz = np.diag(np.concatenate([np.maximum(self.process_std, 1e-6), self.param_walk_std]) ** 2)
-        self._R = np.diag(self.meas_std**2)
         self._P0 = np.diag(np.concatenate([self.prior_state_std, np.maximum(self.prior_param_std, 1e-12)]) ** 2)
         # the arrival cost's EKF update and its weight Lz (Lz' Lz = P^-1) as one function: the
         # update in SX on the augmented map's Jacobian dz+/dz (z = [x; p_est]), which the
@@ -612,7 +611,6 @@ class MovingHorizonEstimator:
         self.us: deque = deque(maxlen=self.N)
         self.ms: deque = deque(maxlen=self.N + 1)  # per node: the entries used (valid and accepted)
         self.vs: deque = deque(maxlen=self.N + 1)  # per node: the valid entries
-        self.rs: deque = deque(maxlen=self.N + 1)  # per node: rejected by the gate
         self.ns: deque = deque(maxlen=self.N + 1)  # per node: (nis, dof, used) of its innovation, dof 0 if none
         self.p_full = (self._p_init if p0 is None else self.system.check_params(p0)).copy()
         self.p_hat = self.p_full[self.idx].copy()
@@ -1123,7 +1121,6 @@ class MovingHorizonEstimator:
         self.ys.append(y)
         self.ms.append(accepted)
         self.vs.append(valid)
-        self.rs.append(bool(valid.any() and not accepted.any()))
         self.ns.append((nis, dof, bool(accepted.any())))
         n = len(self.ys) - 1
         if not accepted.any():
@@ -1182,14 +1179,13 @@ class MovingHorizonEstimator:
             first = np.array(self.x_hat if x_then is None else x_then, float)
             y0, v0 = self.ys[-keep], self.vs[-keep]
             first[: self.ny] = np.where(v0, y0, first[: self.ny])
-        for dq in (self.ys, self.ms, self.vs, self.rs, self.ns):
+        for dq in (self.ys, self.ms, self.vs, self.ns):
             while len(dq) > keep:
                 dq.popleft()
         while len(self.us) > max(keep - 1, 0):
             self.us.popleft()
         for j in range(len(self.ms)):
             self.ms[j] = self.vs[j].copy()
-            self.rs[j] = False
             self.ns[j] = (float("nan"), 0, True)  # their innovations were against the old estimate
         self.x_prior = first
         self.p_hat = np.asarray(p, float).copy()

@@ -170,19 +170,26 @@ def _per_state(name: str, value, nx: int) -> np.ndarray:
     return arr
 
 
-def _violations(system: System, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
-    below = np.clip(system.x_min - x, 0.0, None)
-    above = np.clip(x - system.x_max, 0.0, None)
-    amount = np.maximum(below, above)
-    outside = amount > 0
-    u_out = (u < system.u_min) | (u > system.u_max)
-    return {
-        "per_state": {name: int(n) for name, n in zip(system.state_names, outside.sum(axis=0), strict=True)},
+def _bound_violations(x: np.ndarray, u: np.ndarray, x_min, x_max, u_min, u_max, state_names, control_names,
+                      tol: float = 0.0) -> tuple[dict[str, Any], np.ndarray]:
+    """Samples of ``x`` outside ``[x_min, x_max]`` and controls outside ``[u_min, u_max]`` by more
+    than ``tol``: the counts, and which samples violate a state bound."""
+    amount = np.maximum(np.clip(x_min - x, 0.0, None), np.clip(x - x_max, 0.0, None))
+    outside = amount > tol
+    u_out = (u < u_min - tol) | (u > u_max + tol)
+    counts = {
+        "per_state": {name: int(n) for name, n in zip(state_names, outside.sum(axis=0), strict=True)},
         "total": int(outside.sum()),
         "samples": int(outside.any(axis=1).sum()),
         "max": float(amount.max()) if amount.size else 0.0,
-        "controls": {name: int(n) for name, n in zip(system.control_names, u_out.sum(axis=0), strict=True)},
+        "controls": {name: int(n) for name, n in zip(control_names, u_out.sum(axis=0), strict=True)},
     }
+    return counts, outside.any(axis=1)
+
+
+def _violations(system: System, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
+    return _bound_violations(x, u, system.x_min, system.x_max, system.u_min, system.u_max, system.state_names,
+                             system.control_names)[0]
 
 
 def periodic_states(system: System) -> tuple[int, ...]:
@@ -190,7 +197,7 @@ def periodic_states(system: System) -> tuple[int, ...]:
     revolute joint whose bounds are infinite): their errors are wrapped into ``(-pi, pi]``."""
     out = []
     for j in list(system.pin_model.joints)[1:]:
-        if j.nq == 1 and j.shortname().startswith("JointModelR") and "Unbounded" not in j.shortname():
+        if j.nq == 1 and j.shortname().startswith("JointModelR"):  # revolute, one angle
             i = int(j.idx_q)
             if not (np.isfinite(system.x_min[i]) or np.isfinite(system.x_max[i])):
                 out.append(i)
@@ -208,9 +215,7 @@ def _ocp_violations(ocp: OCP, x: np.ndarray, u: np.ndarray, tol: float = 1e-6) -
     """Violations of the controller's own bounds and path constraints along the run."""
     names = ocp.state_names or tuple(str(i) for i in range(ocp.nx))
     cnames = ocp.control_names or tuple(str(i) for i in range(ocp.nu))
-    amount = np.maximum(np.clip(ocp.x_min - x, 0.0, None), np.clip(x - ocp.x_max, 0.0, None))
-    outside = amount > tol
-    any_sample = outside.any(axis=1)
+    out, any_sample = _bound_violations(x, u, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, names, cnames, tol)
     path_samples, path_max = 0, 0.0
     if ocp.path_constraints is not None and len(u):
         xs, us = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu)
@@ -220,16 +225,7 @@ def _ocp_violations(ocp: OCP, x: np.ndarray, u: np.ndarray, tol: float = 1e-6) -
         bad = short > tol
         path_samples, path_max = int(bad.sum()), float(short.max(initial=0.0))
         any_sample[:-1] |= bad
-    u_out = (u < ocp.u_min - tol) | (u > ocp.u_max + tol)
-    return {
-        "per_state": {n: int(c) for n, c in zip(names, outside.sum(axis=0), strict=True)},
-        "samples": int(outside.any(axis=1).sum()),
-        "max": float(amount.max()) if amount.size else 0.0,
-        "path_samples": path_samples,
-        "path_max": path_max,
-        "controls": {n: int(c) for n, c in zip(cnames, u_out.sum(axis=0), strict=True)},
-        "any_samples": int(any_sample.sum()),
-    }
+    return {**out, "path_samples": path_samples, "path_max": path_max, "any_samples": int(any_sample.sum())}
 
 
 def _target_values(target, t: np.ndarray, nx: int) -> np.ndarray:

@@ -247,8 +247,9 @@ class ControllerBase:
             u = u.reshape(1)
         if u.shape != (self.nu,):
             raise ValueError(f"{type(self).__name__}._compute returned shape {u.shape}, expected ({self.nu},)")
-        u_finite = _finite(u)
-        if not u_finite:
+        if _finite(u):
+            self._u_last = u.copy()  # the last applied control (a preparation may use it)
+        else:
             self.set_status("nonfinite_control", success=False)
         if known and type(self)._prepare is not ControllerBase._prepare:
             self._prepare(x, t, u)
@@ -260,8 +261,6 @@ class ControllerBase:
             pending.setdefault("preparation_cpu_ms", 0.0)
         self._stats = {**self._call, **pending, **self._phase_override}
         self._pending_ms = {}
-        if u_finite:
-            self._u_last = u.copy()
         return u
 
     def predicted_state(self) -> np.ndarray | None:

@@ -748,7 +748,6 @@ class RealTimeIteration(ControllerBase):
                             deadline_misses=self.deadline_misses)
 
     def _prepare(self, x: np.ndarray, t: float, u: np.ndarray) -> None:
-        self._u_last = np.asarray(u, float).copy()
         if self._pending_restore:
             # after a failed step (on_failure="rollout") or at a lost plan: the plan for this
             # sample from the measured state, without an NLP solve (reported with this call)

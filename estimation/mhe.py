@@ -593,7 +593,17 @@ class MovingHorizonEstimator:
         sub = ca.Function("mhe_substep", [xs, us, pes, pfs],
                           [x1, ca.densify(ca.jacobian(x1, xs)), ca.densify(ca.jacobian(x1, pes))],
                           ["x", "u", "pe", "pfix"], ["x1", "A", "B"])
-        return chain_substeps(sub, self.substeps, "mhe_step")
+        step = chain_substeps(sub, self.substeps, "mhe_step")
+        residual = sys_.discrete_residual(self.dt)
+        if residual is None:
+            return step
+        # a learned residual acts once per interval (System.with_residual): added after the chain
+        d = residual(xs, us, p)
+        res = ca.Function("mhe_residual", [xs, us, pes, pfs],
+                          [d, ca.densify(ca.jacobian(d, xs)), ca.densify(ca.jacobian(d, pes))])
+        ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for f in (sub,) for i in range(f.n_in())]
+        (xn, A, B), (dn, dA, dB) = step(*ins), res(*ins)
+        return ca.Function("mhe_step", ins, [xn + dn, A + dA, B + dB])
 
     def _with_estimates(self, pfix, pe):
         """The full parameter vector (symbolic): ``pfix`` with the estimated entries ``pe`` in place."""
@@ -601,6 +611,16 @@ class MovingHorizonEstimator:
         for j, i in enumerate(self.idx):
             entries[i] = pe[j]
         return ca.vertcat(*entries)
+
+    def set_fixed_parameters(self, p) -> None:
+        """New values of the parameters it does not estimate (e.g. a retrained residual's weights,
+        :meth:`ocrl.models.System.with_residual`), for this run and the next ones (``p_init``);
+        the estimated entries of ``p`` are ignored. No rebuild: they are data of the window."""
+        p = self.system.check_params(p)
+        fixed = np.ones(self.system.np, bool)
+        fixed[self.idx] = False
+        self.p_full[fixed] = p[fixed]
+        self._p_init[fixed] = p[fixed]
 
     # ------------------------------------------------------------------ data
     def reset(self, x0=None, p0=None) -> None:
@@ -904,11 +924,12 @@ class MovingHorizonEstimator:
         fn = ca.Function("mhe_gn", [w, ca.vertcat(*parts)], [ca.vertcat(ca.vec(Hc), fc, ca.vec(T), t)])
         if self.substeps > 1 and self._F.n_instructions() > CHAIN_INSTRUCTIONS:
             x, u, pf = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("pf", sys_.np)
-            one = sys_.rk4(self.dt / self.substeps, 1)  # one substep, called substeps times
+            one = System.rk4(sys_, self.dt / self.substeps, 1)  # one nominal substep, called substeps times
             xk = x
             for _ in range(self.substeps):
                 xk = one(xk, u, pf)
-            sim = ca.Function("mhe_sim", [x, u, pf], [xk])
+            residual = sys_.discrete_residual(self.dt)  # a learned residual, once per interval
+            sim = ca.Function("mhe_sim", [x, u, pf], [xk if residual is None else xk + residual(x, u, pf)])
         else:
             x, u, pf = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("pf", sys_.np)
             sim = ca.Function("mhe_sim", [x, u, pf], [self._F(x, u, pf)])

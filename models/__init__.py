@@ -27,11 +27,17 @@ from ocrl.models.leo_walk import LeoWalkParams, build_leo_walk
 from ocrl.models.plant import PlantOptions
 from ocrl.models.rbd import SymbolicRigidBody, UnsupportedJointError
 from ocrl.models.robots import list_example_robots, load_example_robot
+from ocrl.models.residual import FitReport, MLPResidual
+from ocrl.models.residual_system import ResidualSystem, residual_targets
 from ocrl.models.system import System, rk4_steps
 from ocrl.models.urdf_system import URDF_PARAMETERS, from_urdf
 
 __all__ = [
     "System",
+    "MLPResidual",
+    "ResidualSystem",
+    "FitReport",
+    "residual_targets",
     "from_urdf",
     "URDF_PARAMETERS",
     "PlantOptions",

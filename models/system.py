@@ -50,6 +50,12 @@ def rk4_steps(ode, x, u, p, h: float, steps: int):
     return x
 
 
+def held_acceleration(r, dt: float):
+    """``[dt^2 / 2 r; dt r]``: a constant acceleration ``r`` integrated exactly over ``dt`` (what
+    a learned residual adds to a discrete map, :meth:`System.with_residual`)."""
+    return ca.vertcat(dt * dt / 2 * r, dt * r)
+
+
 def chain_substeps(step: ca.Function, substeps: int, name: str) -> ca.Function:
     """One sample's map and sensitivities from ``substeps`` calls of one substep's.
 
@@ -254,6 +260,39 @@ class System:
         x, u, p = self.symbols
         xk = rk4_steps(self.ode, x, u, p, dt / substeps, substeps)
         return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+
+    def acceleration_residual(self) -> ca.Function | None:
+        """The learned residual's accelerations ``(x, u, p) -> r`` (``None``: no residual; see
+        :meth:`with_residual`)."""
+        return None
+
+    def discrete_residual(self, dt: float) -> ca.Function | None:
+        """What a learned residual adds to the discrete map over ``dt`` (``None``: no residual;
+        see :meth:`with_residual`)."""
+        return None
+
+    def with_residual(self, residual, inputs=None) -> System:
+        """This System with a learned residual ``residual`` added to its accelerations.
+
+        Parameters
+        ----------
+        residual : ocrl.models.MLPResidual
+            ``nv`` outputs; its inputs are ``[x, u][inputs]``.
+        inputs : sequence of str or int, optional
+            Names (of :attr:`state_names` and :attr:`control_names`) or indices into ``[x, u]``
+            of the residual's inputs (default: all of them).
+
+        Returns
+        -------
+        ocrl.models.ResidualSystem
+            Its parameters are ``[p, theta]``: ``theta`` (the residual's weights, ``theta[k]``)
+            after this System's, unbounded; ``p0`` holds the residual's current weights. The
+            residual is an acceleration held over each sampling interval and added to the
+            discrete map (:meth:`discrete_residual`), not a term of :attr:`ode`.
+        """
+        from ocrl.models.residual_system import with_residual
+
+        return with_residual(self, residual, inputs)
 
     def frame_position(self, frame: str) -> ca.Function:
         """``casadi.Function`` ``q -> p`` (3,) of a Pinocchio frame's origin in the world (cached)."""

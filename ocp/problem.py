@@ -117,6 +117,10 @@ class OCP:
         reference).
     integrator : {"rk4", "cvodes"}
         Fixed-step RK4 with ``substeps`` steps per interval, or CVODES with ``tol``.
+    residual : casadi.Function, optional
+        ``(x, u, p) -> r``: a learned acceleration (``nx / 2`` entries, the state ``[q, v]`` with
+        ``nq = nv``) held over each interval and added to its RK4 map as ``[dt^2 / 2 r; dt r]``
+        (:meth:`ocrl.models.System.with_residual`; :meth:`from_system` sets it).
     substeps : int
     tol : float
         CVODES absolute and relative tolerance (the thesis's Ch. 3.4: 1e-6).
@@ -144,6 +148,7 @@ class OCP:
     reference: Callable | None = None
     integrator: str = "rk4"
     substeps: int = 5
+    residual: ca.Function | None = None
     tol: float = 1e-6
     state_names: tuple[str, ...] = field(default_factory=tuple)
     control_names: tuple[str, ...] = field(default_factory=tuple)
@@ -167,6 +172,14 @@ class OCP:
             raise ValueError(f"integrator must be one of {_INTEGRATORS}, got {self.integrator!r}")
         if int(self.substeps) < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        if self.residual is not None:
+            r = self.residual
+            if (not isinstance(r, ca.Function) or r.n_in() != 3 or r.n_out() != 1
+                    or [r.size1_in(i) for i in range(3)] != [nx, nu, npar] or 2 * r.size1_out(0) != nx):
+                raise ValueError(f"residual must be a casadi.Function (x, u, p) -> r of nx/2 = {nx / 2:g} "
+                                 f"accelerations (e.g. ResidualSystem.acceleration_residual()), got {r!r}")
+            if self.integrator != "rk4":
+                raise ValueError("a residual needs integrator='rk4' (it is added to the RK4 map of each interval)")
         x0 = np.asarray(self.x0, float).reshape(-1)
         if x0.shape != (nx,):
             raise ValueError(f"x0 must have {nx} entries, got shape {np.shape(self.x0)}")
@@ -276,6 +289,7 @@ class OCP:
             kwargs.setdefault(name, getattr(system, name))
         kwargs.setdefault("state_names", system.state_names)
         kwargs.setdefault("control_names", system.control_names)
+        kwargs.setdefault("residual", system.acceleration_residual())
         return cls(ode=system.ode, horizon=horizon, dt=dt, x0=x0, **kwargs)
 
     def replace(self, **changes) -> OCP:

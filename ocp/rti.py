@@ -414,12 +414,20 @@ class RealTimeIteration(ControllerBase):
         if ocp.integrator != "rk4" or ocp.substeps == 1:
             xn = ms.F(x, u, p)
             return ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
-        from ocrl.models.system import chain_substeps, rk4_steps
+        from ocrl.models.system import chain_substeps, held_acceleration, rk4_steps
 
         x1 = rk4_steps(ocp.ode, x, u, p, ocp.dt / ocp.substeps, 1)
         step = ca.Function("rti_substep", [x, u, p], [x1, ca.jacobian(x1, x), ca.jacobian(x1, u)], ["x", "u", "p"],
                            ["x1", "A", "B"])
-        return chain_substeps(step, ocp.substeps, "rti_lin")
+        lin = chain_substeps(step, ocp.substeps, "rti_lin")
+        if ocp.residual is None:
+            return lin
+        # the learned residual, once per interval (not per substep): its value and Jacobians added
+        d = held_acceleration(ocp.residual(x, u, p), ocp.dt)
+        res = ca.Function("rti_residual", [x, u, p], [d, ca.jacobian(d, x), ca.jacobian(d, u)])
+        xm, um, pm = (ca.MX.sym(n, s.sparsity()) for n, s in zip("xup", (x, u, p), strict=True))
+        (xn, A, B), (dn, dA, dB) = lin(xm, um, pm), res(xm, um, pm)
+        return ca.Function("rti_lin", [xm, um, pm], [xn + dn, A + dA, B + dB])
 
     def _build_rollout(self, compiled: bool) -> ca.Function:
         """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``.

@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ocrl.models.system import rk4_steps
+from ocrl.models.system import held_acceleration, rk4_steps
 from ocrl.ocp.problem import OCP, as_vector
 
 __all__ = ["MultipleShooting"]
@@ -117,6 +117,8 @@ class MultipleShooting:
         x, u, p = ca.SX.sym("x", ocp.nx), ca.SX.sym("u", ocp.nu), ca.SX.sym("p", ocp.np)
         if ocp.integrator == "rk4":
             xk = rk4_steps(ocp.ode, x, u, p, ocp.dt / ocp.substeps, ocp.substeps)
+            if ocp.residual is not None:
+                xk = xk + held_acceleration(ocp.residual(x, u, p), ocp.dt)
             return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
         # CVODES for reference solutions (accurate, slower, not expandable to SX)
         up = ca.vertcat(u, p)

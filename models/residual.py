@@ -277,11 +277,12 @@ class MLPResidual:
             def predict(idx):
                 return b * torch.tanh(net(Zt[idx]) / b)
 
-            best, best_state, since, epoch = np.inf, None, 0, 0
+            best, best_state, since, done = np.inf, None, 0, 0
             gen = torch.Generator().manual_seed(seed)
             tr_t = torch.as_tensor(tr)
             val_t = torch.as_tensor(val if n_val else tr)
             for epoch in range(1, int(epochs) + 1):
+                done = epoch
                 order = tr_t[torch.randperm(len(tr_t), generator=gen)]
                 for i in range(0, len(order), batch_size):
                     idx = order[i : i + batch_size]
@@ -310,7 +311,7 @@ class MLPResidual:
                 return [float("nan")] * self.n_out
             return np.sqrt(np.mean((self(Z[idx]) - R[idx]) ** 2, axis=0)).tolist()
 
-        return FitReport(samples=len(Z), epochs=epoch, train_rmse=rmse(tr), val_rmse=rmse(val),
+        return FitReport(samples=len(Z), epochs=done, train_rmse=rmse(tr), val_rmse=rmse(val),
                          seconds=time.perf_counter() - t0,
                          baseline_rmse=np.sqrt(np.mean(R[val if n_val else tr] ** 2, axis=0)).tolist())
 

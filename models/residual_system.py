@@ -161,7 +161,8 @@ def with_residual(system: System, residual: MLPResidual, inputs=None, prefix: st
         if len(set(idx)) != len(idx) or not idx:
             raise ValueError(f"residual inputs must be distinct and not empty, got {list(inputs)}")
     if residual.n_in != len(idx):
-        raise ValueError(f"the residual has {residual.n_in} inputs; {len(idx)} were selected ({[names[i] for i in idx]})")
+        raise ValueError(f"the residual has {residual.n_in} inputs; {len(idx)} were selected "
+                         f"({[names[i] for i in idx]})")
     if system.nq != system.nv:
         raise ValueError(f"{system.name}: a residual acceleration needs nq == nv (got nq={system.nq}, "
                          f"nv={system.nv}: a free-flyer or quaternion joint)")

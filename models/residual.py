@@ -188,6 +188,19 @@ class MLPResidual:
         return MLPResidual(self.n_in, self.n_out, self.hidden, self.activation, self.bound,
                            self.theta.copy() if theta is None else theta)
 
+    def to_dict(self) -> dict:
+        """Structure and weights as plain JSON types (:meth:`from_dict` restores it exactly)."""
+        return {"n_in": self.n_in, "n_out": self.n_out, "hidden": list(self.hidden), "activation": self.activation,
+                "bound": self.bound, "theta": self.theta.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> MLPResidual:
+        """The residual of :meth:`to_dict`'s output (validated)."""
+        missing = {"n_in", "n_out", "hidden", "theta"} - set(d)
+        if missing:
+            raise ValueError(f"a residual's dict needs {sorted(missing)}")
+        return cls(d["n_in"], d["n_out"], d["hidden"], d.get("activation", "tanh"), d.get("bound", 3.0), d["theta"])
+
     def __repr__(self) -> str:
         return (f"MLPResidual({self.n_in} -> {'x'.join(map(str, self.hidden))} {self.activation} -> {self.n_out}, "
                 f"bound={self.bound:g}, {self.n_theta} parameters)")

@@ -140,3 +140,29 @@ def test_ocp_ipopt_rti_and_mhe_predict_with_the_residual():
     mhe.set_fixed_parameters(L.nominal_parameters())
     assert np.max(np.abs(np.asarray(mhe._F(x, u, mhe.p_full)).ravel()
                          - s.simulate(x, u, dt, p=mhe.p_full[:1], options=models.PlantOptions(substeps=3)))) < 1e-12
+
+
+def test_ipopt_solution_follows_the_learned_model():
+    from ocrl.ocp import OCP, IpoptSolver, QuadraticCost
+
+    s, L = _learned_cart((6,))
+    cost = QuadraticCost(np.diag([1.0, 2.0, 0.1, 0.1]), np.array([[1e-2]]))
+    ocp = OCP.from_system(L, horizon=0.6, dt=0.05, x0=[0.0, 0.5, 0.0, 0.0], cost=cost, substeps=2)
+    sol = IpoptSolver(ocp).solve()
+    assert sol.success
+    opts = models.PlantOptions(substeps=2)
+    for k in range(len(sol.u)):
+        assert np.max(np.abs(L.simulate(sol.x[k], sol.u[k], 0.05, options=opts) - sol.x[k + 1])) < 1e-6
+    # and not the nominal model's: the residual matters on this trajectory
+    gaps = [np.max(np.abs(s.simulate(sol.x[k], sol.u[k], 0.05, options=opts) - sol.x[k + 1]))
+            for k in range(len(sol.u))]
+    assert max(gaps) > 1e-3
+
+
+def test_residual_round_trips_through_a_dict():
+    res = _random_residual(4, 2, (5, 3), seed=9)
+    back = MLPResidual.from_dict(res.to_dict())
+    z = np.random.default_rng(0).normal(size=(7, 4))
+    assert np.array_equal(back(z), res(z))
+    with pytest.raises(ValueError, match="needs"):
+        MLPResidual.from_dict({"n_in": 2})

@@ -26,9 +26,9 @@ from ocrl.models.leo_squat import LeoSquatParams, build_leo_squat
 from ocrl.models.leo_walk import LeoWalkParams, build_leo_walk
 from ocrl.models.plant import PlantOptions
 from ocrl.models.rbd import SymbolicRigidBody, UnsupportedJointError
-from ocrl.models.robots import list_example_robots, load_example_robot
 from ocrl.models.residual import FitReport, MLPResidual
 from ocrl.models.residual_system import ResidualSystem, residual_targets
+from ocrl.models.robots import list_example_robots, load_example_robot
 from ocrl.models.system import System, rk4_steps
 from ocrl.models.urdf_system import URDF_PARAMETERS, from_urdf
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-__all__ = ["MLPResidual", "FitReport", "ACTIVATIONS"]
+__all__ = ["MLPResidual", "MLPSpec", "FitReport", "ACTIVATIONS", "mlp_spec"]
 
 #: Hidden-layer activations: name -> (numpy, casadi). Softplus as ``torch.nn.Softplus``: linear
 #: above 20, where ``log(1 + e^a)`` equals ``a`` to 2e-9.
@@ -35,6 +35,55 @@ ACTIVATIONS = {
     "softplus": (lambda a: np.where(a > 20, a, np.log1p(np.exp(np.minimum(a, 20.0)))),
                  lambda a: ca.if_else(a > 20, a, ca.log1p(ca.exp(ca.fmin(a, 20))))),
 }
+
+
+@dataclass(frozen=True)
+class MLPSpec:
+    """The structure of an :class:`MLPResidual` inside a parameter vector, for compiled evaluators
+    that take its weights as runtime data (the RTI kernel's batched residual, ``ocrl.ocp.kernel``).
+
+    Attributes
+    ----------
+    widths : tuple of int
+        ``(n_in, *hidden, n_out)``.
+    activation : str
+        A key of :data:`ACTIVATIONS`.
+    bound : float
+        The output bound (:attr:`MLPResidual.bound`).
+    inputs : tuple of int
+        Indices into ``[x, u]`` of the inputs ``z``.
+    theta_offset : int
+        Where ``theta`` starts in the parameter vector ``p`` of the function it describes.
+    """
+
+    widths: tuple
+    activation: str
+    bound: float
+    inputs: tuple
+    theta_offset: int
+
+    @property
+    def n_theta(self) -> int:
+        w = self.widths
+        return 2 * w[0] + sum(w[k + 1] * (w[k] + 1) for k in range(len(w) - 1)) + 2 * w[-1]
+
+
+#: the attribute of a residual ``casadi.Function`` that holds its :class:`MLPSpec`
+_SPEC_ATTR = "_ocrl_mlp_spec"
+
+
+def mlp_spec(fn) -> MLPSpec | None:
+    """The :class:`MLPSpec` attached to a residual function ``(x, u, p) -> r`` (as
+    :meth:`ocrl.models.ResidualSystem.acceleration_residual` builds it), or ``None`` (any other
+    function: the callers then use the CasADi expression itself)."""
+    spec = getattr(fn, _SPEC_ATTR, None)
+    return spec if isinstance(spec, MLPSpec) else None
+
+
+def attach_spec(fn, spec: MLPSpec):
+    """Attach ``spec`` to the function ``fn`` (returned; see :func:`mlp_spec`)."""
+    setattr(fn, _SPEC_ATTR, spec)
+    return fn
 
 
 @dataclass
@@ -178,6 +227,14 @@ class MLPResidual:
                 h = act(h)
         return m_out + s_out * self.bound * ca.tanh(h / self.bound)
 
+    def spec(self, inputs, theta_offset: int) -> MLPSpec:
+        """This network's :class:`MLPSpec` with its inputs at ``inputs`` of ``[x, u]`` and ``theta``
+        at ``theta_offset`` of a parameter vector."""
+        inputs = tuple(int(i) for i in inputs)
+        if len(inputs) != self.n_in:
+            raise ValueError(f"{self.n_in} inputs expected, got {len(inputs)}")
+        return MLPSpec(self.widths, self.activation, self.bound, inputs, int(theta_offset))
+
     def function(self) -> ca.Function:
         """``casadi.Function`` ``residual(z, theta) -> r`` (SX)."""
         z, th = ca.SX.sym("z", self.n_in), ca.SX.sym("theta", self.n_theta)
@@ -281,7 +338,7 @@ class MLPResidual:
             gen = torch.Generator().manual_seed(seed)
             tr_t = torch.as_tensor(tr)
             val_t = torch.as_tensor(val if n_val else tr)
-            for epoch in range(1, int(epochs) + 1):
+            for epoch in range(1, int(epochs) + 1):  # noqa: B007 (the epochs run are reported)
                 order = tr_t[torch.randperm(len(tr_t), generator=gen)]
                 for i in range(0, len(order), batch_size):
                     idx = order[i : i + batch_size]

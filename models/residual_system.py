@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ocrl.models.plant import PlantOptions
-from ocrl.models.residual import MLPResidual
+from ocrl.models.residual import MLPResidual, attach_spec
 from ocrl.models.system import System, held_acceleration
 
 __all__ = ["ResidualSystem", "with_residual", "residual_targets"]
@@ -86,13 +86,16 @@ class ResidualSystem(System):
                            ["xdot"])
 
     def acceleration_residual(self) -> ca.Function:
-        """``(x, u, [p, theta]) -> r``: the residual's accelerations (SX, cached)."""
+        """``(x, u, [p, theta]) -> r``: the residual's accelerations (SX, cached). It carries the
+        network's structure (:func:`ocrl.models.residual.mlp_spec`), with which the RTI kernel
+        evaluates it for all intervals at once in compiled code instead of through CasADi."""
         key = ("acceleration_residual",)
         if key not in self.extras:
             x, u, p = self.symbols
             z = ca.vertcat(x, u)[list(self.residual_inputs)]
             r = self.residual.casadi(z, p[self.n_nominal :])
-            self.extras[key] = ca.Function("residual", [x, u, p], [r], ["x", "u", "p"], ["r"])
+            fn = ca.Function("residual", [x, u, p], [r], ["x", "u", "p"], ["r"])
+            self.extras[key] = attach_spec(fn, self.residual.spec(self.residual_inputs, self.n_nominal))
         return self.extras[key]
 
     def discrete_residual(self, dt: float) -> ca.Function:
@@ -161,7 +164,8 @@ def with_residual(system: System, residual: MLPResidual, inputs=None, prefix: st
         if len(set(idx)) != len(idx) or not idx:
             raise ValueError(f"residual inputs must be distinct and not empty, got {list(inputs)}")
     if residual.n_in != len(idx):
-        raise ValueError(f"the residual has {residual.n_in} inputs; {len(idx)} were selected ({[names[i] for i in idx]})")
+        raise ValueError(f"the residual has {residual.n_in} inputs; {len(idx)} were selected "
+                         f"({[names[i] for i in idx]})")
     if system.nq != system.nv:
         raise ValueError(f"{system.name}: a residual acceleration needs nq == nv (got nq={system.nq}, "
                          f"nv={system.nv}: a free-flyer or quaternion joint)")

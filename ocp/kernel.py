@@ -64,15 +64,36 @@ def kernel_available() -> bool:
     )
 
 
-def _kernel_source() -> str:
-    return resources.files("ocrl.ocp").joinpath("csrc/rti_kernel.c").read_text()
+def _kernel_source(name: str = "rti_kernel.c") -> str:
+    return resources.files("ocrl.ocp").joinpath(f"csrc/{name}").read_text()
 
 
-def _build(lin: ca.Function, tag: str) -> Path:
-    """The cached library of ``lin`` and the kernel (compiled when absent)."""
+def _vector_flags() -> list[str]:
+    """Flags of the batched residual's translation unit: -O3 and the CPU's AVX2/FMA where it has
+    them (x86-64 Linux; they enter the cache key, so a library is not reused on a CPU without them)."""
+    flags = ["-O3"]
+    try:
+        cpu = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return flags
+    words = set(cpu.split())
+    if {"avx2", "fma"} <= words:
+        flags += ["-mavx2", "-mfma"]
+    return flags
+
+
+#: glibc's vector math library (libmvec: vector tanh, exp, log1p) for the batched residual
+_MVEC = ["-fopenmp-simd", "-DOCRL_MVEC"]
+
+
+def _build(lin: ca.Function, tag: str, residual: bool = False) -> Path:
+    """The cached library of ``lin`` and the kernel (compiled when absent); with ``residual`` the
+    batched MLP (``csrc/mlp_residual.c``) too, in its own translation unit."""
     src = _kernel_source()
+    mlp_src = _kernel_source("mlp_residual.c") if residual else ""
+    vflags = _vector_flags() if residual else []
     h = hashlib.sha256()
-    for part in (ca.__version__, *FLAGS, src, lin.serialize()):
+    for part in (ca.__version__, *FLAGS, src, mlp_src, *vflags, lin.serialize()):
         h.update(part.encode())
         h.update(b"\0")
     so = cache_dir() / f"{tag}_{h.hexdigest()[:24]}.so"
@@ -97,8 +118,25 @@ def _build(lin: ca.Function, tag: str) -> Path:
         tmp = so.with_suffix(f".{os.getpid()}.tmp.so")
         size = (tdp / "ocrl_rti_lin.c").stat().st_size
         flags = compile_flags(size)
-        cmd = [cc, *flags, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), "-o", str(tmp),
-               f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", "-lm", f"-Wl,-rpath,{cdir}"]
+        extra, libs = [], []
+        if residual:
+            (tdp / "mlp_residual.c").write_text(mlp_src)
+            obj = tdp / "mlp_residual.o"
+            base = [cc, *vflags, "-fPIC", "-c", str(tdp / "mlp_residual.c"), "-o", str(obj)]
+            out = subprocess.run([*base, *_MVEC], capture_output=True, text=True)
+            libs = ["-lmvec"]
+            if out.returncode == 0:  # libmvec present and linkable?
+                chk = subprocess.run([cc, "-shared", str(obj), "-o", str(tdp / "chk.so"), "-lmvec", "-lm"],
+                                     capture_output=True, text=True)
+            if out.returncode or chk.returncode:
+                libs = []
+                out = subprocess.run(base, capture_output=True, text=True)
+                if out.returncode:
+                    raise RuntimeError(f"compiling the batched residual failed:\n{' '.join(base)}\n"
+                                       f"{out.stderr[-4000:]}")
+            extra = ["-DOCRL_WITH_MLP", str(obj)]
+        cmd = [cc, *flags, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), *extra, "-o", str(tmp),
+               f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", *libs, "-lm", f"-Wl,-rpath,{cdir}"]
         out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode:
             raise RuntimeError(f"compiling the RTI kernel failed:\n{' '.join(cmd)}\n{out.stderr[-4000:]}")
@@ -109,6 +147,9 @@ def _build(lin: ca.Function, tag: str) -> Path:
         "cached as %s; codegen=False or OCRL_CODEGEN=0 turns compilation off", tag, size / 1e6, flags[0], took, so)
     return so
 
+
+#: the batched residual's activations (csrc/mlp_residual.c)
+_ACTS = {"tanh": 0, "softplus": 1}
 
 _P = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
@@ -128,6 +169,10 @@ def _declare(lib) -> None:
     lib.ocrl_rti_feedback.argtypes = [c_void_p, _P, c_double, _P, _P]
     lib.ocrl_rti_calibrate.argtypes = [c_void_p, _P, _P]
     lib.ocrl_rti_feedback.restype = c_int
+    lib.ocrl_rti_set_residual.argtypes = [c_void_p, c_int, _I, c_int, c_double, c_int, _I]
+    lib.ocrl_rti_set_residual.restype = c_int
+    lib.ocrl_rti_residual.argtypes = [c_void_p, _P, _P]
+    lib.ocrl_rti_residual.restype = c_int
 
 
 def _dptr(a: np.ndarray):
@@ -170,6 +215,11 @@ class RTIKernel:
         they are hard, and softened with the state bounds in the slack QP.
     terminal_slack_weights : (float, float)
         Linear (exact l1) and quadratic weights of the terminal slacks with ``soft_terminal``.
+    residual : ocrl.models.residual.MLPSpec, optional
+        A learned residual evaluated by the kernel for all intervals at once (batched dense
+        products, ``csrc/mlp_residual.c``) before ``lin``, which then takes two more inputs: the
+        residuals ``r`` (``n_out x N``) and their Jacobians ``dr/dz`` (``n_out x n_in`` per node,
+        side by side). Its weights are read from the parameters at every preparation.
     tag : str
         Name prefix of the cached library.
     """
@@ -177,12 +227,18 @@ class RTIKernel:
     def __init__(self, lin: ca.Function, N: int, nx: int, nu: int, np_: int, ng: int, path0: bool, x_min, x_max,
                  u_min, u_max, N2: int, soft_mode: str = "fallback", slack_weights=(1e3, 1e1), iter_max: int = 50,
                  tol: float = 1e-8, max_step: float = 1e3, terminal_lo=None, terminal_hi=None,
-                 soft_terminal: bool = False, terminal_slack_weights=(1e3, 1e1), tag: str = "rti_kernel") -> None:
+                 soft_terminal: bool = False, terminal_slack_weights=(1e3, 1e1), residual=None,
+                 tag: str = "rti_kernel") -> None:
         modes = {"never": 0, "fallback": 1, "always": 2}
         if soft_mode not in modes:
             raise ValueError(f"soft_mode must be one of {list(modes)}, got {soft_mode!r}")
+        if residual is not None:
+            if lin.n_in() != 5:
+                raise ValueError(f"with a residual lin takes (w, p, shift, r, dr/dz), got {lin.n_in()} inputs")
+            if residual.theta_offset + residual.n_theta > np_ or residual.activation not in _ACTS:
+                raise ValueError(f"residual {residual} does not fit {np_} parameters or has an unknown activation")
         t0 = time.perf_counter()
-        self.path = _build(lin, tag)
+        self.path = _build(lin, tag, residual=residual is not None)
         self.build_time_s = time.perf_counter() - t0
         self._lib = ctypes.CDLL(str(self.path))
         _declare(self._lib)
@@ -211,6 +267,15 @@ class RTIKernel:
             float(terminal_slack_weights[0]), float(terminal_slack_weights[1]))
         if not self._handle:
             raise MemoryError("the RTI kernel could not allocate its workspace")
+        self.residual = residual
+        if residual is not None:
+            widths = np.asarray(residual.widths, np.int32)
+            idx = np.asarray(residual.inputs, np.int32)
+            keep += [widths, idx]
+            if self._lib.ocrl_rti_set_residual(self._handle, len(widths) - 1, widths.ctypes.data_as(_I),
+                                               _ACTS[residual.activation], float(residual.bound),
+                                               int(residual.theta_offset), idx.ctypes.data_as(_I)):
+                raise ValueError(f"the kernel could not take the residual {residual} (at most 64 layers)")
         self._keep = keep
         self._x = np.zeros(self.nx)
         self._u = np.zeros(self.nu)
@@ -245,6 +310,16 @@ class RTIKernel:
         """Model parameters of the next preparations."""
         self._p[: self.np] = np.asarray(p, float).reshape(self.np)
         self._lib.ocrl_rti_set_p(self._handle, self._pp)
+
+    def residual_at_plan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The learned residual's values ``(N, n_out)`` and Jacobians ``dr/dz`` ``(N, n_out, n_in)``
+        at the plan's nodes ``0..N-1``, as the kernel computes them (to check it)."""
+        if self.residual is None:
+            raise ValueError("this kernel has no residual")
+        n_in, n_out = self.residual.widths[0], self.residual.widths[-1]
+        R, J = np.zeros(n_out * self.N), np.zeros(n_out * n_in * self.N)
+        self._lib.ocrl_rti_residual(self._handle, _dptr(R), _dptr(J))
+        return R.reshape(self.N, n_out), J.reshape(self.N, n_in, n_out).transpose(0, 2, 1)
 
     # ------------------------------------------------------------------ phases
     def prepare(self, shift: bool) -> int:

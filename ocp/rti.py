@@ -324,6 +324,8 @@ class RealTimeIteration(ControllerBase):
         self.on_failure = on_failure
         self.init_time_s = 0.0
         self._kernel = None
+        #: the kernel evaluates the learned residual itself (batched over the intervals)
+        self.kernel_residual = False
         self._w = None
         #: the kernel's measured ms per interior point iteration of its hard, uncondensed and slack QPs
         self.qp_iteration_ms: np.ndarray | None = None
@@ -402,25 +404,31 @@ class RealTimeIteration(ControllerBase):
             self._kernel.set_plan(self._w)
 
     # ------------------------------------------------------------------ set-up
-    def _interval_linearisation(self, x, u, p) -> ca.Function:
+    def _interval_linearisation(self, x, u, p, residual: bool = True, ode=None) -> ca.Function:
         """``(x, u, p) -> (x_next, dx_next/dx, dx_next/du)`` of one interval.
 
         For RK4 with several substeps, one substep and its Jacobians are an SX function that an MX
         function chains (``A = A_s ... A_1``, ``B = A_s (... B_1) + B_s``): the generated code holds
         the substep once, not ``substeps`` unrolled copies (for a Leo-sized model a 4x smaller file
-        that compiles in a fraction of the time).
+        that compiles in a fraction of the time). ``residual=False``: without the OCP's learned
+        residual (the nominal map, for :meth:`_kernel_interval_linearisation`), whose ``ode`` (default
+        the OCP's) may take other parameters ``p``.
         """
         ocp, ms = self.ocp, self.ms
-        if ocp.integrator != "rk4" or ocp.substeps == 1:
-            xn = ms.F(x, u, p)
-            return ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        ode = ocp.ode if ode is None else ode
         from ocrl.models.system import chain_substeps, held_acceleration, rk4_steps
 
-        x1 = rk4_steps(ocp.ode, x, u, p, ocp.dt / ocp.substeps, 1)
+        if ocp.integrator != "rk4" or ocp.substeps == 1:
+            if residual or ocp.residual is None:
+                xn = ms.F(x, u, p)
+            else:
+                xn = rk4_steps(ode, x, u, p, ocp.dt, 1)
+            return ca.Function("rti_lin", [x, u, p], [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        x1 = rk4_steps(ode, x, u, p, ocp.dt / ocp.substeps, 1)
         step = ca.Function("rti_substep", [x, u, p], [x1, ca.jacobian(x1, x), ca.jacobian(x1, u)], ["x", "u", "p"],
                            ["x1", "A", "B"])
         lin = chain_substeps(step, ocp.substeps, "rti_lin")
-        if ocp.residual is None:
+        if ocp.residual is None or not residual:
             return lin
         # the learned residual, once per interval (not per substep): its value and Jacobians added
         d = held_acceleration(ocp.residual(x, u, p), ocp.dt)
@@ -428,6 +436,61 @@ class RealTimeIteration(ControllerBase):
         xm, um, pm = (ca.MX.sym(n, s.sparsity()) for n, s in zip("xup", (x, u, p), strict=True))
         (xn, A, B), (dn, dA, dB) = lin(xm, um, pm), res(xm, um, pm)
         return ca.Function("rti_lin", [xm, um, pm], [xn + dn, A + dA, B + dB])
+
+    def _kernel_residual(self):
+        """The :class:`~ocrl.models.residual.MLPSpec` of the OCP's learned residual when the kernel
+        can evaluate it itself (batched over the intervals, its weights runtime data), else ``None``
+        (no residual, or a residual function without one: the generated linearisation holds it)."""
+        from ocrl.models.residual import mlp_spec
+
+        ocp = self.ocp
+        spec = None if ocp.residual is None else mlp_spec(ocp.residual)
+        if spec is None or 2 * spec.widths[-1] != ocp.nx or spec.theta_offset + spec.n_theta > ocp.np \
+                or max(spec.inputs) >= ocp.nx + ocp.nu:
+            return None
+        return spec
+
+    def _nominal_linearisation(self, x, u, p, spec):
+        """The interval's linearisation without the learned residual (which the kernel evaluates
+        for all intervals at once, ``spec``: :meth:`_kernel_residual`), and the indices of ``p`` it
+        takes: all but ``theta`` when the nominal model does not read it (thousands of entries that
+        mapping the function over the intervals would otherwise copy into every interval), else
+        ``None`` (all of ``p``)."""
+        ocp = self.ocp
+        th = np.arange(spec.theta_offset, spec.theta_offset + spec.n_theta)
+        rest = np.setdiff1d(np.arange(ocp.np), th)
+        if ca.depends_on(ocp.ode(x, u, p), p[th.tolist()]):
+            return self._interval_linearisation(x, u, p, residual=False), None
+        pa = ca.SX.sym("p", rest.size)
+        p_full = ca.SX.zeros(ocp.np)
+        p_full[rest.tolist()] = pa
+        ode = ca.Function("ode", [x, u, pa], [ocp.ode(x, u, p_full)], ["x", "u", "p"], ["xdot"])
+        return self._interval_linearisation(x, u, pa, residual=False, ode=ode), rest
+
+    def _add_batched_residual(self, Fk, Ak, Bk, spec):
+        """The learned residual held over each interval added to the nominal maps and Jacobians of
+        all ``N`` intervals (``nx x N``, ``nx x nx N``, ``nx x nu N``), from its values ``r``
+        (``nv x N``) and Jacobians ``dr/dz`` (``nv x n_in N``) that the kernel computes (two new
+        inputs, returned): ``[dt^2 / 2 r; dt r]`` and its Jacobians, in whole-matrix operations."""
+        from ocrl.models.system import held_acceleration
+
+        ocp = self.ocp
+        N, nx, nu, n_in, nv = ocp.N, ocp.nx, ocp.nu, spec.widths[0], spec.widths[-1]
+        R, J = ca.MX.sym("r", nv, N), ca.MX.sym("drdz", nv, n_in * N)
+        # dr/dx and dr/du of every node: the columns of dr/dz at the inputs' places, a zero column
+        # (the last) where a state or control is not an input
+        col = {c: i for i, c in enumerate(spec.inputs)}
+        Jz = ca.horzcat(J, ca.MX.zeros(nv, 1))
+
+        def gather(cols):
+            idx = [n * n_in + col[c] if c in col else n_in * N for n in range(N) for c in cols]
+            return Jz[:, idx]
+
+        dt = ocp.dt
+        Fk = Fk + held_acceleration(R, dt)
+        Ak = Ak + held_acceleration(gather(range(nx)), dt)
+        Bk = Bk + held_acceleration(gather(range(nx, nx + nu)), dt)
+        return Fk, Ak, Bk, [R, J]
 
     def _build_rollout(self, compiled: bool) -> ca.Function:
         """``(x0, U, p) -> X``: the model's states at nodes 1..N under the controls ``U``.
@@ -466,13 +529,19 @@ class RealTimeIteration(ControllerBase):
             self._z = self._y = None
         return how
 
-    def _stage_functions(self):
+    def _stage_functions(self, residual_spec=None):
         """SX functions of one interval: the map and its Jacobians, the stage cost's Hessian and
-        gradient (Gauss-Newton for least squares), the terminal cost's, the path constraints'."""
+        gradient (Gauss-Newton for least squares), the terminal cost's, the path constraints'.
+        With ``residual_spec`` the map is the nominal one (:meth:`_nominal_linearisation`), its
+        parameters those at :attr:`_lin_p`."""
         ocp, ms = self.ocp, self.ms
         nx, nu = ocp.nx, ocp.nu
         x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", ocp.np)
-        lin = self._interval_linearisation(x, u, p)
+        self._lin_p = None
+        if residual_spec is None:
+            lin = self._interval_linearisation(x, u, p)
+        else:
+            lin, self._lin_p = self._nominal_linearisation(x, u, p, residual_spec)
         z = ca.vertcat(x, u)
         res = ocp.stage_residual(x, u) if ocp.cost is None and ocp.stage_residual is not None else None
         if res is not None:
@@ -522,14 +591,22 @@ class RealTimeIteration(ControllerBase):
         ocp = self.ocp
         nx, nu, N, npar = ocp.nx, ocp.nu, ocp.N, ocp.np
         nz = nx + nu
-        lin, cost, term, path = self._stage_functions()
+        # a learned MLP residual is evaluated by the kernel for all intervals at once (batched
+        # dense products in C, its weights read from p), its values and Jacobians inputs of lin
+        spec = self._kernel_residual()
+        self.kernel_residual = spec is not None
+        lin, cost, term, path = self._stage_functions(spec)
         # MX keeps the maps as loops (small generated code that compiles in seconds)
         n_ref = self.ms.n_ref
         W, Pall, S = ca.MX.sym("w", N * nz + nx), ca.MX.sym("p", npar + n_ref), ca.MX.sym("shift")
         P, XR, UR = self.ms.split_parameters(Pall)
         XU = ca.reshape(W[: N * nz], nz, N)
         X, U, xN_in = XU[:nx, :], XU[nx:, :], W[N * nz :]
-        Fk, Ak, Bk = lin.map(N)(X, U, ca.repmat(P, 1, N))
+        extra_in = []
+        Pl = P if self._lin_p is None else P[self._lin_p.tolist()]
+        Fk, Ak, Bk = lin.map(N)(X, U, ca.repmat(Pl, 1, N))
+        if spec is not None:
+            Fk, Ak, Bk, extra_in = self._add_batched_residual(Fk, Ak, Bk, spec)
         if n_ref:
             Hk, gk = cost.map(N)(X, U, XR[:, :N], UR)
         else:
@@ -546,7 +623,9 @@ class RealTimeIteration(ControllerBase):
             outs += list(path.map(N)(X, U))
         if self._term_rows is not None:  # at the (shifted) last node and the last control
             outs += list(self._term_rows(xN, U[:, N - 1]))
-        fn = ca.Function("ocrl_rti_lin", [W, Pall, S], [ca.densify(o) for o in outs])
+        fn = ca.Function("ocrl_rti_lin", [W, Pall, S, *extra_in], [ca.densify(o) for o in outs])
+        #: the kernel's generated linearisation (w, p, shift[, r, dr/dz]) -> (F, A, B, H, g, ...)
+        self.kernel_linearisation = fn
         if condensing == "auto":
             # block inputs ~ block state; measured flat around it on the swing-up (nx/nu = 4) and
             # best on the squat (nx/nu = 3), where blocks of 12 intervals took 1.6x longer
@@ -564,7 +643,7 @@ class RealTimeIteration(ControllerBase):
         self._kernel = RTIKernel(
             fn, N, nx, nu, npar + n_ref, ng, self._path0, ocp.x_min, ocp.x_max, ocp.u_min, ocp.u_max, N2=N2,
             soft_mode=self.soft_mode, slack_weights=self.slack_weights, iter_max=self.qp_iter_max,
-            tol=self.qp_tol, max_step=self.max_step, tag="rti_kernel", **term,
+            tol=self.qp_tol, max_step=self.max_step, residual=spec, tag="rti_kernel", **term,
         )
         self.condensing_blocks = self._kernel.N2
         self.codegen = True

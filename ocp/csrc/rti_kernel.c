@@ -48,6 +48,14 @@
 extern int ocrl_rti_lin(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 extern int ocrl_rti_lin_work(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 
+#ifdef OCRL_WITH_MLP
+/* the learned residual of every interval at once (mlp_residual.c), its r and dr/dz inputs of ocrl_rti_lin */
+typedef struct mlp mlp_t;
+extern mlp_t *ocrl_mlp_create(int L, const int *widths, int act, double bound, int N, int nz, const int *idx);
+extern void ocrl_mlp_free(mlp_t *m);
+extern void ocrl_mlp_eval(mlp_t *m, const double *theta, const double *wz, double *R, double *J);
+#endif
+
 /* statuses (the Python side mirrors them in ocrl.ocp.rti.RTIStatus) */
 #define RTI_SOLVED 0
 #define RTI_MAX_ITER 1
@@ -110,6 +118,10 @@ typedef struct {
     double t_it[3]; /* measured ms per interior point iteration of the hard, uncondensed and slack QPs */
     double slack_max, term_slack_max, res_stat, res_eq, res_ineq, res_comp;
     double *du0;
+    /* the batched residual (ocrl_rti_set_residual): NULL without one */
+    void *mlp;
+    int theta_off;
+    double *Rres, *Jres;
 } rti_t;
 
 static int finite_all(const double *v, int n) {
@@ -285,6 +297,7 @@ rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx
                        double tol, double max_step, int nt, const double *tlo, const double *thi,
                        int soft_terminal, double term_l1, double term_l2) {
     rti_t *r = xmalloc(sizeof(rti_t));
+    r->mlp = NULL; r->Rres = r->Jres = NULL; r->theta_off = 0;
     r->nt = nt; r->soft_terminal = nt > 0 && soft_terminal; r->term_l1 = term_l1; r->term_l2 = term_l2;
     r->tlo = xmalloc(sizeof(double) * (nt + 1)); memcpy(r->tlo, tlo, sizeof(double) * nt);
     r->thi = xmalloc(sizeof(double) * (nt + 1)); memcpy(r->thi, thi, sizeof(double) * nt);
@@ -381,8 +394,45 @@ rti_t *ocrl_rti_create(int N, int nx, int nu, int np, int ng, int path0, int nbx
     return r;
 }
 
+/* The learned residual, evaluated for all intervals in the preparation before ocrl_rti_lin (its
+ * inputs 3 and 4: r, n_out x N, and dr/dz, n_out x n_in per node). widths[0..L]; act 0 tanh, 1
+ * softplus; theta at p + theta_off; idx the inputs in [x, u]. Returns 0, or -1 without MLP support. */
+int ocrl_rti_set_residual(rti_t *r, int L, const int *widths, int act, double bound, int theta_off,
+                          const int *idx) {
+#ifdef OCRL_WITH_MLP
+    int nz = r->nx + r->nu;
+    r->mlp = ocrl_mlp_create(L, widths, act, bound, r->N, nz, idx);
+    if (!r->mlp) return -1;
+    r->theta_off = theta_off;
+    r->Rres = xmalloc(sizeof(double) * widths[L] * r->N);
+    r->Jres = xmalloc(sizeof(double) * widths[L] * widths[0] * r->N);
+    return 0;
+#else
+    (void)r; (void)L; (void)widths; (void)act; (void)bound; (void)theta_off; (void)idx;
+    return -1;
+#endif
+}
+
+/* The residual and its Jacobian at the current plan's nodes 0..N-1 (what the next preparation
+ * without a shift uses), into R and J (layouts as for ocrl_rti_lin). Returns -1 without one. */
+int ocrl_rti_residual(rti_t *r, double *R, double *J) {
+#ifdef OCRL_WITH_MLP
+    if (!r->mlp) return -1;
+    ocrl_mlp_eval(r->mlp, r->p + r->theta_off, r->w, R, J);
+    return 0;
+#else
+    (void)r; (void)R; (void)J;
+    return -1;
+#endif
+}
+
 void ocrl_rti_free(rti_t *r) {
     if (!r) return;
+#ifdef OCRL_WITH_MLP
+    if (r->mlp) ocrl_mlp_free(r->mlp);
+#endif
+    free(r->Rres);
+    free(r->Jres);
     qp_free(r, &r->hard);
     if (r->have_sparse) qp_free(r, &r->sparse);
     if (r->have_soft) qp_free(r, &r->soft);
@@ -420,6 +470,14 @@ int ocrl_rti_prepare(rti_t *r, int shift) {
     r->arg[0] = r->w;
     r->arg[1] = r->p;
     r->arg[2] = &r->shift_flag;
+#ifdef OCRL_WITH_MLP
+    if (r->mlp) {
+        /* after the shift: nodes 0..N-1 of the plan are the linearisation points */
+        ocrl_mlp_eval(r->mlp, r->p + r->theta_off, r->w, r->Rres, r->Jres);
+        r->arg[3] = r->Rres;
+        r->arg[4] = r->Jres;
+    }
+#endif
     /* outputs: F, A, B, H, g, HN, gN, xN, then [G, Gx, Gu] with path rows, [GT, GxT, GuT] with terminal rows */
     double *outs[] = {r->F, r->A, r->B, r->H, r->g, r->HN, r->gN, r->xN, r->G, r->Gx, r->Gu, r->GT, r->GxT, r->GuT};
     int nout = 8;

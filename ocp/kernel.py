@@ -69,9 +69,10 @@ def _kernel_source(name: str = "rti_kernel.c") -> str:
 
 
 def _vector_flags() -> list[str]:
-    """Flags of the batched residual's translation unit: -O3 and the CPU's AVX2/FMA where it has
-    them (x86-64 Linux; they enter the cache key, so a library is not reused on a CPU without them)."""
-    flags = ["-O3"]
+    """Flags of the batched residual's translation unit: -O3, -fno-trapping-math (its tanh's clamp
+    vectorises; NaN still propagates) and the CPU's AVX2/FMA where it has them (x86-64 Linux; they
+    enter the cache key, so a library is not reused on a CPU without them)."""
+    flags = ["-O3", "-fno-trapping-math"]
     try:
         cpu = Path("/proc/cpuinfo").read_text()
     except OSError:
@@ -80,10 +81,6 @@ def _vector_flags() -> list[str]:
     if {"avx2", "fma"} <= words:
         flags += ["-mavx2", "-mfma"]
     return flags
-
-
-#: glibc's vector math library (libmvec: vector tanh, exp, log1p) for the batched residual
-_MVEC = ["-fopenmp-simd", "-DOCRL_MVEC"]
 
 
 def _build(lin: ca.Function, tag: str, residual: bool = False) -> Path:
@@ -118,25 +115,18 @@ def _build(lin: ca.Function, tag: str, residual: bool = False) -> Path:
         tmp = so.with_suffix(f".{os.getpid()}.tmp.so")
         size = (tdp / "ocrl_rti_lin.c").stat().st_size
         flags = compile_flags(size)
-        extra, libs = [], []
+        extra = []
         if residual:
             (tdp / "mlp_residual.c").write_text(mlp_src)
             obj = tdp / "mlp_residual.o"
             base = [cc, *vflags, "-fPIC", "-c", str(tdp / "mlp_residual.c"), "-o", str(obj)]
-            out = subprocess.run([*base, *_MVEC], capture_output=True, text=True)
-            libs = ["-lmvec"]
-            if out.returncode == 0:  # libmvec present and linkable?
-                chk = subprocess.run([cc, "-shared", str(obj), "-o", str(tdp / "chk.so"), "-lmvec", "-lm"],
-                                     capture_output=True, text=True)
-            if out.returncode or chk.returncode:
-                libs = []
-                out = subprocess.run(base, capture_output=True, text=True)
-                if out.returncode:
-                    raise RuntimeError(f"compiling the batched residual failed:\n{' '.join(base)}\n"
-                                       f"{out.stderr[-4000:]}")
+            out = subprocess.run(base, capture_output=True, text=True)
+            if out.returncode:
+                raise RuntimeError(f"compiling the batched residual failed:\n{' '.join(base)}\n"
+                                   f"{out.stderr[-4000:]}")
             extra = ["-DOCRL_WITH_MLP", str(obj)]
         cmd = [cc, *flags, str(tdp / "rti_kernel.c"), str(tdp / "ocrl_rti_lin.c"), *extra, "-o", str(tmp),
-               f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", *libs, "-lm", f"-Wl,-rpath,{cdir}"]
+               f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", "-lm", f"-Wl,-rpath,{cdir}"]
         out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode:
             raise RuntimeError(f"compiling the RTI kernel failed:\n{' '.join(cmd)}\n{out.stderr[-4000:]}")

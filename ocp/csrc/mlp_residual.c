@@ -9,23 +9,15 @@
  * parameter value, not a new build), laid out as MLPResidual.theta:
  *   [m_in, s_in, W_1, b_1, ..., W_L, b_L, m_out, s_out], W_l row-major (out, in).
  *
- * Compiled as its own translation unit (ocrl.ocp.kernel): -O3 with the CPU's vector extensions
- * where the builder found them, and glibc's vector tanh/exp/log1p (libmvec) where available; no
- * -ffast-math (no flush-to-zero, IEEE semantics kept).
+ * Compiled as its own translation unit (ocrl.ocp.kernel): -O3 -fno-trapping-math with the CPU's
+ * AVX2/FMA where the builder found them; tanh is computed here (vtanh, vectorised), not by libm;
+ * no -ffast-math (no flush-to-zero, IEEE semantics and NaN propagation kept).
  */
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
-#ifdef OCRL_MVEC
-/* glibc's libmvec has vector variants of these; declaring them SIMD lets gcc call them in loops */
-#pragma omp declare simd notinbranch
-extern double tanh(double);
-#pragma omp declare simd notinbranch
-extern double exp(double);
-#pragma omp declare simd notinbranch
-extern double log1p(double);
-#endif
 
 #define NB 8 /* the batch is padded to a multiple of NB (of the micro-kernel's 2 VL columns) */
 #define MR 4 /* rows per micro-kernel call */
@@ -102,10 +94,51 @@ static void gemm(int M, int n, int K, const double *A, int rs, int cs, const dou
     }
 }
 
+/* tanh of n values without libm, in plain arithmetic that the compiler vectorises:
+ * tanh|x| = -(e - 1) / (2 + (e - 1)), e = exp(-2 min(|x|, 20)) by Cody-Waite reduction (2^k exactly,
+ * from the bits of a rounded double) and a degree-13 Taylor polynomial of exp(r) - 1 on
+ * |r| <= ln2 / 2 (so that small |x| keep their relative accuracy); the sign restored. Needs
+ * -fno-trapping-math to vectorise the clamp (NaN propagates; tanh 20 = 1 in double). */
+static void vtanh(int n, const double *x, double *y) {
+    const double log2e = 1.4426950408889634, ln2hi = 6.93147180369123816490e-01,
+                 ln2lo = 1.90821492927058770002e-10, magic = 6755399441055744.0; /* 1.5 * 2^52 */
+    int64_t mbits;
+    memcpy(&mbits, &magic, sizeof mbits);
+    for (int i = 0; i < n; i++) {
+        double t = fabs(x[i]);
+        t = t > 20.0 ? 20.0 : t; /* a NaN stays NaN */
+        double a = -2.0 * t;
+        double kd = a * log2e + magic; /* k = round(a / ln2) in the low bits */
+        double k = kd - magic;
+        double r = (a - k * ln2hi) - k * ln2lo;
+        double p = 1.0 / 6227020800.0;
+        p = p * r + 1.0 / 479001600.0;
+        p = p * r + 1.0 / 39916800.0;
+        p = p * r + 1.0 / 3628800.0;
+        p = p * r + 1.0 / 362880.0;
+        p = p * r + 1.0 / 40320.0;
+        p = p * r + 1.0 / 5040.0;
+        p = p * r + 1.0 / 720.0;
+        p = p * r + 1.0 / 120.0;
+        p = p * r + 1.0 / 24.0;
+        p = p * r + 1.0 / 6.0;
+        p = p * r + 0.5;
+        p = p * r + 1.0;
+        p = p * r; /* exp(r) - 1 */
+        int64_t kb;
+        memcpy(&kb, &kd, sizeof kb);
+        kb = (kb - mbits + 1023) << 52; /* 2^k, k in [-58, 0] */
+        double scale;
+        memcpy(&scale, &kb, sizeof scale);
+        double em1 = p * scale + (scale - 1.0); /* e - 1, accurate for small |x| (k = 0) */
+        y[i] = copysign(-em1 / (2.0 + em1), x[i]);
+    }
+}
+
 /* activation (0 tanh, 1 softplus as torch.nn.Softplus: linear above 20) and its derivative */
 static void activate(int act, int n, const double *a, double *h, double *d) {
     if (act == 0) {
-        for (int i = 0; i < n; i++) h[i] = tanh(a[i]);
+        vtanh(n, a, h);
         for (int i = 0; i < n; i++) d[i] = 1.0 - h[i] * h[i];
     } else {
         for (int i = 0; i < n; i++) {
@@ -187,7 +220,8 @@ void ocrl_mlp_eval(mlp_t *m, const double *theta, const double *wz, double *R, d
     const double b = m->bound;
     for (int o = 0; o < n_out; o++) {
         double *y = m->Y + (size_t)o * Np, *c = m->c + (size_t)o * Np;
-        for (int n = 0; n < Np; n++) y[n] = tanh(y[n] / b);
+        for (int n = 0; n < Np; n++) y[n] = y[n] / b;
+        vtanh(Np, y, y);
         for (int n = 0; n < Np; n++) c[n] = s_out[o] * (1.0 - y[n] * y[n]);
         for (int n = 0; n < N; n++) R[o + (size_t)n * n_out] = m_out[o] + s_out[o] * b * y[n];
     }

@@ -10,11 +10,14 @@ to the nominal discrete map::
 in every Runge-Kutta stage: an MLP costs thousands of operations, the nominal model of a small
 robot hundreds, and inside the ode it would be evaluated ``4 * substeps`` times per interval
 with its derivatives (measured on the cart-pendulum swing-up RTI, 60 intervals of 5 substeps,
-2x64 tanh: 26 ms per preparation against 0.22 ms nominal, 255 s to compile; see
-``benchmarks/perf_residual.py``). Its weights ``theta`` are the parameters after the nominal
-ones; OCPs built with :meth:`ocrl.ocp.OCP.from_system` carry :meth:`System.discrete_residual`, and
-the transcription (IPOPT, SQP), the real-time iteration (its compiled kernel included) and the
-MHE and Kalman filters add it to their interval maps. A retrained residual is a new parameter
+2x64 tanh: 26 ms per preparation against 0.22 ms nominal, 255 s to compile; once per interval,
+batched in the kernel, see ``benchmarks/perf_residual.py``). Its weights ``theta`` are the
+parameters after the nominal ones; OCPs built with :meth:`ocrl.ocp.OCP.from_system` carry
+:meth:`System.discrete_residual`, and the transcription (IPOPT, SQP), the real-time iteration
+(its compiled kernel included) and the MHE and Kalman filters add it to their interval maps.
+The compiled RTI kernel evaluates it for all intervals at once in C (batched dense products;
+the function :meth:`acceleration_residual` carries the network's structure for it), which keeps
+the kernel's build at the nominal problem's seconds. A retrained residual is a new parameter
 value (``set_parameters``), not a new build.
 """
 

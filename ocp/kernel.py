@@ -10,6 +10,13 @@ one call into it through :mod:`ctypes`, on buffers allocated once:
 * :meth:`RTIKernel.feedback`: the measured state in, HPIPM's interior point method (a Riccati
   recursion over the blocks), the step applied, the first control out.
 
+A learned residual (:meth:`ocrl.models.System.with_residual`, an :class:`~ocrl.models.MLPResidual`)
+is not in the generated code: ``csrc/mlp_residual.c`` evaluates it and its Jacobian for all
+intervals at once in the preparation (dense matrix products over the batch of nodes, reverse
+mode for the Jacobian), reading its weights from the parameters, and hands both to the
+linearisation, which adds ``[dt^2 / 2 r; dt r]`` and its derivatives to the nominal intervals'.
+The build then takes the nominal problem's seconds whatever the network's size.
+
 The library is compiled once per machine and cached like :mod:`ocrl.models.codegen` (a build
 takes a few seconds and is logged); :func:`kernel_available` says whether a compiler and
 CasADi's HPIPM are there.

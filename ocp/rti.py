@@ -9,6 +9,9 @@ HPIPM's interior point method (a Riccati recursion over the blocks, insensitive 
 conditioning of unstable dynamics over long horizons). No Python runs per interval, no thread
 pool is involved, and the feedback can be given a deadline.
 
+A learned residual (:meth:`ocrl.models.System.with_residual`) is evaluated by the kernel for all
+intervals at once (:mod:`ocrl.ocp.kernel`); the other paths hold it in their CasADi functions.
+
 Terminal rows (``path_at_terminal``, ``terminal_constraints``, ``terminal_equality``) are imposed
 by the kernel too: linearised at the plan's last node and placed on the last interval's stage with
 that interval's linearised dynamics substituted (HPIPM has no control at stage ``N``), each row with
@@ -411,7 +414,7 @@ class RealTimeIteration(ControllerBase):
         function chains (``A = A_s ... A_1``, ``B = A_s (... B_1) + B_s``): the generated code holds
         the substep once, not ``substeps`` unrolled copies (for a Leo-sized model a 4x smaller file
         that compiles in a fraction of the time). ``residual=False``: without the OCP's learned
-        residual (the nominal map, for :meth:`_kernel_interval_linearisation`), whose ``ode`` (default
+        residual (the nominal map, for :meth:`_nominal_linearisation`), whose ``ode`` (default
         the OCP's) may take other parameters ``p``.
         """
         ocp, ms = self.ocp, self.ms

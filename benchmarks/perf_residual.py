@@ -20,7 +20,7 @@ Training: :meth:`MLPResidual.fit` (PyTorch, float64, Adam on minibatches of 256,
 on ``--samples`` (z, r) pairs from the plant with Coulomb-like friction ``mu = 0.3`` against the
 nominal model (the 2x64 network by default, ``--train-networks``), and the same algorithm in
 JAX/optax (jit-compiled epochs, float64) in this process where JAX is installed: seconds per round
-(one fit, JAX's compilation of its epoch included) and per epoch.
+(one fit, JAX's compilation of its epoch included) and per epoch, both on one thread.
 
 BLAS and OpenMP run single-threaded (set before NumPy loads), as the controllers' hot paths do.
 
@@ -185,7 +185,11 @@ def fit_jax(res, Z, R, *, epochs: int = 600, lr: float = 3e-3, weight_decay: flo
     """:meth:`MLPResidual.fit`'s algorithm in JAX/optax (float64): the same split, normalisation,
     Adam with L2 weight decay (torch's ``weight_decay``), minibatches, bounded output and early
     stopping; one jit-compiled function per epoch (a scan over the full minibatches, then the last
-    partial one). Returns seconds (with and without the first epoch's compilation), epochs, RMSE."""
+    partial one). XLA runs on one thread, as torch does in the fit (``XLA_FLAGS``, set before JAX
+    is first imported). Returns seconds (with and without the first epoch's compilation), epochs,
+    RMSE."""
+    if "jax" not in sys.modules:
+        os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -259,7 +263,8 @@ def fit_jax(res, Z, R, *, epochs: int = 600, lr: float = 3e-3, weight_decay: flo
     pred = np.asarray(predict(best_params, Zt)) * s_out + m_out
     rmse = np.sqrt(np.mean((pred[val] - R[val]) ** 2, axis=0)).tolist()
     return {"seconds": seconds, "seconds_first_epoch": t_first, "epochs": epoch, "val_rmse": rmse,
-            "seconds_per_epoch_after_first": (seconds - t_first) / max(epoch - 1, 1)}
+            "seconds_per_epoch_after_first": (seconds - t_first) / max(epoch - 1, 1),
+            "xla_flags": os.environ.get("XLA_FLAGS")}
 
 
 def training(samples: list[int], networks: dict[str, tuple]) -> dict[str, Any]:

@@ -68,6 +68,7 @@ def _casadi_residual(L):
     ((8, 8), "tanh", ["sd", "phid", "F"], 3),
     ((13, 6, 5), "softplus", None, 1),
     ((7,), "tanh", ["phi", "F"], 2),
+    ((), "tanh", ["sd", "phid"], 2),  # no hidden layer
 ])
 def test_batched_residual_and_linearisation_equal_casadi(hidden, activation, inputs, substeps):
     _, L = _learned(hidden, activation, inputs)

@@ -21,7 +21,12 @@ signature ``fn(mu, seed, ctx) -> dict`` and returns the keys of :data:`RESULT_KE
 
 The NMPC methods and OC are deterministic (no noise): they need one seed only, and the runner
 schedules them with seed 0 alone. ``RL`` and ``RL-adapt`` are stochastic; their seed is the
-training seed of the policy learned at ``mu = 0``.
+training seed of the policy learned at ``mu = 0``. ``NMPC-learned`` and ``NMPC-learned-adapt``
+are stochastic too: their seed seeds the exploration noise and the fits of the residual learned on
+the plant at the cell's ``mu`` (:func:`ocrl.benchmarks.studies.swingup.nmpc.run_learned_swingup`);
+their cell is the last evaluation episode, and they add ``learning`` (the learning curve: per round
+the samples so far, the evaluation episode's regret, whether the fit was deployed; the number of
+fallbacks to the nominal model), which the runner writes to ``learning/<cell>.json``.
 """
 
 from __future__ import annotations
@@ -48,16 +53,25 @@ __all__ = [
     "adapted_dir",
     "train_policy",
     "progress_path",
+    "DEFAULT_METHODS",
+    "LEARNED_METHODS",
+    "LEARNED_CALLS",
+    "learned_config",
     "run_method",
     "check_methods",
 ]
 
 #: Method names, in the order used in files, tables and plots.
-METHODS: tuple[str, ...] = ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL", "RL-adapt")
+METHODS: tuple[str, ...] = ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL", "RL-adapt",
+                             "NMPC-learned", "NMPC-learned-adapt")
+#: The thesis's methods: what the smoke and quick profiles run by default (the learned ones on request).
+DEFAULT_METHODS: tuple[str, ...] = METHODS[:7]
 #: Methods that do not adapt to the friction (the thesis's "frozen" methods).
 FROZEN: tuple[str, ...] = ("iNMPC", "NMPC", "RL")
+#: NMPC on a model with a residual learned on the plant at the cell's mu (with MHE of mu on top).
+LEARNED_METHODS: tuple[str, ...] = ("NMPC-learned", "NMPC-learned-adapt")
 #: Methods with a random component: run with several seeds.
-STOCHASTIC: tuple[str, ...] = ("RL", "RL-adapt")
+STOCHASTIC: tuple[str, ...] = ("RL", "RL-adapt", *LEARNED_METHODS)
 #: Methods that need the policy trained at mu = 0.
 RL_METHODS: tuple[str, ...] = ("RL", "RL-adapt")
 RESULT_KEYS: tuple[str, ...] = (
@@ -99,6 +113,9 @@ class CellContext:
         How it is trained (:data:`ocrl.benchmarks.studies.swingup.rl.TRAINING_VARIANTS`).
     adapt_fraction : float
         ``RL-adapt`` continues training for ``adapt_fraction * rl_steps`` steps on the plant.
+    learned_samples : int
+        Plant samples (sampling intervals, exploration episodes only) the learned methods collect
+        for their residual (``NMPC-learned``, ``NMPC-learned-adapt``).
     eval_seed : int
         Seed of the (deterministic) RL assessment episode.
     """
@@ -111,6 +128,7 @@ class CellContext:
     adapt_fraction: float = 0.05
     eval_seed: int = 0
     rl_schedule_steps: int | None = None
+    learned_samples: int = 1000
 
 
 def method_config(method: str, ctx: CellContext) -> dict[str, Any]:
@@ -118,6 +136,8 @@ def method_config(method: str, ctx: CellContext) -> dict[str, Any]:
     cfg: dict[str, Any] = {"cell_version": CELL_VERSION, "method": method, "duration": float(ctx.duration)}
     if method in NMPC_CALLS:
         cfg["call"] = dict(NMPC_CALLS[method])
+    if method in LEARNED_CALLS:
+        cfg["learned"] = learned_config(method, ctx)
     if method in RL_METHODS:
         cfg.update(rl_config(ctx))
         if method == "RL-adapt":
@@ -238,6 +258,61 @@ def _nmpc(method: str) -> Callable[[float, int, CellContext], dict[str, Any]]:
     return run
 
 
+# --- NMPC on a learned model -----------------------------------------------------------------
+
+#: How the residual of the learned methods is learned (keywords of
+#: :func:`ocrl.benchmarks.studies.swingup.nmpc.run_learned_swingup` besides ``mu``, ``seed``,
+#: ``duration`` and the budget ``samples``, which is the profile's). The plant's mismatch is the
+#: pendulum's viscous torque ``-mu phid``; its accelerations are ``H(phi)^-1 [0, -mu phid]``, a
+#: function of ``phi`` and ``phid`` alone: those are the residual's inputs. The study page says
+#: what else was tried.
+#: The RTI's initial plan is the nominal model's refined on the learned one (``plan="refined"``:
+#: planned on the learned model alone, its 3 s multistart sometimes keeps a near-rest plan and the
+#: swing-up comes late). NMPC-learned-adapt's MHE is the study's with a tight prior on mu (0.01
+#: instead of 1): the residual explains the friction, the estimate corrects what is left.
+_LEARNED_BASE: dict[str, Any] = {
+    "model_mu": 0.0, "hidden": [16, 16], "inputs": ["phi", "phid"], "activation": "tanh", "bound": 3.0,
+    "exploration_std": 0.03, "epochs": 300, "substeps": 5, "plan": "refined",
+}
+LEARNED_CALLS: dict[str, dict[str, Any]] = {
+    "NMPC-learned": dict(_LEARNED_BASE),
+    "NMPC-learned-adapt": {**_LEARNED_BASE, "estimator": "mhe", "mhe_mode": "rti", "mhe_prior_std": 0.01},
+}
+
+
+def learned_config(method: str, ctx: CellContext) -> dict[str, Any]:
+    """The keywords of ``method``'s :func:`~ocrl.benchmarks.studies.swingup.nmpc.run_learned_swingup`
+    call (its budget included), hashed into its cell keys."""
+    return {**LEARNED_CALLS[method], "samples": int(ctx.learned_samples)}
+
+
+def _learned(method: str) -> Callable[[float, int, CellContext], dict[str, Any]]:
+    def run(mu: float, seed: int, ctx: CellContext) -> dict[str, Any]:
+        from ocrl.benchmarks.studies.swingup.nmpc import run_learned_swingup
+
+        cfg = learned_config(method, ctx)
+        res = run_learned_swingup(mu=mu, seed=seed, duration=ctx.duration, **cfg)
+        samples = int(res["violations"]["samples"])
+        out = {
+            "cost": float(res["cost"]),
+            "oc_cost": float(res["oc_cost"]),
+            "regret": float(res["regret"]),
+            "violated": samples > 0,
+            "violation_samples": samples,
+            "failures": int(res["failures"]),
+            "x": res["x"],
+            "u": res["u"],
+            "r2": {k: res["r2"][k] for k in R2_KEYS},
+            "learning": res["learning"],
+        }
+        if res.get("mu_hat"):
+            out["mu_hat_final"] = float(res["mu_hat"][-1])
+        return out
+
+    run.__name__ = f"run_{method.replace('-', '_')}"
+    return run
+
+
 # --- RL ---------------------------------------------------------------------------------------
 
 
@@ -310,6 +385,7 @@ REGISTRY: dict[str, Callable[[float, int, CellContext], dict[str, Any]]] = {
     **{m: _nmpc(m) for m in NMPC_CALLS},
     "RL": _rl,
     "RL-adapt": _rl_adapt,
+    **{m: _learned(m) for m in LEARNED_CALLS},
 }
 
 

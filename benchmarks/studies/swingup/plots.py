@@ -13,7 +13,7 @@ import numpy as np
 
 from ocrl.benchmarks.studies.swingup.methods import METHODS, STOCHASTIC
 
-__all__ = ["STYLE", "plot_regret", "plot_trajectories", "REGRET_FLOOR"]
+__all__ = ["STYLE", "plot_regret", "plot_trajectories", "plot_learning", "REGRET_FLOOR"]
 
 #: Regret values at or below this are drawn at it on the log axis (iNMPC is ~0 at mu = 0).
 REGRET_FLOOR = 1e-5
@@ -26,6 +26,8 @@ STYLE: dict[str, dict[str, Any]] = {
     "NMPC-adapt": {"color": "tab:orange", "ls": ":", "marker": "v"},
     "RL": {"color": "tab:green", "ls": "-", "marker": "D"},
     "RL-adapt": {"color": "tab:green", "ls": ":", "marker": "P"},
+    "NMPC-learned": {"color": "tab:purple", "ls": "-", "marker": "X"},
+    "NMPC-learned-adapt": {"color": "tab:purple", "ls": ":", "marker": "*"},
 }
 
 
@@ -140,6 +142,47 @@ def plot_trajectories(
     axes[0].set_title(r"Swing-up trajectories at $\mu = 0$ (like the thesis's Fig. 3.3)", fontsize=10)
     if axes[0].get_legend_handles_labels()[0]:
         axes[0].legend(fontsize=7, ncol=3)
+    _save(fig, path, provenance)
+    plt.close(fig)
+    return path
+
+
+def plot_learning(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path | None:
+    """The learned methods' learning curves: regret of each round's evaluation episode (no
+    exploration) against the plant samples collected, one panel per method, one line per mu (the
+    median over seeds, the seeds' range shaded), NMPC-adapt's regret at that mu as a dotted line.
+    Returns ``None`` (and writes nothing) when the summary has no learning curves."""
+    learning = summary.get("learning") or {}
+    methods = [m for m in METHODS if learning.get(m)]
+    if not methods:
+        return None
+    plt = _plt()
+    path = Path(path)
+    fig, axes = plt.subplots(1, len(methods), figsize=(6.0 * len(methods), 4.2), sharey=True, squeeze=False)
+    cmap = plt.get_cmap("viridis")
+    mus = summary["mu"]
+    adapt = summary["regret"].get("NMPC-adapt", {}).get("mean")
+    for ax, m in zip(axes[0], methods, strict=True):
+        for i, mu in enumerate(mus):
+            cell = learning[m].get(f"{mu:g}")
+            if not cell or not cell.get("curve_samples"):
+                continue
+            c = cmap(i / max(len(mus) - 1, 1))
+            n = np.asarray(cell["curve_samples"], float)
+            med = np.maximum(np.asarray(cell["curve_median"], float), REGRET_FLOOR)
+            lo = np.maximum(np.asarray(cell["curve_min"], float), REGRET_FLOOR)
+            hi = np.maximum(np.asarray(cell["curve_max"], float), REGRET_FLOOR)
+            ax.plot(n, med, color=c, marker="o", ms=3, lw=1.2, label=f"mu = {mu:g}")
+            ax.fill_between(n, lo, hi, color=c, alpha=0.12, lw=0)
+            if adapt is not None and adapt[i] is not None:
+                ax.axhline(max(adapt[i], REGRET_FLOOR), color=c, ls=":", lw=0.9)
+        ax.set_yscale("log")
+        ax.set_xlabel("plant samples collected")
+        ax.set_title(f"{m}: evaluation regret per round (median, range over seeds)", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel("regret (dotted: NMPC-adapt at that mu)")
+    if axes[0][0].get_legend_handles_labels()[0]:
+        axes[0][0].legend(fontsize=7, ncol=2)
     _save(fig, path, provenance)
     plt.close(fig)
     return path

@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from ocrl.benchmarks.studies.swingup.methods import METHODS, check_methods
+from ocrl.benchmarks.studies.swingup.methods import DEFAULT_METHODS, LEARNED_METHODS, METHODS, check_methods
 from ocrl.benchmarks.studies.swingup.variants import check_variant
 
 __all__ = ["Profile", "PROFILES", "get_profile", "parse_mu_range", "mu_grid"]
@@ -35,9 +35,11 @@ class Profile:
     mu : tuple of float
         Pendulum friction values (N s m^-2), increasing.
     methods : tuple of str
-        Methods to run (names of :data:`~ocrl.benchmarks.studies.swingup.methods.METHODS`).
+        Methods to run (names of :data:`~ocrl.benchmarks.studies.swingup.methods.METHODS`; default
+        the thesis's seven, :data:`~ocrl.benchmarks.studies.swingup.methods.DEFAULT_METHODS`).
     seeds : int
-        Seeds of the stochastic methods (``RL``, ``RL-adapt``); the others use seed 0 only.
+        Seeds of the stochastic methods (``RL``, ``RL-adapt``, ``NMPC-learned``,
+        ``NMPC-learned-adapt``); the others use seed 0 only.
     rl_steps : int or None
         RL training budget at mu = 0 in environment steps (``RL-adapt`` adds ``adapt_fraction`` of it).
     rl_schedule_steps : int or None
@@ -53,11 +55,14 @@ class Profile:
         Extra experience of ``RL-adapt`` relative to ``rl_steps`` (thesis: 5 %).
     duration : float
         Closed-loop / assessment length in s.
+    learned_samples : int
+        Plant samples the learned methods collect for their residual (``duration / 0.05`` per
+        exploration episode).
     """
 
     name: str
     mu: tuple[float, ...]
-    methods: tuple[str, ...] = METHODS
+    methods: tuple[str, ...] = DEFAULT_METHODS
     seeds: int = 1
     rl_steps: int | None = None
     rl_schedule_steps: int | None = None
@@ -65,6 +70,7 @@ class Profile:
     rl_variant: str = "sb3"
     adapt_fraction: float = 0.05
     duration: float = 5.0
+    learned_samples: int = 1000
 
     def validate(self) -> Profile:
         """Check the values; raise ``ValueError`` with a clear message. Returns ``self``."""
@@ -85,6 +91,11 @@ class Profile:
             or self.rl_schedule_steps < 1
         ):
             raise ValueError(f"rl_schedule_steps must be an integer >= 1, got {self.rl_schedule_steps!r}")
+        if set(LEARNED_METHODS) & set(self.methods) and (
+            isinstance(self.learned_samples, bool) or not isinstance(self.learned_samples, int)
+            or self.learned_samples < 1
+        ):
+            raise ValueError(f"learned_samples must be an integer >= 1, got {self.learned_samples!r}")
         check_variant(self.rl_variant)
         if not (0 < self.adapt_fraction <= 1):
             raise ValueError(f"adapt_fraction must be in (0, 1], got {self.adapt_fraction}")
@@ -128,7 +139,7 @@ PROFILES: dict[str, Profile] = {
     "quick": Profile(name="quick", mu=mu_grid(0.0, 0.2, 0.04), seeds=2, rl_steps=QUICK_RL_STEPS,
                      rl_schedule_steps=QUICK_RL_SCHEDULE_STEPS, rl_variant=QUICK_RL_VARIANT),
     # The thesis's study: 21 friction values 0..0.2 (step 0.01), 50 RL seeds.
-    "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), seeds=50, rl_steps=PAPER_RL_STEPS),
+    "paper": Profile(name="paper", mu=mu_grid(0.0, 0.2, 0.01), methods=METHODS, seeds=50, rl_steps=PAPER_RL_STEPS),
 }
 
 

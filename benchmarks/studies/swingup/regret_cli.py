@@ -32,7 +32,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="smoke (CI, < 3 min), quick (the main job, ~5 min on 2 cores, RL with SBX), "
                         "paper (21 mu, 50 seeds)")
     p.add_argument("--methods", nargs="+", metavar="METHOD",
-                   help=f"subset of the methods (default: all): {' '.join(METHODS)}")
+                   help=f"subset of the methods (default: the profile's; smoke and quick: the thesis's seven, "
+                        f"paper: all): {' '.join(METHODS)}")
     p.add_argument("--mu", metavar="START:STOP:STEP", help="friction values (STOP included), e.g. 0:0.2:0.01, "
                    "or a comma list; default: the profile's")
     p.add_argument("--seeds", type=int, default=None, help="seeds of RL and RL-adapt (default: the profile's)")
@@ -46,6 +47,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"{', '.join(TRAINING_VARIANTS)}: how RL trains (implementation, sb3 = torch, sbx = JAX; "
                         "environments stepped together; updates per step); default: the profile's. "
                         "benchmarks/perf_rl_backends.py compares them")
+    p.add_argument("--learned-samples", type=int, default=None, metavar="N",
+                   help="plant samples NMPC-learned and NMPC-learned-adapt learn their residual from "
+                        "(default: the profile's, 1000 = 10 episodes of 5 s)")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default {DEFAULT_OUT}/)")
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: CPU count; not used with --dask)")
@@ -77,12 +81,15 @@ def profile_from_args(args: argparse.Namespace):
     schedule = getattr(args, "rl_schedule_steps", None)
     if schedule is not None and schedule < 1:
         raise ValueError(f"--rl-schedule-steps must be >= 1, got {schedule}")
+    learned = getattr(args, "learned_samples", None)
+    if learned is not None and learned < 1:
+        raise ValueError(f"--learned-samples must be >= 1, got {learned}")
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if not args.dask_timeout > 0:
         raise ValueError(f"--dask-timeout must be > 0, got {args.dask_timeout}")
     over = {"methods": methods, "mu": mu, "seeds": args.seeds, "rl_steps": args.rl_steps,
-            "rl_variant": getattr(args, "rl_variant", None)}
+            "rl_variant": getattr(args, "rl_variant", None), "learned_samples": learned}
     new = prof.with_overrides(**over)
     if args.rl_steps is not None or schedule is not None:
         # a budget of one's own: the schedules follow it unless laid out explicitly

@@ -58,7 +58,8 @@ class Cell:
 def plan_cells(methods: Iterable[str], mu: Iterable[float], seeds: int) -> list[Cell]:
     """All cells, in canonical order: method (registry order) x mu x seed.
 
-    Deterministic methods get seed 0 only; ``RL`` and ``RL-adapt`` get seeds ``0 .. seeds-1``.
+    Deterministic methods get seed 0 only; the stochastic ones (``RL``, ``RL-adapt`` and the
+    learned NMPC methods) get seeds ``0 .. seeds-1``.
     """
     methods = [m for m in METHODS if m in set(methods)]
     mus = [round(float(m), 6) for m in mu]
@@ -254,6 +255,11 @@ def run_cells(
     def record(cell: Cell, res: dict[str, Any]) -> None:
         row = _row(cell, res, hashes[cell.method])
         traj = {"x": res["x"], "u": res["u"], "dt": SAMPLE_TIME} if res["status"] == "ok" else None
+        if res["status"] == "ok" and res.get("learning") is not None:
+            learning = dict(res["learning"])
+            if "mu_hat_final" in res:
+                learning["mu_hat_final"] = res["mu_hat_final"]
+            store.write_learning(row, learning)
         store.append(row, traj)
         nonlocal oc0
         if res["status"] == "ok":

@@ -9,6 +9,7 @@ selected method have a different hash is refused (:class:`ConfigMismatch`).
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import Any
 from ocrl.benchmarks.engine.store import CellSchema, ConfigMismatch
 from ocrl.benchmarks.engine.store import CellStore as _EngineStore
 from ocrl.benchmarks.studies.swingup.methods import METHODS, mu_tag
+from ocrl.io import jsonable, write_atomic
 
 __all__ = ["COLUMNS", "SCHEMA", "CellStore", "ConfigMismatch", "cell_key"]
 
@@ -81,6 +83,28 @@ class CellStore(_EngineStore):
     def load_trajectory(self, method: str, mu: float, seed: int) -> dict[str, Any] | None:
         """``{"x", "u", "dt"}`` of a stored cell, or ``None`` when absent."""
         return super().load_trajectory({"method": method, "mu": mu, "seed": seed})
+
+    def learning_path(self, method: str, mu: float, seed: int) -> Path:
+        """``learning/<method>_mu<mu>_seed<seed>.json``: a learned method's learning curve."""
+        return self.dir / "learning" / f"{_trajectory_name({'method': method, 'mu': mu, 'seed': seed})}.json"
+
+    def write_learning(self, row: dict[str, Any], learning: dict[str, Any]) -> None:
+        """Write a cell's learning curve (atomically) with its key and configuration hash; called
+        before the cell's row is appended, so a finished row has its curve."""
+        path = self.learning_path(row["method"], row["mu"], row["seed"])
+        path.parent.mkdir(exist_ok=True)
+        doc = {**{k: row.get(k) for k in ("method", "mu", "seed", "config_hash")}, **learning}
+        write_atomic(path, (json.dumps(jsonable(doc, nonfinite="null"), indent=1) + "\n").encode())
+
+    def load_learning(self, method: str, mu: float, seed: int, config_hash: str | None = None) -> dict | None:
+        """The learning curve of a stored cell (``None`` when absent or of another configuration)."""
+        path = self.learning_path(method, mu, seed)
+        if not path.exists():
+            return None
+        doc = json.loads(path.read_text())
+        if config_hash is not None and doc.get("config_hash") != config_hash:
+            return None
+        return doc
 
     def compact(self, hashes: dict[str, str] | None = None, methods: Iterable[str] = METHODS) -> None:
         """Rewrite ``cells.csv`` atomically in canonical order (method registry order, mu, seed)."""

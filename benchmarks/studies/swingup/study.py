@@ -58,7 +58,7 @@ def prepare_study(profile: Profile, out_dir: str | os.PathLike) -> Study:
         raise ValueError(f"--out {out} exists and is not a folder")
     ctx = CellContext(out_dir=str(out), duration=profile.duration, rl_steps=profile.rl_steps,
                       rl_algo=profile.rl_algo, rl_variant=profile.rl_variant, adapt_fraction=profile.adapt_fraction,
-                      rl_schedule_steps=profile.rl_schedule_steps)
+                      rl_schedule_steps=profile.rl_schedule_steps, learned_samples=profile.learned_samples)
     store = CellStore(out)
     configs, hashes = method_hashes(profile.methods, ctx)
     store.check_config(configs, hashes)
@@ -80,7 +80,7 @@ def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float, fi
 
     ``final=False`` writes the outputs of a run in progress (``summary["complete"]`` false, the
     cells so far) without recording the run in ``cells.meta.json``."""
-    from ocrl.benchmarks.studies.swingup.plots import plot_regret, plot_trajectories
+    from ocrl.benchmarks.studies.swingup.plots import plot_learning, plot_regret, plot_trajectories
     from ocrl.benchmarks.studies.swingup.report import write_report
     from ocrl.benchmarks.studies.swingup.summary import build_summary
 
@@ -98,7 +98,10 @@ def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float, fi
         return store.load_trajectory(method, mu, seed)
 
     summary: dict[str, Any] = {"profile": study.profile.name}
-    summary.update(build_summary(rows, study.profile.methods, list(study.profile.mu), load))
+    def load_learning(method, mu, seed):
+        return store.load_learning(method, mu, seed, study.hashes.get(method))
+
+    summary.update(build_summary(rows, study.profile.methods, list(study.profile.mu), load, load_learning))
     per_method = {m: sum(r["wall_s"] or 0.0 for r in rows if r["method"] == m) for m in study.profile.methods}
     run_wall = time.perf_counter() - t0
     entry = {
@@ -137,6 +140,7 @@ def write_outputs(study: Study, rep: RunReport, backend_desc: str, t0: float, fi
     write_atomic(study.out_dir / "summary.json", (json.dumps(summary, indent=2, allow_nan=False) + "\n").encode())
     plot_regret(summary, study.out_dir / "regret.png", prov)
     plot_trajectories(summary, rows, load, study.out_dir / "trajectories.png", prov)
+    plot_learning(summary, study.out_dir / "learning.png", prov)
     write_report(summary, study.out_dir / "report.md")
     return summary
 

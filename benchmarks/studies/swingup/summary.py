@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ocrl.benchmarks.engine.stats import mean_ci
-from ocrl.benchmarks.studies.swingup.methods import FROZEN, METHODS, R2_KEYS, STOCHASTIC
+from ocrl.benchmarks.studies.swingup.methods import FROZEN, LEARNED_METHODS, METHODS, R2_KEYS, STOCHASTIC
 
 __all__ = [
     "THESIS",
@@ -27,6 +27,7 @@ __all__ = [
     "r2_at_zero",
     "crossings",
     "build_summary",
+    "learning_summary",
 ]
 
 #: The thesis's reference findings (Ch. 3.6, Tables 3.2-3.3, Fig. 3.4), R^2 in percent.
@@ -211,6 +212,7 @@ def build_summary(
     methods: Sequence[str],
     mus: Sequence[float],
     load: Callable[[str, float, int], dict[str, Any] | None],
+    load_learning: Callable[[str, float, int], dict[str, Any] | None] | None = None,
 ) -> dict[str, Any]:
     """The statistics part of ``summary.json`` from the finished cells of the selection.
 
@@ -219,7 +221,8 @@ def build_summary(
     dict
         ``methods``, ``mu``, ``regret`` (:func:`regret_table`), ``break_even`` (``mu``, ``mu_interp``
         of RL-adapt vs iNMPC, the thesis value and ``crossings``), ``first_violation_mu``, ``r2``,
-        ``energy`` (at the break-even point) and ``best`` (lowest mean regret per mu).
+        ``energy`` (at the break-even point), ``best`` (lowest mean regret per mu) and, with
+        ``load_learning``, ``learning`` (:func:`learning_summary`, the learned methods).
     """
     methods = [m for m in METHODS if m in methods]
     table = regret_table(rows, methods, mus)
@@ -253,7 +256,8 @@ def build_summary(
     best = []
     for i, mu in enumerate(mus):
         cand = {m: table[m]["mean"][i] for m in methods if m != "OC" and table[m]["mean"][i] is not None}
-        best.append({"mu": mu, "adaptive": _argmin(cand, ("iNMPC-adapt", "NMPC-adapt", "RL-adapt")),
+        best.append({"mu": mu, "adaptive": _argmin(cand, ("iNMPC-adapt", "NMPC-adapt", "RL-adapt",
+                                                           "NMPC-learned-adapt")),
                      "structural": _argmin(cand, ("iNMPC", "NMPC", "RL", "RL-adapt"))})
     return {
         "methods": list(methods),
@@ -275,6 +279,7 @@ def build_summary(
         "swing_up_rule": f"fraction of a method's cells at mu whose final state is upright (|phi| < {UPRIGHT_TOL} rad, "
         "angle wrapped)",
         "best": best,
+        "learning": learning_summary(rows, methods, mus, table, load_learning) if load_learning else {},
     }
 
 
@@ -304,3 +309,52 @@ def swing_up_rate(rows, method: str, mu: float, load) -> float | None:
 def _argmin(cand: dict[str, float], among: Sequence[str]) -> str | None:
     c = {m: v for m, v in cand.items() if m in among}
     return min(c, key=c.get) if c else None
+
+
+def learning_summary(
+    rows: Sequence[dict[str, Any]],
+    methods: Sequence[str],
+    mus: Sequence[float],
+    table: dict[str, Any],
+    load_learning: Callable[[str, float, int], dict[str, Any] | None],
+) -> dict[str, Any]:
+    """Per learned method and mu (key ``f"{mu:g}"``): the final evaluation regret per seed, its
+    median, min and max, the ratio of the mean to NMPC-adapt's regret (the "within 2x" criterion)
+    and the cut against frozen NMPC (``1 - mean / NMPC``), the fallbacks and samples per seed, and
+    the learning curve (evaluation regret per round: median, min, max over the seeds at each
+    sample count the seeds share)."""
+    out: dict[str, Any] = {}
+    for m in [m for m in methods if m in LEARNED_METHODS]:
+        per_mu: dict[str, Any] = {}
+        for i, mu in enumerate(mus):
+            sel = sorted((r for r in rows if r["method"] == m and abs(r["mu"] - mu) < 1e-9), key=lambda r: r["seed"])
+            if not sel:
+                continue
+            docs = [load_learning(m, r["mu"], r["seed"]) for r in sel]
+            regrets = [float(r["regret"]) for r in sel]
+            mean = float(np.mean(regrets))
+            ref = {k: (table.get(k, {}).get("mean") or [None] * len(mus))[i] for k in ("NMPC-adapt", "NMPC")}
+            curves = [{int(h["samples"]): float(h["regret"]) for h in d["rounds"]} for d in docs if d]
+            common = sorted(set.intersection(*(set(c) for c in curves))) if curves else []
+            per_mu[f"{mu:g}"] = {
+                "mu": mu,
+                "seeds": [int(r["seed"]) for r in sel],
+                "regret": regrets,
+                "mean": mean,
+                "median": float(np.median(regrets)),
+                "min": float(np.min(regrets)),
+                "max": float(np.max(regrets)),
+                "ratio_to_nmpc_adapt": None if not ref["NMPC-adapt"] else mean / ref["NMPC-adapt"],
+                "median_ratio_to_nmpc_adapt": None if not ref["NMPC-adapt"] else float(np.median(regrets))
+                / ref["NMPC-adapt"],
+                "cut_vs_nmpc": None if not ref["NMPC"] else 1.0 - mean / ref["NMPC"],
+                "fallbacks": [d["fallbacks"] if d else None for d in docs],
+                "samples": [d["samples"] if d else None for d in docs],
+                "mu_hat_final": [d.get("mu_hat_final") if d else None for d in docs],
+                "curve_samples": common,
+                "curve_median": [float(np.median([c[n] for c in curves])) for n in common],
+                "curve_min": [float(np.min([c[n] for c in curves])) for n in common],
+                "curve_max": [float(np.max([c[n] for c in curves])) for n in common],
+            }
+        out[m] = per_mu
+    return out

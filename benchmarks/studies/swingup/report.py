@@ -242,7 +242,7 @@ def render_report(summary: dict[str, Any]) -> str:
         f"# Break-even regret study — profile `{summary.get('profile')}`",
         "",
         f"Methods {', '.join(summary['methods'])}; μ = {', '.join(f'{m:g}' for m in summary['mu'])}; "
-        f"{cfg.get('seeds')} seed(s) for RL and RL-adapt (OC and the NMPC methods are deterministic without "
+        f"{cfg.get('seeds')} seed(s) for the stochastic methods (RL, RL-adapt, the learned NMPC; OC and the other NMPC methods are deterministic without "
         f"noise and run once, seed 0). Cells: {summary.get('cells', {}).get('finished')} finished of "
         f"{summary.get('cells', {}).get('planned')} planned, {summary.get('cells', {}).get('failed')} failed."
         + ("" if summary.get("complete") else " **The study is incomplete: rerun the same command to finish it.**"),
@@ -250,7 +250,8 @@ def render_report(summary: dict[str, Any]) -> str:
         f"Wall time of this invocation: {_f(wall.get('run'), '.1f')} s; of all {wall.get('invocations')} "
         f"invocation(s) on this folder {_f(wall.get('all_runs'), '.1f')} s; summed cell time "
         f"{_f(wall.get('cells_total'), '.1f')} s, RL training {_f(wall.get('training_all_runs'), '.1f')} s. "
-        "Figures: `regret.png` (Fig. 3.4), `trajectories.png` (Fig. 3.3).",
+        "Figures: `regret.png` (Fig. 3.4), `trajectories.png` (Fig. 3.3)"
+        + (", `learning.png` (the learned methods' learning curves)." if summary.get("learning") else "."),
         "",
         *_task_warnings(summary),
         "## Table 3.2 — similarity to OC at μ = 0 (R², %)",
@@ -273,6 +274,7 @@ def render_report(summary: dict[str, Any]) -> str:
         "",
         *_regret_table(summary),
         "",
+        *_learned_rows(summary),
         "## Definitions",
         "",
         "- Trajectory cost (3.6) 𝓛 = Σ γ^i L(x_i, u_i) T_s; regret = 𝓛_method − 𝓛_OC(μ), OC re-solved with "
@@ -301,6 +303,28 @@ def render_report(summary: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _learned_rows(summary: dict[str, Any]) -> list[str]:
+    """The learned methods per mu: final evaluation regret over the seeds, against NMPC-adapt's
+    (the "within 2x" criterion) and frozen NMPC's."""
+    learning = summary.get("learning") or {}
+    if not learning:
+        return []
+    lines = ["## NMPC on a learned model (not in the thesis)", "",
+             "Final evaluation episode (no exploration) after the residual was learned on the plant at that μ; "
+             "mean, median and range over the seeds; ratio = mean / NMPC-adapt's regret (the 2x criterion); "
+             "cut = 1 − mean / frozen NMPC's regret; fallbacks = rounds whose fit the gate refused. "
+             "Learning curves: `learning.png`, `learning/*.json`.", "",
+             "| method | μ | mean | median | min – max | seeds | ratio to NMPC-adapt | cut vs NMPC | fallbacks |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for m, per_mu in learning.items():
+        for key, c in per_mu.items():
+            fb = [f for f in c["fallbacks"] if f is not None]
+            cut = "—" if c["cut_vs_nmpc"] is None else f"{100 * c['cut_vs_nmpc']:.1f} %"
+            lines.append(f"| {m} | {key} | {_f(c['mean'])} | {_f(c['median'])} | {_f(c['min'])} – {_f(c['max'])} | "
+                         f"{len(c['seeds'])} | {_f(c['ratio_to_nmpc_adapt'])} | {cut} | {sum(fb)} |")
+    return [*lines, ""]
 
 
 def write_report(summary: dict[str, Any], path: str | Path) -> Path:

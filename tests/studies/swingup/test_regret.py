@@ -49,12 +49,14 @@ def test_mu_range_parsing():
 
 def test_profiles_and_cell_plan():
     smoke, quick, paper = PROFILES["smoke"], PROFILES["quick"], PROFILES["paper"]
-    assert smoke.methods == M.METHODS == ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL", "RL-adapt")
+    assert smoke.methods == quick.methods == M.DEFAULT_METHODS == (
+        "OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL", "RL-adapt")
+    assert M.METHODS == (*M.DEFAULT_METHODS, "NMPC-learned", "NMPC-learned-adapt") and paper.methods == M.METHODS
     assert paper.mu == tuple(round(0.01 * i, 6) for i in range(21)) and paper.seeds == 50
     assert quick.mu[0] == 0.0 and quick.mu[-1] == 0.2
     for p in (smoke, quick, paper):
         p.validate()
-    cells = R.plan_cells(M.METHODS, (0.0, 0.1), seeds=3)
+    cells = R.plan_cells(M.DEFAULT_METHODS, (0.0, 0.1), seeds=3)
     # deterministic methods get seed 0 only; RL methods every seed
     assert [c for c in cells if c.method == "iNMPC"] == [R.Cell("iNMPC", 0.0, 0), R.Cell("iNMPC", 0.1, 0)]
     assert sorted({c.seed for c in cells if c.method == "RL-adapt"}) == [0, 1, 2]

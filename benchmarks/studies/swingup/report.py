@@ -242,8 +242,9 @@ def render_report(summary: dict[str, Any]) -> str:
         f"# Break-even regret study — profile `{summary.get('profile')}`",
         "",
         f"Methods {', '.join(summary['methods'])}; μ = {', '.join(f'{m:g}' for m in summary['mu'])}; "
-        f"{cfg.get('seeds')} seed(s) for the stochastic methods (RL, RL-adapt, the learned NMPC; OC and the other NMPC methods are deterministic without "
-        f"noise and run once, seed 0). Cells: {summary.get('cells', {}).get('finished')} finished of "
+        f"{cfg.get('seeds')} seed(s) for the stochastic methods (RL, RL-adapt, the learned NMPC; OC and the "
+        "other NMPC methods are deterministic without noise and run once, seed 0). "
+        f"Cells: {summary.get('cells', {}).get('finished')} finished of "
         f"{summary.get('cells', {}).get('planned')} planned, {summary.get('cells', {}).get('failed')} failed."
         + ("" if summary.get("complete") else " **The study is incomplete: rerun the same command to finish it.**"),
         "",

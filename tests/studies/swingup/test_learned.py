@@ -76,7 +76,7 @@ def test_learning_curves_are_stored_resumed_and_summarised(tmp_path, monkeypatch
         monkeypatch.setitem(M.REGISTRY, m, _fake_learned(m))
     prof = Profile(name="fake", mu=(0.0, 0.1), methods=("OC", "NMPC", "NMPC-adapt", "NMPC-learned"), seeds=2,
                    learned_samples=300)
-    rep, summary = run_study(prepare_study(prof, tmp_path), InlineBackend(), progress=False)
+    rep, summary = run_study(prepare_study(prof, tmp_path), InlineBackend(), progress=False, partial_outputs=False)
     assert rep.done == rep.planned == 2 * 3 + 2 * 2 and summary["complete"]
     doc = json.loads((tmp_path / "learning" / "NMPC-learned_mu0.1_seed1.json").read_text())
     assert doc["config_hash"] == summary["config_hashes"]["NMPC-learned"] and doc["fallbacks"] == 1
@@ -87,7 +87,8 @@ def test_learning_curves_are_stored_resumed_and_summarised(tmp_path, monkeypatch
     assert cell["curve_samples"] == [100, 200, 300] and cell["curve_max"][0] == pytest.approx(3 * 0.111)
     assert (tmp_path / "learning.png").stat().st_size > 0
     assert "NMPC-learned" in (tmp_path / "report.md").read_text()
-    rep2, s2 = run_study(prepare_study(prof, tmp_path), InlineBackend(), progress=False)  # resumed: nothing to do
+    # resumed: nothing to do, the same curves
+    rep2, s2 = run_study(prepare_study(prof, tmp_path), InlineBackend(), progress=False, partial_outputs=False)
     assert rep2.done == 0 and rep2.skipped == rep2.planned and s2["learning"] == summary["learning"]
 
 

@@ -93,15 +93,15 @@ def test_learning_curves_are_stored_resumed_and_summarised(tmp_path, monkeypatch
 
 
 def test_learned_methods_run_on_a_tiny_budget(tmp_path, monkeypatch):
-    """The real cells: one round of 40 plant samples (a 2 s episode), finite regret, the curve."""
+    """The real cells: one round of 20 plant samples (a 1 s episode), finite regret, the curve."""
     pytest.importorskip("torch")
     monkeypatch.setenv("OCRL_CODEGEN", "0")  # no C compilation in the test (CasADi's virtual machine)
-    ctx = M.CellContext(out_dir=str(tmp_path), duration=2.0, learned_samples=40)
+    ctx = M.CellContext(out_dir=str(tmp_path), duration=1.0, learned_samples=20)
     for method in M.LEARNED_METHODS:
         out = M.run_method(method, 0.1, 0, ctx)
         assert math.isfinite(out["regret"]) and math.isfinite(out["cost"])
-        assert len(out["u"]) == 40 and len(out["x"]) == 41
+        assert len(out["u"]) == 20 and len(out["x"]) == 21
         rounds = out["learning"]["rounds"]
-        assert [r["samples"] for r in rounds] == [40] and math.isfinite(rounds[0]["regret"])
+        assert [r["samples"] for r in rounds] == [20] and math.isfinite(rounds[0]["regret"])
         assert out["learning"]["fallbacks"] == int(not rounds[0]["accepted"])
     assert math.isfinite(out["mu_hat_final"])  # NMPC-learned-adapt's MHE

@@ -11,7 +11,7 @@ from ocrl import models
 from ocrl.ocp.problems.swingup import SWINGUP, solve_swingup, swingup_ocp
 
 __all__ = ["nmpc_controller", "run_nmpc_swingup", "learned_swingup_controller", "run_learned_swingup",
-           "NominalPlanSolver"]
+           "NominalPlanSolver", "RefinedPlanSolver"]
 
 
 def nmpc_controller(kind: str, model_mu: float = 0.0, qp: str = "auto", horizon: float | None = None):
@@ -149,8 +149,9 @@ class NominalPlanSolver:
     weights zero): the RTI's ``init_solver``. The RTI starts from the plan the nominal model makes
     and then iterates on the learned model, as NMPC-adapt starts from the plan of its initial
     estimate (mu = 0). Planned on the learned model instead, the RTI's 3 s multistart sometimes
-    keeps the near-rest candidate (at mu = 0.2: 22.28 against 22.38 for the swing-up plans, over 3 s),
-    and the closed loop then swings up late (regret 8.76 against ~0.015); see the study page.
+    keeps the near-rest candidate, nearly as cheap over 3 s at large mu, and the closed loop then
+    swings up late (at mu = 0.2 regret 8.76 against ~0.01; the study page, "NMPC on a learned
+    model"). The study uses :class:`RefinedPlanSolver`.
 
     Parameters
     ----------

@@ -20,7 +20,8 @@ def _load(name: str):
 
 
 def test_every_example_is_tested_here():
-    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret", "cart_tracking", "acrobot_mpml"}
+    tested = {"acrobot_swingup", "acrobot_mhe", "ur5_payload", "acrobot_regret", "cart_tracking", "acrobot_mpml",
+              "acrobot_residual"}
     assert {p.stem for p in EXAMPLES.glob("*.py")} == tested
 
 
@@ -91,3 +92,24 @@ def test_acrobot_mpml(tmp_path):
     assert (tmp_path / "acrobot_mpml.png").stat().st_size > 0
     assert out["NMPC"]["failures"] == out["NMPC + MPML"]["failures"] == 0
     assert np.isfinite(out["NMPC + MPML"]["cost"]) and -1.0 <= out["corr_u_rl_friction"] <= 1.0
+
+
+def test_acrobot_residual(tmp_path):
+    """300 plant samples for each learner (two rounds of the residual's): the quick run checks the
+    pipeline (the three controllers on one plant, the rounds' gate and evaluations, the figure and
+    the JSON summary); the docs give the full run's numbers."""
+    import json
+
+    out = _load("acrobot_residual").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "acrobot_residual.png").stat().st_size > 0
+    assert json.loads((tmp_path / "summary.json").read_text())["learning"]["rounds"] == 2
+    assert out["NMPC"]["failures"] == out["NMPC + MPML"]["failures"] == 0
+    for k in ("NMPC", "NMPC + MPML", "NMPC-learned"):
+        assert np.isfinite(out[k]["cost"]) and len(out[k]["amplitude"]) == 2
+    learning = out["learning"]
+    assert learning["samples"] == 300 and 0 <= learning["fallbacks"] <= 2
+    assert learning["curve"]["samples"] == [150, 300]
+    # a refused fit deploys the nominal weights: its evaluation is the frozen NMPC's test episode
+    for acc, c in zip(learning["curve"]["accepted"], learning["curve"]["cost"], strict=True):
+        if not acc:
+            assert c == pytest.approx(out["NMPC"]["cost"], rel=1e-9)

@@ -29,7 +29,7 @@ import numpy as np
 from stable_baselines3 import SAC
 
 from ocrl.learning import configure_torch_cpu, make_compensation_env
-from ocrl.learning.residual import ExploringController, ResidualLearner
+from ocrl.learning.residual import ExploringController, ResidualLearner, Transitions
 from ocrl.models import MLPResidual, PlantOptions, from_urdf
 from ocrl.ocp import OCP, IpoptSolver, QuadraticCost, RealTimeIteration, simulate_closed_loop
 
@@ -38,7 +38,7 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true",
                     help="300 plant steps for each learner, a 2x16 residual and a 2 s test instead of 6 s")
-    ap.add_argument("--steps", type=int, default=20_000, help="plant steps for SAC and for the residual's data")
+    ap.add_argument("--steps", type=int, default=5_000, help="plant steps for SAC and for the residual's data")
     ap.add_argument("--inputs", default="all", help="the residual's inputs: 'all' of [x, u] or names, comma-separated")
     ap.add_argument("--hidden", default=None, help="hidden widths of the residual, e.g. 32,32 (quick: 16,16)")
     ap.add_argument("--no-mpml", action="store_true", help="skip the MPML training (its row is then absent)")
@@ -82,8 +82,9 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     ocp_learned = OCP.from_system(learned, horizon=1.5, dt=dt, x0=x0, substeps=substeps, cost=cost)
     # --quick: the initial IPOPT solve (at each episode's reset) in CasADi's virtual machine rather
-    # than a minute of compiling its NLP
-    rti = RealTimeIteration(ocp_learned, init_solver=IpoptSolver(ocp_learned, codegen=False) if args.quick else None)
+    # than a minute of compiling its NLP, and one solve instead of the multistart
+    quick = {"init_solver": IpoptSolver(ocp_learned, codegen=False), "init_multistart": False} if args.quick else {}
+    rti = RealTimeIteration(ocp_learned, **quick)
     build_s = time.perf_counter() - t0
 
     def run(controller, k):
@@ -117,15 +118,23 @@ def main(argv=None) -> dict:
     hist = learner.history
     curve = {"samples": [h.samples for h in hist], "cost": [h.evaluation["cost"] for h in hist],
              "accepted": [h.accepted for h in hist], "error_nominal": [h.error_nominal for h in hist],
-             "error_learned": [h.error_learned for h in hist]}
+             "error_learned": [h.error_learned for h in hist], "deployed_worse": [h.deployed_worse for h in hist]}
     costs = np.array(curve["cost"])
+    # off the collected data: the one-step errors of the deployed residual and of the nominal model
+    # on the transitions of NMPC-learned's own test episode
+    own = Transitions(dt)
+    own.add_closed_loop(res["NMPC-learned"], -1)
+    e_nominal, e_learned = learner.errors(learner.theta, own)
+    np.save(out / "theta.npy", learner.theta)
     summary["learning"] = {"rounds": len(hist), "samples": learner.samples, "fallbacks": learner.fallbacks,
                            "worse_than_nmpc": int(np.sum(costs > res["NMPC"].cost)),
                            "cost_median_last_half": float(np.median(costs[len(costs) // 2 :])),
+                           "test_episode_error": {"nominal": e_nominal, "learned": e_learned},
                            "curve": curve}
     print(f"NMPC-learned: {len(hist)} rounds, {learner.samples} plant samples, {learner.fallbacks} fallbacks, "
           f"{summary['learning']['worse_than_nmpc']} evaluations worse than the frozen NMPC; "
           f"median cost over the last half of the rounds {summary['learning']['cost_median_last_half']:.2f}")
+    print(f"one-step error on NMPC-learned's test episode: learned {e_learned:.3g}, nominal {e_nominal:.3g}")
 
     fig = plt.figure(figsize=(7, 8))
     ax = fig.subplots(3, 1)

@@ -24,8 +24,12 @@ JAX/optax (jit-compiled epochs, float64) in this process where JAX is installed:
 
 BLAS and OpenMP run single-threaded (set before NumPy loads), as the controllers' hot paths do.
 
+``--in-ode`` also times the 2x64 residual as a term of the ode instead (evaluated in every RK4
+stage of every substep, with its derivatives, inside the generated linearisation): the design the
+library does not use, and why.
+
 Usage: ``python -m ocrl.benchmarks.perf_residual [--repeats 10] [--load 0 2] [--samples 2500 5000]
-[--out FILE]``
+[--in-ode] [--out FILE]``
 """
 
 from __future__ import annotations
@@ -79,9 +83,12 @@ class _NominalInit:
         return self._cache[key]
 
 
-def build_controllers(cache: str | None = None) -> tuple[dict[str, Any], dict[str, Any], Any]:
+def build_controllers(cache: str | None = None, in_ode: bool = False) -> tuple[dict[str, Any], dict[str, Any], Any]:
     """The nominal and learned RTIs (kernel), their build facts, and the plant; built in the
-    codegen cache ``cache`` (default: the normal one; the initial IPOPT plan always uses that)."""
+    codegen cache ``cache`` (default: the normal one; the initial IPOPT plan always uses that).
+    ``in_ode`` adds ``mlp_2x64_in_ode``: the same 2x64 residual as a term of the ode, evaluated
+    in every RK4 stage with its derivatives inside the generated linearisation (the design
+    :meth:`ocrl.models.System.with_residual` does not use; minutes to compile)."""
     from ocrl import models
     from ocrl.models import MLPResidual
     from ocrl.ocp import RealTimeIteration
@@ -108,6 +115,21 @@ def build_controllers(cache: str | None = None) -> tuple[dict[str, Any], dict[st
                        "n_theta": res.n_theta, "batched_residual": bool(c.kernel_residual),
                        "network": repr(res)}
         ctrls[name] = c
+    if in_ode:
+        import casadi as ca
+
+        res = MLPResidual(5, 2, NETWORKS["mlp_2x64"], activation="tanh")
+        L = plant.with_residual(res)
+        x, u, p = L.symbols
+        xdot = L.ode(x, u, p) + ca.vertcat(ca.SX.zeros(L.nq), L.acceleration_residual()(x, u, p))
+        ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+        t0 = time.perf_counter()
+        ocp2 = dataclasses.replace(ocp0, ode=ode, p=L.parameters(p=[0.0]))
+        c = RealTimeIteration(ocp2, init_solver=init, init_multistart=False, backend="kernel")
+        facts["mlp_2x64_in_ode"] = {"construct_s": time.perf_counter() - t0, "kernel_build_s": c._kernel.build_time_s,
+                                    "n_theta": res.n_theta, "batched_residual": False, "network": repr(res),
+                                    "residual_in": "ode (every RK4 stage of every substep)"}
+        ctrls["mlp_2x64_in_ode"] = c
     return ctrls, facts, plant
 
 
@@ -301,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-networks", nargs="+", choices=list(NETWORKS), default=["mlp_2x64"],
                     help="networks to time the training of (3x256: minutes per fit)")
     ap.add_argument("--keep-cache", action="store_true", help="build in the normal codegen cache (may be warm)")
+    ap.add_argument("--in-ode", action="store_true",
+                    help="also time the 2x64 residual inside the ode (evaluated per RK4 stage; minutes to compile)")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args(argv)
     result: dict[str, Any] = {"benchmark": "perf_residual", **provenance(dict(vars(args)))}
@@ -315,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     cache = None if args.keep_cache else tempfile.TemporaryDirectory(prefix="ocrl_perf_residual_")
     old = os.environ.get("OCRL_CACHE")
     try:
-        ctrls, facts, plant = build_controllers(None if cache is None else cache.name)
+        ctrls, facts, plant = build_controllers(None if cache is None else cache.name, in_ode=args.in_ode)
     finally:
         if old is None:
             os.environ.pop("OCRL_CACHE", None)

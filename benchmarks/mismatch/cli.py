@@ -50,7 +50,11 @@ def _cmd_mismatch(args: argparse.Namespace) -> int:
     problem = _problem(args)
     settings = StudySettings(nominal=args.nominal, estimate=tuple(args.estimate or ()), mhe_window=args.mhe_window,
                              rl_steps=args.rl_steps, rl_algo=args.rl_algo,
-                             rl_hyperparams=json.loads(args.rl_hyperparams) if args.rl_hyperparams else {})
+                             rl_hyperparams=json.loads(args.rl_hyperparams) if args.rl_hyperparams else {},
+                             learn_samples=args.learn_samples, eval_every=args.eval_every,
+                             exploration_std=args.exploration_std, residual_hidden=tuple(args.residual_hidden),
+                             residual_inputs=tuple(args.residual_inputs or ()), residual_epochs=args.residual_epochs,
+                             compensation=args.compensation)
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     summary = run_mismatch(problem, args.knob, parse_values(args.values), args.out, methods=args.methods,
                            seeds=args.seeds, settings=settings, workers=workers, dask=args.dask)
@@ -96,7 +100,8 @@ def add_parsers(sub) -> None:
         help="regret of OC, NMPC, adaptive NMPC and RL against a plant knob, for any robot",
         description="A regret study: the plant differs from the controllers' model in one knob (a model "
         "parameter such as damping:joint2 or payload, or a plant option plant.coulomb, plant.viscous, "
-        "plant.delay); every method runs on the plant at each value, scored against OC with the plant's "
+        "plant.delay, plant.spring:JOINT; plant.coulomb:cart,pendulum*0.1 gives the pendulum a tenth of the "
+        "value); every method runs on the plant at each value, scored against OC with the plant's "
         "value. Cells are saved as they finish and a second call resumes. Writes cells/, summary.json, "
         "regret.png and report.md.",
         epilog=f"Task settings of the named problems: {_problem_defaults(PROBLEMS)}. With --robot the defaults "
@@ -131,11 +136,26 @@ def add_parsers(sub) -> None:
     p.add_argument("--estimate", nargs="+", metavar="PARAM", help="parameters the adaptive methods estimate "
                    "(default: the knob)")
     p.add_argument("--mhe-window", type=positive_int, default=20, help="MHE window in samples")
-    p.add_argument("--seeds", type=positive_int, default=1, help="seeds of RL")
+    p.add_argument("--seeds", type=positive_int, default=1, help="seeds of the stochastic methods (RL and the "
+                   "learning methods)")
     p.add_argument("--rl-steps", type=positive_int, default=20_000, help="RL training steps (nominal plant)")
     p.add_argument("--rl-algo", default="sac", help="SB3 algorithm")
     p.add_argument("--rl-hyperparams", metavar="JSON", help='SB3 constructor overrides, e.g. \'{"gamma": 0.98}\' '
                    '(default: none, the algorithm\'s defaults)')
+    p.add_argument("--learn-samples", type=positive_int, default=1000, help="plant samples each learning method "
+                   "(NMPC-learned, NMPC-learned-adapt, RL-adapt, MPML) learns from (a quick default; the study page "
+                   "uses up to 5000)")
+    p.add_argument("--eval-every", type=positive_int, default=500, help="RL-adapt / MPML: plant samples between "
+                   "the learning curve's evaluation episodes")
+    p.add_argument("--exploration-std", type=finite_float, default=0.03, help="NMPC-learned: exploration noise, a "
+                   "fraction of the control range")
+    p.add_argument("--residual-hidden", type=positive_int, nargs="+", default=[32, 32], metavar="WIDTH",
+                   help="NMPC-learned: hidden widths of the residual MLP")
+    p.add_argument("--residual-inputs", nargs="+", metavar="NAME", help="NMPC-learned: states/controls the residual "
+                   "sees (default: all of x and u)")
+    p.add_argument("--residual-epochs", type=positive_int, default=300, help="NMPC-learned: epochs per fit")
+    p.add_argument("--compensation", type=finite_float, default=0.25, help="MPML: bound of the compensation, a "
+                   "fraction of half the control range")
     p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help="the study folder")
     p.add_argument("--workers", type=positive_int, help="worker processes (default: min(2, CPUs))")
     p.add_argument("--dask", metavar="ADDRESS", help="run the cells on this Dask scheduler (default: none, local "

@@ -6,7 +6,9 @@ it is the nominal model's optimum). ``iNMPC`` / ``NMPC`` are :class:`~ocrl.ocp.I
 :class:`~ocrl.ocp.RealTimeIteration` on the nominal model; ``*-adapt`` put a
 :class:`~ocrl.estimation.MovingHorizonEstimator` of the declared parameters in front
 (:class:`~ocrl.estimation.AdaptiveController`). ``RL`` trains an SB3 policy on the nominal
-plant (:func:`ocrl.learning.envs.make_env`) and runs it on every plant.
+plant (:func:`ocrl.learning.envs.make_env`) and runs it on every plant. The methods that learn
+on the plant (``NMPC-learned``, ``NMPC-learned-adapt``, ``RL-adapt``, ``MPML``) are in
+:mod:`ocrl.benchmarks.mismatch.learned`.
 
 Cell functions never raise: an error is returned as ``status="failed"`` and recorded.
 """
@@ -23,11 +25,14 @@ import numpy as np
 
 from ocrl.benchmarks.mismatch.problem import Knob, MismatchProblem
 
-__all__ = ["METHODS", "ADAPTIVE", "STOCHASTIC", "CellTask", "StudySettings", "run_cell", "plant_of"]
+__all__ = ["METHODS", "ADAPTIVE", "STOCHASTIC", "LEARNING", "CellTask", "StudySettings", "run_cell", "plant_of"]
 
-METHODS: tuple[str, ...] = ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL")
-ADAPTIVE: tuple[str, ...] = ("iNMPC-adapt", "NMPC-adapt")
-STOCHASTIC: tuple[str, ...] = ("RL",)
+METHODS: tuple[str, ...] = ("OC", "iNMPC", "NMPC", "iNMPC-adapt", "NMPC-adapt", "RL", "NMPC-learned",
+                             "NMPC-learned-adapt", "RL-adapt", "MPML")
+ADAPTIVE: tuple[str, ...] = ("iNMPC-adapt", "NMPC-adapt", "NMPC-learned-adapt")
+STOCHASTIC: tuple[str, ...] = ("RL", "NMPC-learned", "NMPC-learned-adapt", "RL-adapt", "MPML")
+#: The methods that learn on the plant (:mod:`ocrl.benchmarks.mismatch.learned`), with a learning curve.
+LEARNING: tuple[str, ...] = ("NMPC-learned", "NMPC-learned-adapt", "RL-adapt", "MPML")
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,22 @@ class StudySettings:
         defaults are :data:`ocrl.learning.sb3.DEFAULT_HYPERPARAMS`).
     rl_reward_scale : float
         Factor on the rewards the learner sees.
+    learn_samples : int
+        Plant samples (transitions) each learning method (:data:`LEARNING`) learns from at the
+        cell's knob value.
+    eval_every : int
+        ``RL-adapt`` and ``MPML``: plant samples between two evaluation episodes of the learning
+        curve (``NMPC-learned`` evaluates after each round, one episode of collection).
+    exploration_std : float
+        ``NMPC-learned``: noise on the collected controls, a fraction of each control's range.
+    residual_hidden : tuple of int
+        ``NMPC-learned``: hidden widths of the :class:`~ocrl.models.MLPResidual`.
+    residual_inputs : tuple of str
+        ``NMPC-learned``: the states/controls the residual sees (default: all of ``[x, u]``).
+    residual_epochs : int
+        ``NMPC-learned``: epochs of each fit.
+    compensation : float
+        ``MPML``: the compensation's bound, a fraction of half the control range.
     out_dir : str
         The study's folder (trained policies are kept in ``out_dir/policies``).
     """
@@ -68,11 +89,25 @@ class StudySettings:
     rl_algo: str = "sac"
     rl_hyperparams: dict[str, Any] = field(default_factory=dict)
     rl_reward_scale: float = 0.01
+    learn_samples: int = 5000
+    eval_every: int = 500
+    exploration_std: float = 0.03
+    residual_hidden: tuple[int, ...] = (32, 32)
+    residual_inputs: tuple[str, ...] = ()
+    residual_epochs: int = 300
+    compensation: float = 0.25
     out_dir: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "estimate", tuple(self.estimate))
+        object.__setattr__(self, "residual_hidden", tuple(int(h) for h in self.residual_hidden))
+        object.__setattr__(self, "residual_inputs", tuple(self.residual_inputs or ()))
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["estimate"] = list(self.estimate)
+        d["residual_hidden"] = list(self.residual_hidden)
+        d["residual_inputs"] = list(self.residual_inputs)
         d.pop("out_dir")
         return d
 
@@ -134,6 +169,10 @@ def _compute(task: CellTask) -> dict[str, Any]:
     p_model, p_plant, options = plant_of(system, knob, task.value, nominal)
     if task.method == "OC":
         return _oc(system, ocp, p_plant if knob.is_parameter else p_model)
+    if task.method in LEARNING:
+        from ocrl.benchmarks.mismatch.learned import learned_cell
+
+        return learned_cell(task, system, ocp, knob, p_model, p_plant, options)
     if task.method == "RL":
         controller = _rl_controller(task, system, ocp.replace(p=p_model))
     else:
@@ -188,6 +227,11 @@ def _closed_loop(system, ocp, controller, p_plant, options) -> dict[str, Any]:
 
     res = simulate_closed_loop(system, controller, ocp.x0, ocp.horizon, ocp.dt, p_true=p_plant,
                                plant_options=options, cost=ocp.cost, gamma=ocp.gamma)
+    return _closed_loop_numbers(res, ocp)
+
+
+def _closed_loop_numbers(res, ocp) -> dict[str, Any]:
+    """What a cell stores of a closed loop on the plant."""
     out = {
         "cost": None if res.cost is None or not np.isfinite(res.cost) else float(res.cost),
         "failures": int(res.failures),

@@ -17,7 +17,7 @@ import numpy as np
 __all__ = ["MismatchProblem", "Knob", "PROBLEMS", "get_problem", "cart_pendulum_swingup"]
 
 #: ``PlantOptions`` fields a knob may set (``plant.<field>`` or ``plant.<field>:<joint>``).
-PLANT_FIELDS = ("viscous", "coulomb", "delay")
+PLANT_FIELDS = ("viscous", "coulomb", "delay", "spring")
 
 
 @dataclass(frozen=True)
@@ -26,8 +26,8 @@ class Knob:
 
     ``name`` is either a parameter of the System (``"damping:joint2"``, ``"payload"``, ``"mu"``):
     the plant gets the value in its ``p``, the models keep ``nominal``; or a plant option
-    ``"plant.<field>"`` / ``"plant.<field>:<joint>"`` with ``<field>`` one of ``viscous``,
-    ``coulomb``, ``delay``: structure the model does not have at all.
+    ``"plant.<field>"`` / ``"plant.<field>:<joint>[*<factor>],..."`` with ``<field>`` one of
+    ``viscous``, ``coulomb``, ``delay``, ``spring``: structure the model does not have at all.
     """
 
     name: str
@@ -36,21 +36,52 @@ class Knob:
     def is_parameter(self) -> bool:
         return not self.name.startswith("plant.")
 
+    def joint_weights(self) -> tuple[tuple[str, float], ...]:
+        """``((joint, factor), ...)`` of a plant-option knob (``()``: every joint, or not per joint)."""
+        spec = self.name[len("plant."):]
+        _, _, joints = spec.partition(":")
+        out = []
+        for part in (j.strip() for j in joints.split(",") if j.strip()):
+            joint, star, factor = part.partition("*")
+            try:
+                w = float(factor) if star else 1.0
+            except ValueError:
+                raise ValueError(f"knob {self.name!r}: {part!r} is not <joint> or <joint>*<factor>") from None
+            if not (joint and math.isfinite(w)):
+                raise ValueError(f"knob {self.name!r}: {part!r} is not <joint> or <joint>*<factor>")
+            out.append((joint, w))
+        return tuple(out)
+
     def plant_options(self, value: float):
-        """The :class:`~ocrl.models.PlantOptions` of a plant-option knob at ``value`` (``None`` for parameters)."""
+        """The :class:`~ocrl.models.PlantOptions` of a plant-option knob at ``value`` (``None`` for parameters).
+
+        ``plant.<field>:<joint>*<factor>,...`` gives every listed joint ``factor * value`` (so one
+        knob moves the cart's and the pendulum's friction together). Coulomb friction is
+        integrated with ``method="implicit-friction"`` (its smoothed ``tanh(2000 qd)`` is stiff
+        near rest, where RK4 at the controllers' sampling oscillates); a spring is ``value`` N m/rad
+        (N/m) towards ``q = 0``.
+        """
         from ocrl.models import PlantOptions
 
         if self.is_parameter:
             return None
         spec = self.name[len("plant."):]
-        fld, _, joint = spec.partition(":")
+        fld, _, _ = spec.partition(":")
         if fld not in PLANT_FIELDS:
             raise ValueError(f"knob {self.name!r}: plant field must be one of {PLANT_FIELDS}, got {fld!r}")
+        joints = self.joint_weights()
         if fld == "delay":
-            if joint:
+            if joints:
                 raise ValueError(f"knob {self.name!r}: a delay is not per joint")
             return PlantOptions(delay=float(value))
-        return PlantOptions(**{fld: {joint: float(value)} if joint else float(value)})
+        if fld == "spring":
+            if not joints:
+                raise ValueError(f"knob {self.name!r}: a spring needs its joint(s): plant.spring:<joint>")
+            return PlantOptions(spring=[(j, w * float(value), 0.0) for j, w in joints])
+        amount = {j: w * float(value) for j, w in joints} if joints else float(value)
+        if fld == "coulomb":
+            return PlantOptions(coulomb=amount, method="implicit-friction")
+        return PlantOptions(**{fld: amount})
 
 
 @dataclass(frozen=True)

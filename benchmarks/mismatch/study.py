@@ -17,14 +17,23 @@ from typing import Any
 import numpy as np
 
 from ocrl.benchmarks.engine.cells import run_json_cells
-from ocrl.benchmarks.mismatch.methods import METHODS, STOCHASTIC, CellTask, StudySettings, cell_name, run_cell
+from ocrl.benchmarks.mismatch.methods import (
+    ADAPTIVE,
+    LEARNING,
+    METHODS,
+    STOCHASTIC,
+    CellTask,
+    StudySettings,
+    cell_name,
+    run_cell,
+)
 from ocrl.benchmarks.mismatch.problem import Knob, MismatchProblem
 from ocrl.io import provenance, write_json
 
 __all__ = ["run_mismatch", "plan", "summarise", "check_methods", "parse_values"]
 
 #: Bump when a cell's computation changes so that stored cells are not reused.
-CELL_VERSION = 1
+CELL_VERSION = 2  # 2: Coulomb knobs integrated implicitly; the learning methods and their settings
 
 
 def check_methods(names: Sequence[str]) -> tuple[str, ...]:
@@ -109,7 +118,11 @@ def run_mismatch(
     settings = StudySettings(**{**settings.__dict__, "out_dir": str(out)})
     system, ocp = problem.build(knob)  # fail here, not in every worker, on a bad problem or knob
     k = Knob(knob)
-    if any(m in ("iNMPC-adapt", "NMPC-adapt") for m in methods) and not (settings.estimate or k.is_parameter):
+    if any(m in LEARNING for m in methods):
+        from ocrl.benchmarks.mismatch.learned import check_learning_settings
+
+        check_learning_settings(settings)
+    if any(m in ADAPTIVE for m in methods) and not (settings.estimate or k.is_parameter):
         raise ValueError(f"the knob {knob!r} is not a model parameter: give the parameters the adaptive methods "
                          "estimate (estimate=..., --estimate)")
     for name in settings.estimate:
@@ -117,8 +130,11 @@ def run_mismatch(
             raise ValueError(f"cannot estimate {name!r}: {system.name}'s parameters are {list(system.param_names)}")
     config = {"cell_version": CELL_VERSION, "problem": problem.to_dict(), "knob": knob, "settings": settings.to_dict()}
     tasks = {cell_name(m, v, s): CellTask(m, v, s, problem, knob, settings) for m, v, s in plan(methods, values, seeds)}
-    # RL trains once per seed: its first value's cells go first (with everything else), the rest after
-    first = {n for n, t in tasks.items() if t.method not in STOCHASTIC or t.value == values[0]}
+    # RL trains once per seed: its first value's cells go first (with everything else), the rest and
+    # RL-adapt (which continues RL's saved policy) after
+    first = {n for n, t in tasks.items()
+             if t.method not in ("RL", "RL-adapt") or (t.method == "RL" and t.value == values[0])
+             or (t.method == "RL-adapt" and "RL" not in methods and t.value == values[0])}
     stages = [{n: tasks[n] for n in tasks if n in first}, {n: tasks[n] for n in tasks if n not in first}]
     log(f"mismatch study of {problem.name}: knob {knob}, {len(values)} values, methods {', '.join(methods)}, "
         f"{len(tasks)} cells -> {out}")
@@ -237,6 +253,11 @@ def summarise(done: dict[str, dict], methods, values, seeds: int, problem: Misma
             col["settled"].append(float(np.mean([t["settled"] for t in tasks])) if tasks else None)
             hats = [x["p_hat_final"] for x in runs if "p_hat_final" in x]
             col["p_hat_final"].append(hats[0] if hats else None)
+            if m in LEARNING:
+                col.setdefault("curves", []).append([_curve(x, oc[i]) for x in runs])
+                col.setdefault("samples", []).append(max((int(x.get("samples", 0)) for x in runs), default=None))
+                col.setdefault("fallbacks", []).append([x["fallbacks"] for x in runs if "fallbacks" in x] or None)
+                col.setdefault("wall_s", []).append([round(float(x["wall_s"]), 1) for x in runs if "wall_s" in x])
         rows[m] = col
     nominal = settings.nominal
     if nominal is None and Knob(knob).is_parameter:
@@ -249,6 +270,13 @@ def summarise(done: dict[str, dict], methods, values, seeds: int, problem: Misma
                "break_even": break_even(rows, values), "weights": _weights(problem, ocp)}
     summary["warnings"] = _warnings(summary)
     return summary
+
+
+def _curve(cell: dict[str, Any], oc: float | None) -> dict[str, list]:
+    """A learning method's curve: plant samples and the evaluation episodes' regret (``None``: no cost)."""
+    pts = cell.get("curve", [])
+    return {"samples": [int(p["samples"]) for p in pts],
+            "regret": [None if p["cost"] is None or oc is None else float(p["cost"] - oc) for p in pts]}
 
 
 def break_even(rows: dict[str, dict[str, list]], values) -> dict[str, float | None]:

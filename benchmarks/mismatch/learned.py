@@ -88,8 +88,8 @@ def _nmpc_learned(task, system, model, knob, run):
     import dataclasses
 
     from ocrl.benchmarks.mismatch.methods import make_controller
-    from ocrl.learning.torch_cpu import configure_torch_cpu
     from ocrl.learning.residual import ResidualLearner
+    from ocrl.learning.torch_cpu import configure_torch_cpu
     from ocrl.models import MLPResidual
 
     configure_torch_cpu(1)

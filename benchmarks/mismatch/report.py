@@ -11,7 +11,7 @@ import numpy as np
 from ocrl.io import write_atomic
 from ocrl.ocp.plotting import save_figure
 
-__all__ = ["plot_regret", "write_report", "REGRET_FLOOR"]
+__all__ = ["plot_regret", "plot_learning", "write_report", "learning_table", "REGRET_FLOOR"]
 
 #: The regret axis is linear within +-max(REGRET_FLOOR, 1e-5 x the largest regret), logarithmic beyond.
 REGRET_FLOOR = 1e-6
@@ -22,7 +22,90 @@ _STYLE = {
     "iNMPC-adapt": ("tab:blue", ":", "^"),
     "NMPC-adapt": ("tab:orange", ":", "v"),
     "RL": ("tab:green", "-", "D"),
+    "NMPC-learned": ("tab:red", "-", "P"),
+    "NMPC-learned-adapt": ("tab:red", ":", "X"),
+    "RL-adapt": ("tab:green", ":", "d"),
+    "MPML": ("tab:purple", "-", "*"),
 }
+
+
+def _learning_methods(summary: dict[str, Any]) -> list[str]:
+    return [m for m in summary["methods"] if "curves" in summary["rows"].get(m, {})]
+
+
+def plot_learning(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path | None:
+    """Regret of the evaluation episodes against the plant samples learned from, one panel per knob
+    value: each seed a thin line, the mean over seeds thick; the frozen NMPC's (and the adaptive
+    NMPC's) regret as horizontal lines. ``None`` (nothing drawn) without a learning method."""
+    methods = _learning_methods(summary)
+    if not methods:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = summary["values"]
+    fig, axes = plt.subplots(1, len(values), figsize=(6.4 * len(values), 4.4), squeeze=False)
+    for i, (ax, v) in enumerate(zip(axes[0], values, strict=True)):
+        for m in methods:
+            color, ls, marker = _STYLE.get(m, ("gray", "-", "."))
+            curves = summary["rows"][m]["curves"][i]
+            ys = []
+            for c in curves:
+                y = np.array([np.nan if r is None else r for r in c["regret"]], float)
+                ax.plot(c["samples"], y, color=color, ls=ls, lw=0.7, alpha=0.5)
+                ys.append((tuple(c["samples"]), y))
+            if ys and all(s == ys[0][0] for s, _ in ys):
+                ax.plot(ys[0][0], np.nanmean([y for _, y in ys], axis=0), color=color, ls=ls, lw=2.0,
+                        marker=marker, ms=4, label=f"{m} (mean of {len(ys)})")
+            elif ys:
+                ax.plot([], [], color=color, ls=ls, lw=2.0, label=m)
+        for m, c in (("NMPC", "tab:orange"), ("NMPC-adapt", "0.3"), ("iNMPC", "tab:blue")):
+            r = summary["rows"].get(m, {}).get("regret", [None] * len(values))[i]
+            if r is not None:
+                ax.axhline(r, color=c, ls="--", lw=1.0, label=f"{m} (frozen)" if m != "NMPC-adapt" else m)
+        ax.axhline(0.0, color="black", lw=0.6)
+        ax.set_xlabel("plant samples learned from")
+        ax.set_ylabel("regret of the evaluation episode")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_title(f"{summary['problem']}: {summary['knob']} = {v:g}", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    meta = {"Software": "ocrl mismatch"}
+    if provenance is not None:
+        meta["Description"] = json.dumps(provenance, default=str)
+    return save_figure(fig, path, metadata=meta)
+
+
+def learning_table(summary: dict[str, Any]) -> list[str]:
+    """Markdown lines: per learning method and value, the final regret per seed, mean and spread,
+    the cut of the frozen NMPC's regret, the samples, the fallbacks and the wall time."""
+    methods = _learning_methods(summary)
+    if not methods:
+        return []
+    frozen = summary["rows"].get("NMPC", {}).get("regret")
+    lines = ["", "Methods that learn on the plant (final evaluation episode; spread = min..max over seeds):", "",
+             "| method | value | samples | regret per seed | mean | spread | cut of frozen NMPC's regret | "
+             "fallbacks | wall s per seed |", "|---|---|---|---|---|---|---|---|---|"]
+    for m in methods:
+        col = summary["rows"][m]
+        for i, v in enumerate(summary["values"]):
+            finals = [c["regret"][-1] if c["regret"] else None for c in col["curves"][i]]
+            ok = [r for r in finals if r is not None]
+            mean = float(np.mean(ok)) if ok else None
+            cut = "-"
+            if mean is not None and frozen and frozen[i] is not None and frozen[i] > 0:
+                cut = f"{1 - mean / frozen[i]:.0%}"
+            spread = f"{min(ok):.3g}..{max(ok):.3g}" if ok else "-"
+            fb = col["fallbacks"][i]
+            lines.append(f"| {m} | {v:g} | {_fmt(col['samples'][i])} | "
+                         + ", ".join(_fmt(r, 3) for r in finals) + f" | {_fmt(mean, 3)} | {spread} | {cut} | "
+                         + ("-" if fb is None else ", ".join(str(x) for x in fb)) + " | "
+                         + ", ".join(f"{x:.0f}" for x in col["wall_s"][i]) + " |")
+    return lines
 
 
 def plot_regret(summary: dict[str, Any], path: str | Path, provenance: dict | None = None) -> Path:
@@ -162,6 +245,9 @@ def write_report(summary: dict[str, Any], path: str | Path) -> Path:
     if summary.get("break_even"):
         lines += ["", "RL's regret is first below the frozen NMPC's at: "
                   + ", ".join(f"{m}: {'nowhere' if b is None else f'{b:g}'}" for m, b in summary["break_even"].items())]
+    lines += learning_table(summary)
+    if _learning_methods(summary):
+        lines += ["", "![learning curves](learning.png)"]
     if summary.get("failed_cells"):
         lines += ["", "Cells that raised (not in the table):"]
         lines += [f"- {f['cell']}: {f['error']}" for f in summary["failed_cells"]]

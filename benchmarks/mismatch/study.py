@@ -1,9 +1,9 @@
 """A mismatch study end to end: plan the cells, run the missing ones, write summary, plot and report.
 
 Outputs in the study folder (a contract for outside scripts): ``cells/<cell>.json`` (one per
-finished cell, with the configuration), ``summary.json``, ``regret.png`` and ``report.md``;
-``summary.json``, the plot and the report are rewritten after each stage, so a run that stops
-leaves what it had.
+finished cell, with the configuration), ``summary.json``, ``regret.png``, ``learning.png`` (with
+a learning method) and ``report.md``; ``summary.json``, the plots and the report are rewritten
+after each stage, so a run that stops leaves what it had.
 """
 
 from __future__ import annotations
@@ -294,11 +294,12 @@ def break_even(rows: dict[str, dict[str, list]], values) -> dict[str, float | No
 
 def write_outputs(summary: dict[str, Any], out: Path, config: dict[str, Any]) -> None:
     """``summary.json`` (with provenance), ``regret.png`` and ``report.md``, each written atomically."""
-    from ocrl.benchmarks.mismatch.report import plot_regret, write_report
+    from ocrl.benchmarks.mismatch.report import plot_learning, plot_regret, write_report
 
     prov = provenance(config)
     write_json(out / "summary.json", {**summary, "provenance": prov})
     plot_regret(summary, out / "regret.png", prov)
+    plot_learning(summary, out / "learning.png", prov)
     write_report(summary, out / "report.md")
 
 

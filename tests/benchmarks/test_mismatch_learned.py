@@ -107,3 +107,21 @@ def test_structural_knobs_and_implicit_coulomb_friction():
     for _ in range(40):
         x = cart.simulate(x, np.zeros(1), 0.05, options=opts)
     assert np.all(np.isfinite(x)) and abs(x[2]) < 1e-3
+
+
+@pytest.mark.xdist_group("learned_study")
+def test_the_residual_study_record_collects_a_study_folder(tiny_study, tmp_path):
+    from ocrl.benchmarks.studies.residual.collect import collect, main
+
+    out, s = tiny_study
+    rec = collect(out)
+    entry = rec["values"][0]
+    learned = entry["methods"]["NMPC-learned"]
+    assert learned["regret"]["mean"] == pytest.approx(s["rows"]["NMPC-learned"]["regret"][0])
+    assert learned["samples"] == 40 and learned["second_half"]["episodes"] == 1
+    frozen = entry["methods"]["NMPC"]["regret"]["mean"]
+    if frozen > 0:
+        assert learned["cut_of_frozen_regret"] == pytest.approx(1 - learned["regret"]["mean"] / frozen)
+    assert main([str(out), "--out", str(tmp_path / "rec")]) == 0
+    assert (tmp_path / "rec" / "summary.json").exists()
+    assert (tmp_path / "rec" / "inverted_pendulum_learning.png").exists()

@@ -90,6 +90,9 @@ def main(argv=None) -> int:
             for m, r in e["methods"].items():
                 g = r["regret"]
                 cut = r.get("cut_of_frozen_regret")
+                if g["mean"] is None:
+                    print(f"  {m:20s} no finished run")
+                    continue
                 print(f"  {m:20s} regret mean {g['mean']:.3g} [{g['min']:.3g}, {g['max']:.3g}] per seed "
                       + ", ".join("-" if x is None else f"{x:.3g}" for x in g["per_seed"])
                       + ("" if cut is None else f"; cut {cut:.0%}")

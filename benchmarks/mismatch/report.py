@@ -61,14 +61,20 @@ def plot_learning(summary: dict[str, Any], path: str | Path, provenance: dict | 
                         marker=marker, ms=4, label=f"{m} (mean of {len(ys)})")
             elif ys:
                 ax.plot([], [], color=color, ls=ls, lw=2.0, label=m)
-        for m, c in (("NMPC", "tab:orange"), ("NMPC-adapt", "0.3"), ("iNMPC", "tab:blue")):
+        lowest = min([r for m in methods for c in summary["rows"][m]["curves"][i] for r in c["regret"]
+                      if r is not None] or [0.0])
+        for m, c in (("NMPC", "tab:orange"), ("NMPC-adapt", "0.3"), ("iNMPC", "tab:blue"), ("RL", "tab:green")):
             r = summary["rows"].get(m, {}).get("regret", [None] * len(values))[i]
             if r is not None:
-                ax.axhline(r, color=c, ls="--", lw=1.0, label=f"{m} (frozen)" if m != "NMPC-adapt" else m)
+                lowest = min(lowest, r)
+                label = {"NMPC": "NMPC (frozen)", "iNMPC": "iNMPC (frozen)", "RL": "RL (nominal policy)"}.get(m, m)
+                ax.axhline(r, color=c, ls="--", lw=1.0, label=label)
         ax.axhline(0.0, color="black", lw=0.6)
         ax.set_xlabel("plant samples learned from")
         ax.set_ylabel("regret of the evaluation episode")
         ax.set_yscale("symlog", linthresh=1.0)
+        if lowest >= 0:
+            ax.set_ylim(bottom=0.0)
         ax.set_title(f"{summary['problem']}: {summary['knob']} = {v:g}", fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         if ax.get_legend_handles_labels()[0]:

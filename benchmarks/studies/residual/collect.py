@@ -1,6 +1,7 @@
 """Gather ``ocrl mismatch`` study folders into one record: per problem the baseline, each method's
 final regret per seed (mean, spread), the cut of the frozen NMPC's regret, the learning curves and
-the wall times; the studies' learning figures are copied beside it.
+the wall times; each study's learning figure is drawn beside it (``<problem>_learning.png``,
+``<problem>_<folder>_learning.png`` when the folder is not named after the problem).
 
     python -m ocrl.benchmarks.studies.residual.collect results/residual/cart_pendulum \
         results/residual/acrobot --out benchmarks/records/residual_mismatch
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ocrl.benchmarks.mismatch.report import plot_learning
 from ocrl.io import write_json
 
 __all__ = ["collect", "main"]
@@ -82,9 +84,11 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     record = {"studies": [collect(f) for f in args.folders]}
     for f, st in zip(args.folders, record["studies"], strict=True):
-        for name in ("learning.png", "regret.png"):
-            if (Path(f) / name).exists():
-                shutil.copyfile(Path(f) / name, out / f"{st['problem']}_{name}")
+        tag = f"{st['problem']}_{Path(f).name}" if Path(f).name != st["problem"] else st["problem"]
+        summary = json.loads((Path(f) / "summary.json").read_text())
+        plot_learning(summary, out / f"{tag}_learning.png", summary.get("provenance"))
+        if (Path(f) / "regret.png").exists():
+            shutil.copyfile(Path(f) / "regret.png", out / f"{tag}_regret.png")
         for e in st["values"]:
             print(f"{st['problem']} {st['knob']} = {e['value']:g}: OC cost {e['oc_cost']:.4g}")
             for m, r in e["methods"].items():

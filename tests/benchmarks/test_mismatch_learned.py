@@ -124,4 +124,4 @@ def test_the_residual_study_record_collects_a_study_folder(tiny_study, tmp_path)
         assert learned["cut_of_frozen_regret"] == pytest.approx(1 - learned["regret"]["mean"] / frozen)
     assert main([str(out), "--out", str(tmp_path / "rec")]) == 0
     assert (tmp_path / "rec" / "summary.json").exists()
-    assert (tmp_path / "rec" / "inverted_pendulum_learning.png").exists()
+    assert len(list((tmp_path / "rec").glob("inverted_pendulum*_learning.png"))) == 1

@@ -88,6 +88,13 @@ class IpoptSolver:
                         "derivatives would take many minutes to compile; solving with CasADi's virtual machine "
                         "(codegen=True compiles anyway)", size, CODEGEN_MAX_INSTRUCTIONS)
             use_cg = False
+        if use_cg and codegen == "auto" and self.ms.ocp.residual is not None:
+            # a learned residual's exact Hessian in SX (second derivatives of an MLP whose weights are
+            # symbols) is what explodes: an acrobot with a 16x16 residual generated 92 MB of C that had
+            # not compiled after 15 min, although its interval map is below the limit above
+            log.info("not compiling the IPOPT NLP of an OCP with a learned residual (its exact Hessian's C "
+                     "is huge); solving with CasADi's virtual machine (codegen=True compiles anyway)")
+            use_cg = False
         if use_cg:
             self.solver = compile_nlpsol("ocp_ipopt", "ipopt", self.ms.nlp, opts, tag="ocp_ipopt")
         else:

@@ -9,9 +9,10 @@ to the nominal discrete map::
 (a constant acceleration integrated exactly over ``h``). It is evaluated once per interval, not
 in every Runge-Kutta stage: an MLP costs thousands of operations, the nominal model of a small
 robot hundreds, and inside the ode it would be evaluated ``4 * substeps`` times per interval
-with its derivatives (measured on the cart-pendulum swing-up RTI, 60 intervals of 5 substeps,
-2x64 tanh: 26 ms per preparation against 0.22 ms nominal, 255 s to compile; once per interval,
-batched in the kernel, see ``benchmarks/perf_residual.py``). Its weights ``theta`` are the
+with its derivatives. ``python -m ocrl.benchmarks.perf_residual --in-ode`` measures both on the
+cart-pendulum swing-up RTI (60 intervals of 5 substeps, 2x64 tanh; record in
+``benchmarks/records/perf_residual/``): once per interval, batched in the compiled kernel, 1.4x
+the nominal preparation's CPU time; inside the ode 119x, and minutes to compile. Its weights ``theta`` are the
 parameters after the nominal ones; OCPs built with :meth:`ocrl.ocp.OCP.from_system` carry
 :meth:`System.discrete_residual`, and the transcription (IPOPT, SQP), the real-time iteration
 (its compiled kernel included) and the MHE and Kalman filters add it to their interval maps.

@@ -233,26 +233,31 @@ NMPC_CALLS: dict[str, dict[str, Any]] = {
 }
 
 
+def _closed_loop_result(res: dict[str, Any]) -> dict[str, Any]:
+    """A cell's :data:`RESULT_KEYS` (and the final estimate of an adaptive method) from a closed
+    loop's record (:func:`~ocrl.benchmarks.studies.swingup.nmpc.run_nmpc_swingup`'s)."""
+    samples = int(res["violations"]["samples"])
+    out = {
+        "cost": float(res["cost"]),
+        "oc_cost": float(res["oc_cost"]),
+        "regret": float(res["regret"]),
+        "violated": samples > 0,
+        "violation_samples": samples,
+        "failures": int(res["failures"]),
+        "x": res["x"],
+        "u": res["u"],
+        "r2": {k: res["r2"][k] for k in R2_KEYS},
+    }
+    if res.get("mu_hat"):
+        out["mu_hat_final"] = float(res["mu_hat"][-1])
+    return out
+
+
 def _nmpc(method: str) -> Callable[[float, int, CellContext], dict[str, Any]]:
     def run(mu: float, seed: int, ctx: CellContext) -> dict[str, Any]:
         from ocrl.benchmarks.studies.swingup.nmpc import run_nmpc_swingup
 
-        res = run_nmpc_swingup(mu=mu, duration=ctx.duration, **NMPC_CALLS[method])
-        samples = int(res["violations"]["samples"])
-        out = {
-            "cost": float(res["cost"]),
-            "oc_cost": float(res["oc_cost"]),
-            "regret": float(res["regret"]),
-            "violated": samples > 0,
-            "violation_samples": samples,
-            "failures": int(res["failures"]),
-            "x": res["x"],
-            "u": res["u"],
-            "r2": {k: res["r2"][k] for k in R2_KEYS},
-        }
-        if res.get("mu_hat"):
-            out["mu_hat_final"] = float(res["mu_hat"][-1])
-        return out
+        return _closed_loop_result(run_nmpc_swingup(mu=mu, duration=ctx.duration, **NMPC_CALLS[method]))
 
     run.__name__ = f"run_{method.replace('-', '_')}"
     return run
@@ -292,22 +297,7 @@ def _learned(method: str) -> Callable[[float, int, CellContext], dict[str, Any]]
 
         cfg = learned_config(method, ctx)
         res = run_learned_swingup(mu=mu, seed=seed, duration=ctx.duration, **cfg)
-        samples = int(res["violations"]["samples"])
-        out = {
-            "cost": float(res["cost"]),
-            "oc_cost": float(res["oc_cost"]),
-            "regret": float(res["regret"]),
-            "violated": samples > 0,
-            "violation_samples": samples,
-            "failures": int(res["failures"]),
-            "x": res["x"],
-            "u": res["u"],
-            "r2": {k: res["r2"][k] for k in R2_KEYS},
-            "learning": res["learning"],
-        }
-        if res.get("mu_hat"):
-            out["mu_hat_final"] = float(res["mu_hat"][-1])
-        return out
+        return {**_closed_loop_result(res), "learning": res["learning"]}
 
     run.__name__ = f"run_{method.replace('-', '_')}"
     return run

@@ -97,7 +97,9 @@ def _build(lin: ca.Function, tag: str, residual: bool = False) -> Path:
     mlp_src = _kernel_source("mlp_residual.c") if residual else ""
     vflags = _vector_flags() if residual else []
     h = hashlib.sha256()
-    for part in (ca.__version__, *FLAGS, src, mlp_src, *vflags, lin.serialize()):
+    # the CasADi folder is part of the key: the library is linked to its HPIPM by path (rpath), and
+    # one cache serves several environments (a library of a removed venv cannot load)
+    for part in (ca.__version__, str(_casadi_dir()), *FLAGS, src, mlp_src, *vflags, lin.serialize()):
         h.update(part.encode())
         h.update(b"\0")
     so = cache_dir() / f"{tag}_{h.hexdigest()[:24]}.so"
@@ -236,6 +238,13 @@ class RTIKernel:
                 raise ValueError(f"residual {residual} does not fit {np_} parameters or has an unknown activation")
         t0 = time.perf_counter()
         self.path = _build(lin, tag, residual=residual is not None)
+        try:
+            ctypes.CDLL(str(self.path))
+        except OSError as exc:
+            # a damaged or unloadable cached library: said in one line, removed and built again
+            log.warning("the cached RTI kernel %s does not load (%s); building it again", self.path, exc)
+            self.path.unlink(missing_ok=True)
+            self.path = _build(lin, tag, residual=residual is not None)
         self.build_time_s = time.perf_counter() - t0
         self._lib = ctypes.CDLL(str(self.path))
         _declare(self._lib)

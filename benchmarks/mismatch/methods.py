@@ -62,7 +62,8 @@ class StudySettings:
         Factor on the rewards the learner sees.
     learn_samples : int
         Plant samples (transitions) each learning method (:data:`LEARNING`) learns from at the
-        cell's knob value.
+        cell's knob value (1000 as ``ocrl mismatch --learn-samples``: every setting is part of the
+        study's configuration, so the library's and the command's defaults are the same).
     eval_every : int
         ``RL-adapt`` and ``MPML``: plant samples between two evaluation episodes of the learning
         curve (``NMPC-learned`` evaluates after each round, one episode of collection).
@@ -89,7 +90,7 @@ class StudySettings:
     rl_algo: str = "sac"
     rl_hyperparams: dict[str, Any] = field(default_factory=dict)
     rl_reward_scale: float = 0.01
-    learn_samples: int = 5000
+    learn_samples: int = 1000
     eval_every: int = 500
     exploration_std: float = 0.03
     residual_hidden: tuple[int, ...] = (32, 32)

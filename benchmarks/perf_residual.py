@@ -218,13 +218,13 @@ def fit_jax(res, Z, R, *, epochs: int = 600, lr: float = 3e-3, weight_decay: flo
     import jax.numpy as jnp
     import optax
 
+    from ocrl.models.residual import split_and_normalise
+
     t0 = time.perf_counter()
+    tr, val, (m_in, s_in, m_out, s_out) = split_and_normalise(Z, R, val_fraction, seed)
+    n_val = len(val)
     rng = np.random.default_rng(seed)
-    perm = rng.permutation(len(Z))
-    n_val = int(round(val_fraction * len(Z)))
-    val, tr = perm[:n_val], perm[n_val:]
-    m_in, s_in = Z[tr].mean(0), 1.0 / np.maximum(Z[tr].std(0), 1e-6)
-    m_out, s_out = R[tr].mean(0), np.maximum(R[tr].std(0), 1e-9)
+    rng.permutation(len(Z))  # the split's draw: the epochs' orders follow it, as in the torch fit's loop
     Zt, Yt = jnp.asarray((Z - m_in) * s_in), jnp.asarray((R - m_out) / s_out)
     widths = res.widths
     key = jax.random.PRNGKey(seed)

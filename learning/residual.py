@@ -162,8 +162,7 @@ class ResidualRound:
     fit: dict | None
     error_nominal: float
     error_learned: float
-    accepted: bool
-    fallback: bool
+    accepted: bool  # False: the fit was refused and the nominal model deployed (a fallback)
     deployed_worse: bool | None  # the deployed residual predicted this round worse than nominal
     seconds: float
     evaluation: dict | None = None
@@ -290,7 +289,7 @@ class ResidualLearner:
             evaluation = {"cost": ev.cost, "outcome": ev.outcome, "failures": int(ev.failures)}
         rnd = ResidualRound(round=k, samples=self.samples, collect_cost=result.cost, collect_outcome=result.outcome,
                             fit=rep.to_dict(), error_nominal=e0, error_learned=e1, accepted=accepted,
-                            fallback=not accepted, deployed_worse=deployed_worse,
+                            deployed_worse=deployed_worse,
                             seconds=time.perf_counter() - t0, evaluation=evaluation)
         self.history.append(rnd)
         return rnd

@@ -325,12 +325,8 @@ class MLPResidual:
         if threads:
             torch.set_num_threads(int(threads))
         try:
-            rng = np.random.default_rng(seed)
-            perm = rng.permutation(len(Z))
-            n_val = int(round(val_fraction * len(Z)))
-            val, tr = perm[:n_val], perm[n_val:]
-            m_in, s_in = Z[tr].mean(0), 1.0 / np.maximum(Z[tr].std(0), 1e-6)
-            m_out, s_out = R[tr].mean(0), np.maximum(R[tr].std(0), 1e-9)
+            tr, val, (m_in, s_in, m_out, s_out) = split_and_normalise(Z, R, val_fraction, seed)
+            n_val = len(val)
             torch.manual_seed(seed)
             if warm_start:
                 net = self.to_torch()
@@ -384,6 +380,17 @@ class MLPResidual:
         return FitReport(samples=len(Z), epochs=done, train_rmse=rmse(tr), val_rmse=rmse(val),
                          seconds=time.perf_counter() - t0,
                          baseline_rmse=np.sqrt(np.mean(R[val if n_val else tr] ** 2, axis=0)).tolist())
+
+
+def split_and_normalise(Z, R, val_fraction: float, seed: int):
+    """The fit's data split and normalisation: ``(train, val, (m_in, s_in, m_out, s_out))``, the
+    held-out ``val_fraction`` of the rows shuffled with ``seed``, ``s_in = 1 / std`` (floored at
+    1e-6) and ``s_out = std`` (floored at 1e-9) of the training rows."""
+    perm = np.random.default_rng(seed).permutation(len(Z))
+    n_val = int(round(val_fraction * len(Z)))
+    val, tr = perm[:n_val], perm[n_val:]
+    norm = (Z[tr].mean(0), 1.0 / np.maximum(Z[tr].std(0), 1e-6), R[tr].mean(0), np.maximum(R[tr].std(0), 1e-9))
+    return tr, val, norm
 
 
 def _pick(split):

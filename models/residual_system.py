@@ -112,11 +112,14 @@ class ResidualSystem(System):
         return ca.Function("discrete_residual", [x, u, p], [held_acceleration(r, dt)], ["x", "u", "p"], ["dx"])
 
     def rk4(self, dt: float, substeps: int = 1) -> ca.Function:
-        """The nominal model's RK4 map over ``dt`` plus :meth:`discrete_residual`."""
-        base = System.rk4(self, dt, substeps)
-        x, u, p = self.symbols
-        xn = base(x, u, p) + self.discrete_residual(dt)(x, u, p)
-        return ca.Function("F", [x, u, p], [xn], ["x", "u", "p"], ["x_next"])
+        """The nominal model's RK4 map over ``dt`` plus :meth:`discrete_residual` (cached)."""
+        key = ("rk4_residual", float(dt), int(substeps))
+        if key not in self.extras:
+            base = System.rk4(self, dt, substeps)
+            x, u, p = self.symbols
+            xn = base(x, u, p) + self.discrete_residual(dt)(x, u, p)
+            self.extras[key] = ca.Function("F", [x, u, p], [xn], ["x", "u", "p"], ["x_next"])
+        return self.extras[key]
 
     def simulate(self, x, u, dt: float, p=None, options: PlantOptions | None = None, u_prev=None) -> np.ndarray:
         """This model over ``dt``: the nominal plant (``options`` and all) plus the residual's

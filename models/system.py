@@ -254,12 +254,15 @@ class System:
         return self.extras[key]
 
     def rk4(self, dt: float, substeps: int = 1) -> ca.Function:
-        """Discrete dynamics ``F(x, u, p) -> x_next``: ``substeps`` RK4 steps of ``ode``."""
+        """Discrete dynamics ``F(x, u, p) -> x_next``: ``substeps`` RK4 steps of ``ode`` (cached)."""
         if dt <= 0 or substeps < 1:
             raise ValueError(f"need dt > 0 and substeps >= 1, got dt={dt}, substeps={substeps}")
-        x, u, p = self.symbols
-        xk = rk4_steps(self.ode, x, u, p, dt / substeps, substeps)
-        return ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+        key = ("rk4", float(dt), int(substeps))  # built once per step (a Function is immutable)
+        if key not in self.extras:
+            x, u, p = self.symbols
+            xk = rk4_steps(self.ode, x, u, p, dt / substeps, substeps)
+            self.extras[key] = ca.Function("F", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+        return self.extras[key]
 
     def acceleration_residual(self) -> ca.Function | None:
         """The learned residual's accelerations ``(x, u, p) -> r`` (``None``: no residual; see

@@ -77,3 +77,32 @@ def swingup_data(cart, mu: float, steps: int = 30, seed: int = 0, noise: float =
         xs.append(cart.simulate(xs[-1], u[k], 0.05, p=[m]))
     xs = np.array(xs)
     return xs[:, :ny] + rng.normal(0, noise, (steps + 1, ny)), u[:steps].copy(), xs
+
+
+class InlineBackend:
+    """A study engine backend that runs each task at submission, in this process (fakes can be
+    monkeypatched): ``execute`` is the runner's task function."""
+
+    def __init__(self, execute) -> None:
+        self.execute = execute
+
+    def describe(self):
+        return "inline"
+
+    def submit(self, task):
+        from concurrent.futures import Future
+
+        f = Future()
+        f.set_result(self.execute(task))
+        return f
+
+    def wait(self, pending, timeout=None):
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        return wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+
+    def result(self, f):
+        return f.result()
+
+    def shutdown(self, cancel=False, wait=True):
+        pass

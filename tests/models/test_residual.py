@@ -79,7 +79,6 @@ def _learned_cart(hidden=(8, 8)):
 def test_learned_system_maps_agree_with_simulate():
     s, L = _learned_cart()
     assert L.np == s.np + L.residual.n_theta
-    rng = np.random.default_rng(2)
     x, u, dt = np.array([0.1, 2.0, -0.5, 1.5]), np.array([3.0]), 0.05
     ref = L.simulate(x, u, dt, options=models.PlantOptions(substeps=4))
     F = L.rk4(dt, 4)
@@ -91,7 +90,6 @@ def test_learned_system_maps_agree_with_simulate():
     # the nominal parameters switch the residual off exactly
     off = L.nominal_parameters()
     assert np.max(np.abs(np.asarray(F(x, u, off)).ravel() - nominal)) < 1e-12
-    del rng
 
 
 def test_ocp_ipopt_rti_and_mhe_predict_with_the_residual():

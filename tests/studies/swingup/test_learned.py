@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import json
 import math
-from concurrent.futures import FIRST_COMPLETED, Future, wait
 
 import numpy as np
 import pytest
+from support import InlineBackend as _Inline
 
 from ocrl.benchmarks.studies.swingup import methods as M
 from ocrl.benchmarks.studies.swingup import runner as R
@@ -16,25 +16,12 @@ from ocrl.benchmarks.studies.swingup.profiles import PROFILES, Profile
 from ocrl.benchmarks.studies.swingup.study import prepare_study, run_study
 
 
-class InlineBackend:
-    """Runs each task at submission, in this process (fakes can be monkeypatched)."""
+class InlineBackend(_Inline):
+    """The shared in-process backend on the runner's task function (looked up at each call, so
+    that fakes can be monkeypatched)."""
 
-    def describe(self):
-        return "inline"
-
-    def submit(self, task):
-        f = Future()
-        f.set_result(R.execute(task))
-        return f
-
-    def wait(self, pending, timeout=None):
-        return wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-
-    def result(self, f):
-        return f.result()
-
-    def shutdown(self, cancel=False, wait=True):
-        pass
+    def __init__(self) -> None:
+        super().__init__(lambda task: R.execute(task))
 
 
 def test_learned_methods_are_stochastic_opt_in_and_keyed_by_their_configuration():

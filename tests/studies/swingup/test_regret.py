@@ -11,11 +11,11 @@ import signal
 import subprocess
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, wait
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import InlineBackend as _Inline
 
 from ocrl.benchmarks.cli import main
 from ocrl.benchmarks.studies.swingup import methods as M
@@ -298,25 +298,12 @@ def test_store_refuses_another_configuration(tmp_path):
 # --- runner logic on fake methods (in-process) -----------------------------------------------
 
 
-class InlineBackend:
-    """Runs each task at submission, in this process (fakes can be monkeypatched)."""
+class InlineBackend(_Inline):
+    """The shared in-process backend on the runner's task function (looked up at each call, so
+    that fakes can be monkeypatched)."""
 
-    def describe(self):
-        return "inline"
-
-    def submit(self, task):
-        f = Future()
-        f.set_result(R.execute(task))
-        return f
-
-    def wait(self, pending, timeout=None):
-        return wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-
-    def result(self, f):
-        return f.result()
-
-    def shutdown(self, cancel=False, wait=True):
-        pass
+    def __init__(self) -> None:
+        super().__init__(lambda task: R.execute(task))
 
 
 FAIL = set()
